@@ -1,0 +1,1 @@
+"""The thin ``axxb`` command line: parses options and wires core and I/O together."""

@@ -1,0 +1,80 @@
+"""The in-memory pose stream: timestamps, poses and where they came from."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class PoseStream:
+    """A time series of rigid-body poses.
+
+    Attributes:
+        t: (n,) float64 timestamps in seconds, sorted ascending, no duplicates.
+        poses: (n, 4, 4) float64 homogeneous transforms.
+        source: the file (or directory) the stream was read from, "" if built in memory.
+        topic: the log topic, or None for files without topics.
+        frames: "PARENT:CHILD" when the stream was composed from TF, else None.
+        msgtype: the message type (e.g. "geometry_msgs/msg/PoseStamped") or the
+            file format name ("csv", "euroc", ...).
+        frame_id: the parent frame of each pose when known.
+        child_frame_id: the frame whose pose is given, when known.
+        kind: "poses" (absolute poses) or "motions" (each row already is an A_i / B_j).
+        warnings: human-readable notes made while reading (sorted, dropped duplicates, ...).
+    """
+
+    t: np.ndarray
+    poses: np.ndarray
+    source: str = ""
+    topic: str | None = None
+    frames: str | None = None
+    msgtype: str | None = None
+    frame_id: str | None = None
+    child_frame_id: str | None = None
+    kind: str = "poses"
+    warnings: list[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.t = np.asarray(self.t, dtype=np.float64).reshape(-1)
+        self.poses = np.asarray(self.poses, dtype=np.float64).reshape(-1, 4, 4)
+        if self.t.shape[0] != self.poses.shape[0]:
+            raise ValueError(
+                f"PoseStream: {self.t.shape[0]} timestamps but {self.poses.shape[0]} poses"
+            )
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def name(self) -> str:
+        """A short description for messages: file, plus topic or frames."""
+        where = self.topic or self.frames
+        return f"{self.source} [{where}]" if where else self.source
+
+    def window(self, start: float | None = None, end: float | None = None) -> PoseStream:
+        """The sub-stream with start <= t <= end (either bound may be None)."""
+        keep = np.ones(len(self), dtype=bool)
+        if start is not None:
+            keep &= self.t >= start
+        if end is not None:
+            keep &= self.t <= end
+        return self.replace(t=self.t[keep], poses=self.poses[keep])
+
+    def replace(self, **changes: object) -> PoseStream:
+        """A copy with some fields changed (warnings list is copied)."""
+        values = {
+            "t": self.t,
+            "poses": self.poses,
+            "source": self.source,
+            "topic": self.topic,
+            "frames": self.frames,
+            "msgtype": self.msgtype,
+            "frame_id": self.frame_id,
+            "child_frame_id": self.child_frame_id,
+            "kind": self.kind,
+            "warnings": list(self.warnings),
+        }
+        values.update(changes)
+        return PoseStream(**values)  # type: ignore[arg-type]
