@@ -94,7 +94,7 @@ class DynamicTransform:
 def write_log(
     path: str | os.PathLike[str],
     streams: Mapping[str, PoseStream],
-    format: str,  # noqa: A002 - the public option is called --format
+    format: str,
     msgtype: str | Mapping[str, str] = "PoseStamped",
     frame_id: str | Mapping[str, str] = "world",
     *,
@@ -351,9 +351,9 @@ def encode_pose_payloads(
         off_seq = _find_unique(template, struct.pack("<I", _SENTINEL_SEQ), "header.seq")
         seq = np.arange(n, dtype="<u4")
         out[:, off_seq : off_seq + 4] = seq.view(np.uint8).reshape(n, 4)
-    values = np.ascontiguousarray(fields, dtype="<f8")
+    value_bytes = np.ascontiguousarray(fields, dtype="<f8").view(np.uint8).reshape(n, 7, 8)
     for k, off in enumerate(offs):
-        out[:, off : off + 8] = values[:, k].view(np.uint8).reshape(n, 8)
+        out[:, off : off + 8] = value_bytes[:, k]
     return out
 
 
