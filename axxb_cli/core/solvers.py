@@ -34,6 +34,8 @@ EIGENGAP_REFUSE = 1e-6
 EIGENGAP_WARN = 1e-2
 #: Relative mismatch of the two rotation-covariance spectra (Eq. 18) above which we warn.
 SPECTRUM_MISMATCH_WARN = 0.2
+#: Eq. (17) rotation residual (rad) above which the key equations are reported unsatisfied.
+RESIDUAL_WARN_RAD = 0.1
 #: Two Eq. (21) candidates whose Eq. (17) costs are within this ratio are "tied".
 CANDIDATE_TIE_RATIO = 0.5
 #: Tolerances for accepting an input matrix as a rigid transform.
@@ -246,6 +248,13 @@ def solve_key_equations(
             )
     X = chosen[2]
     rot_res, trans_res = _eq17_residuals(X, mean_a, mean_b)
+    if rot_res > RESIDUAL_WARN_RAD:
+        warnings.append(
+            f"the key equation M_A X = X M_B (Eq. 17) is not satisfied: its rotation residual "
+            f"is {np.degrees(rot_res):.1f} deg (threshold {np.degrees(RESIDUAL_WARN_RAD):.1f} "
+            "deg); the two sets do not sample conjugate distributions (too few or too "
+            "different motions, wrong stream, noise)"
+        )
     Ad = se3.adjoint(se3.inverse(X))
     cov_pred = Ad @ cov_a @ Ad.T
     cov_res = float(np.linalg.norm(cov_pred - cov_b) / max(np.linalg.norm(cov_b), 1e-300))

@@ -74,12 +74,15 @@ _SENTINEL_SEQ = 0x05A5A5A5
 
 @dataclass(frozen=True)
 class StaticTransform:
-    """A /tf_static edge: the pose of ``child`` in ``parent`` (4x4), stamped ``t``."""
+    """A /tf_static edge: the pose of ``child`` in ``parent`` (4x4).
+
+    ``t`` is its header stamp; None stamps it (and logs it) at the log's first message.
+    """
 
     parent: str
     child: str
     pose: np.ndarray
-    t: float = 0.0
+    t: float | None = None
 
 
 @dataclass(frozen=True)
@@ -161,7 +164,9 @@ def write_log(
         raise AxxbError(f"{dest}: pose topics may not be named {TF_TOPIC} or {TF_STATIC_TOPIC}")
     ros1 = fmt == "bag"
     typestore = _typestore(ros1)
-    messages = _build_messages(dest, streams, msgtype, frame_id, child_frame_id, log_times, ros1)
+    messages = _build_messages(
+        dest, streams, typestore, msgtype, frame_id, child_frame_id, log_times, ros1
+    )
     messages += _build_tf_messages(dest, tf or [], tf_static or [], typestore, ros1, messages)
 
     try:
@@ -199,9 +204,14 @@ class _TopicMessages:
 
 
 def _typestore(ros1: bool) -> Any:
-    from rosbags.typesys import Stores, get_typestore
+    """A fresh rosbags typestore: Noetic (plus tf2_msgs/TFMessage) or Humble."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-    return get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    if not ros1:
+        return get_typestore(Stores.ROS2_HUMBLE)
+    store = get_typestore(Stores.ROS1_NOETIC)
+    store.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", TF_MSGTYPE))
+    return store
 
 
 def _pick(value: str | Mapping[str, str] | None, topic: str) -> str | None:
@@ -360,13 +370,13 @@ def encode_pose_payloads(
 def _build_messages(
     dest: Path,
     streams: Mapping[str, PoseStream],
+    typestore: Any,
     msgtype: str | Mapping[str, str],
     frame_id: str | Mapping[str, str],
     child_frame_id: str | Mapping[str, str] | None,
     log_times: Mapping[str, np.ndarray] | None,
     ros1: bool,
 ) -> list[_TopicMessages]:
-    typestore = _typestore(ros1)
     result: list[_TopicMessages] = []
     for topic, stream in streams.items():
         if not topic.startswith("/"):
@@ -453,7 +463,11 @@ def _build_tf_messages(
         stamp_ns = min(starts) if starts else 0
         transforms = []
         for edge in tf_static:
-            sec, nsec = seconds_to_sec_nsec(dest, np.array([edge.t]))
+            if edge.t is None:
+                sec = np.array([stamp_ns // 1_000_000_000])
+                nsec = np.array([stamp_ns % 1_000_000_000])
+            else:
+                sec, nsec = seconds_to_sec_nsec(dest, np.array([edge.t]))
             transforms.append(
                 transform_msg(edge.parent, edge.child, sec[0], nsec[0], _pose_fields(edge.pose)[0])
             )

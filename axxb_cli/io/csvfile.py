@@ -1,0 +1,653 @@
+"""Pose streams from text files: CSV / TUM / ETH / EuRoC rows and 4x4 / 3x4 matrix rows.
+
+Accepted layouts (one pose per row, comma- or whitespace-separated, ``#`` lines are comments,
+blank lines ignored, an optional header line):
+
+- ``t x y z qx qy qz qw`` (8 values): ETH hand_eye_calibration and TUM conventions, Hamilton
+  quaternion, scalar last (``quat_order="wxyz"`` for scalar first).
+- EuRoC ground truth (``#timestamp, p_RS_R_x [m], ..., q_RS_w [], q_RS_x [], ...``): recognised
+  from its header names, nanosecond stamps, ``q_w`` first; columns after the quaternion
+  (velocities, biases) are ignored.
+- Any header whose names identify the time, position and quaternion columns (``t,x,y,z,qx,qy,qz,qw``
+  as written by ``axxb export``, ``timestamp tx ty tz qx qy qz qw`` as in TUM's comment line,
+  ``rostopic echo -p`` names such as ``field.pose.position.x``); other columns are ignored.
+- 17 values: ``t`` then a row-major 4x4 transform; 13 values: ``t`` then a row-major 3x4 [R | p].
+
+Overrides:
+
+- ``columns``: the file columns holding ``t, x, y, z`` and then the four quaternion components
+  in ``quat_order`` order (default ``x y z w``), as a comma-separated string or a sequence; each
+  entry is a 0-based column index or a header name, e.g. ``"0,1,2,3,4,5,6,7"`` or
+  ``"time,px,py,pz,qw,qx,qy,qz"`` with ``quat_order="wxyz"``. Other columns are ignored.
+- ``quat_order``: ``"xyzw"`` (default) or ``"wxyz"``; applies to the 8-value layout and to
+  ``columns``. Named headers and EuRoC files name their quaternion components, so it is not
+  needed (and not used) for them.
+- ``kind``: ``"poses"`` or ``"motions"``. Files written by ``axxb simulate`` carry the comment
+  line ``# axxb kind: motions`` (or ``poses``); any other file is ``"poses"``.
+
+Time: seconds. EuRoC stamps, a ``[ns]`` / ``_ns`` unit on the time column's name (also ``[ms]``,
+``[us]``, ``_ms``, ``_us``), and the ``rostopic echo -p`` stamp columns are converted from their
+unit. A time column without a declared unit whose values are all beyond anything plausible in
+seconds is taken to be epoch time in a finer unit, with a warning: ``|t| >= 1e17`` nanoseconds,
+``>= 1e14`` microseconds, ``>= 1e11`` milliseconds.
+
+Timestamp rule: rows are sorted by time with a stable sort; rows whose stamp exactly equals an
+earlier row's stamp (after conversion to float64 seconds) are dropped, the first one in file
+order kept. Both are reported in ``PoseStream.warnings`` with counts and the first line affected.
+
+Rotation checks (tolerances are module constants):
+
+- Quaternions: ``| |q| - 1 | <= QUAT_SILENT_TOL`` (1e-3, printing round-off) normalised silently;
+  up to ``QUAT_REJECT_TOL`` (1e-2) normalised with a warning; beyond that the file is rejected
+  with the line number and the norm (usually a wrong column order).
+- Matrix rows: deviation ``d = max(max|R^T R - I|, |det R - 1|)`` of the rotation block.
+  ``d <= ROT_SILENT_TOL`` (1e-3) projected to the nearest rotation silently, up to
+  ``ROT_REJECT_TOL`` (1e-2) with a warning, beyond rejected with the line and ``d``. The last row
+  of a 4x4 must be ``0 0 0 1`` within ``LAST_ROW_TOL`` (1e-6).
+
+Every problem with the file raises :class:`axxb_cli.errors.AxxbError` with one line naming the
+file and, where it applies, the 1-based line number (and column).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy.spatial.transform import Rotation
+
+from axxb_cli.core.stream import PoseStream
+from axxb_cli.errors import AxxbError
+
+QUAT_SILENT_TOL = 1e-3
+QUAT_REJECT_TOL = 1e-2
+ROT_SILENT_TOL = 1e-3
+ROT_REJECT_TOL = 1e-2
+LAST_ROW_TOL = 1e-6
+
+QUAT_ORDERS = ("xyzw", "wxyz")
+KINDS = ("poses", "motions")
+
+QUAT_LAYOUT_HELP = "8 (t x y z qx qy qz qw), 13 (t + row-major 3x4) or 17 (t + row-major 4x4)"
+
+# Signatures of the binary log formats, to say what a misnamed file is.
+LOG_SIGNATURES: dict[bytes, str] = {
+    b"#ROSBAG": "a ROS 1 bag",
+    b"\x89MCAP": "an MCAP file",
+    b"SQLite format 3\x00": "an SQLite database (ROS 2 .db3 bag)",
+}
+
+_CONTROL_BYTES = re.compile(rb"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")
+_LINE_BREAK = re.compile(r"\r\n|\r|\n")
+_BLANKS = re.compile(r"[ \t]+")
+_KIND_LINE = re.compile(r"^#\s*axxb\s+kind\s*[:=]\s*(\S*)\s*$", re.IGNORECASE)
+_UNIT_SUFFIX = re.compile(r"^(.*?)\s*[\[(]([^\])]*)[\])]\s*$")
+_EUROC_POSITION = re.compile(r"^p_[a-z0-9_]+_([xyz])$")
+_EUROC_QUATERNION = re.compile(r"^q_[a-z0-9_]+_([wxyz])$")
+
+_UNIT_SCALE: dict[str, int] = {"s": 1, "sec": 1, "ms": 10**3, "us": 10**6, "µs": 10**6, "ns": 10**9}
+_TIME_NAMES = {"t", "time", "timestamp", "stamp", "times", "sec", "secs", "seconds"}
+_NS_TIME_NAMES = {"%time", "field.header.stamp"}  # rostopic echo -p
+_POSITION_PREFIXES = ("", "t", "p", "pos", "position", "trans", "translation")
+_QUATERNION_PREFIXES = ("q", "quat", "quaternion", "o", "orientation", "rotation")
+_SEPARATORS = ("", "_", ".")
+_ROLES = ("t", "x", "y", "z", "qx", "qy", "qz", "qw")
+
+
+@dataclass
+class _Lines:
+    """The file's lines split into header, data and comments."""
+
+    data: list[str]  # stripped data lines, in file order
+    numbers: np.ndarray  # (n,) 1-based file line number of each data line
+    comma: bool  # comma-separated (else blanks)
+    header: list[str] | None  # header names, from a header line or a header-like comment
+    header_line: int | None
+    header_is_comment: bool
+    file_kind: str | None  # from "# axxb kind: ..."
+
+
+@dataclass
+class _Layout:
+    """Which columns hold what."""
+
+    msgtype: str  # "csv" | "euroc" | "csv-4x4" | "csv-3x4"
+    n_columns: int
+    t_column: int
+    value_columns: list[int]  # x y z qx qy qz qw, or the 16 / 12 matrix entries
+    t_scale: int | None  # ticks per second, None when the file does not say
+    matrix: bool = False
+    notes: list[str] = field(default_factory=list)
+
+
+def read_csv_stream(
+    path: str | Path,
+    columns: str | Sequence[int | str] | None = None,
+    quat_order: str | None = None,
+    kind: str | None = None,
+) -> PoseStream:
+    """Read a text pose file into a :class:`PoseStream` (layouts and rules: module docstring).
+
+    Args:
+        path: the file.
+        columns: file columns of ``t, x, y, z`` and the quaternion (in ``quat_order`` order),
+            as indices (0-based) or header names; None to detect the layout.
+        quat_order: ``"xyzw"`` (default) or ``"wxyz"``.
+        kind: ``"poses"`` or ``"motions"``; None to take it from a ``# axxb kind:`` line.
+
+    Returns:
+        The stream, sorted by time without duplicate stamps; ``msgtype`` is ``"csv"``,
+        ``"euroc"``, ``"csv-4x4"`` or ``"csv-3x4"``.
+
+    Raises:
+        AxxbError: one line naming the file (and line) for anything wrong with the file.
+    """
+    name = str(path)
+    order = _check_choice(quat_order or "xyzw", QUAT_ORDERS, "quaternion order", name)
+    if kind is not None:
+        _check_choice(kind, KINDS, "kind", name)
+    text = _read_text(Path(path), name)
+    lines = _split_lines(text, name)
+    layout = _choose_layout(lines, columns, order, name)
+    _check_counts(lines, layout.n_columns, name)
+    table = _parse_table(lines, layout, name)
+    warnings = list(layout.notes)
+    t_raw = table[layout.t_column]
+    values = np.column_stack([table[c] for c in layout.value_columns]).astype(np.float64)
+    t = _seconds(t_raw, layout.t_scale, layout.t_column, name, warnings)
+    if layout.matrix:
+        poses = _poses_from_matrices(values, lines.numbers, name, warnings)
+    else:
+        poses = _poses_from_quaternions(values, lines.numbers, name, warnings)
+    t, poses = _sort_and_deduplicate(t, poses, lines.numbers, name, warnings)
+    return PoseStream(
+        t=t,
+        poses=poses,
+        source=name,
+        msgtype=layout.msgtype,
+        kind=kind or lines.file_kind or "poses",
+        warnings=warnings,
+    )
+
+
+def _check_choice(value: str, choices: tuple[str, ...], what: str, name: str) -> str:
+    if value not in choices:
+        raise AxxbError(f"{name}: unknown {what} {value!r}; use one of {', '.join(choices)}")
+    return value
+
+
+# --- bytes to lines ------------------------------------------------------------------------
+
+
+def _read_text(path: Path, name: str) -> str:
+    """The file's text, after the checks that need only its bytes."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise AxxbError(f"{name}: no such file; check the path") from None
+    except IsADirectoryError:
+        raise AxxbError(
+            f"{name}: is a directory, not a CSV file; give the path of a file"
+        ) from None
+    except PermissionError:
+        raise AxxbError(
+            f"{name}: cannot read the file (permission denied); check its permissions"
+        ) from None
+    except OSError as exc:
+        raise AxxbError(f"{name}: cannot read the file ({exc.strerror or exc})") from None
+    if not data:
+        raise AxxbError(f"{name}: the file is empty; expected rows of t x y z qx qy qz qw")
+    for signature, what in LOG_SIGNATURES.items():
+        if data.startswith(signature):
+            raise AxxbError(
+                f"{name}: is {what}, not a CSV file; read it with axxb_cli.read_stream, "
+                "which detects logs"
+            )
+    control = _CONTROL_BYTES.search(data)
+    if control is not None:
+        line = data.count(b"\n", 0, control.start()) + 1
+        raise AxxbError(
+            f"{name}: line {line}: binary content (byte 0x{data[control.start()]:02x} at offset "
+            f"{control.start()}); expected a text CSV file"
+        )
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise AxxbError(
+            f"{name}: line {line}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset "
+            f"{exc.start}); a binary file, or save it as UTF-8"
+        ) from None
+
+
+def _tokens(line: str, comma: bool) -> list[str]:
+    if comma:
+        return [token.strip(" \t") for token in line.split(",")]
+    return _BLANKS.split(line.strip(" \t"))
+
+
+def _is_number(token: str) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
+def _split_lines(text: str, name: str) -> _Lines:
+    """Separate comments, the header and the data lines, keeping file line numbers."""
+    stripped = [line.strip(" \t") for line in _LINE_BREAK.split(text)]
+    content = [i for i, line in enumerate(stripped) if line and line[0] != "#"]
+    file_kind = None
+    for line in stripped:
+        match = _KIND_LINE.match(line) if line.startswith("#") else None
+        if match:
+            file_kind = _check_choice(match.group(1).lower(), KINDS, "'# axxb kind:' value", name)
+    if not content:
+        raise AxxbError(f"{name}: no data rows (only comments or blank lines)")
+    header: list[str] | None = None
+    header_line: int | None = None
+    header_is_comment = False
+    first = stripped[content[0]]
+    first_tokens = _tokens(first, "," in first)
+    if not any(_is_number(token) for token in first_tokens):
+        header, header_line = first_tokens, content[0] + 1
+        content = content[1:]
+        if not content:
+            raise AxxbError(f"{name}: only a header on line {header_line}, no data rows")
+    data = [stripped[i] for i in content]
+    comma = "," in data[0]
+    if header is None:
+        # A header written as a comment directly above the data (TUM, EuRoC).
+        above_index = content[0] - 1
+        while above_index >= 0 and not stripped[above_index]:
+            above_index -= 1
+        above = stripped[above_index] if above_index >= 0 else ""
+        if above.startswith("#"):
+            names = _tokens(above.lstrip("#"), "," in above)
+            if len(names) == len(_tokens(data[0], comma)) and _named_roles(names) is not None:
+                header, header_line, header_is_comment = names, above_index + 1, True
+    return _Lines(
+        data=data,
+        numbers=np.asarray(content, dtype=np.int64) + 1,
+        comma=comma,
+        header=header,
+        header_line=header_line,
+        header_is_comment=header_is_comment,
+        file_kind=file_kind,
+    )
+
+
+# --- layout ----------------------------------------------------------------------------------
+
+
+def _split_unit(raw: str) -> tuple[str, int | None]:
+    """(normalised name, ticks per second or None) of a header name like ``t [ns]``."""
+    base = raw.strip().lower()
+    scale: int | None = None
+    match = _UNIT_SUFFIX.match(base)
+    if match:
+        base, unit = match.group(1).strip(), match.group(2).strip()
+        scale = _UNIT_SCALE.get(unit)
+    if base in _NS_TIME_NAMES:
+        return base, 10**9
+    base = base.lstrip("#%").strip()
+    for unit, ticks in _UNIT_SCALE.items():
+        if base.endswith("_" + unit) and base[: -len(unit) - 1] in _TIME_NAMES:
+            return base[: -len(unit) - 1], ticks
+    return base, scale
+
+
+def _role_of(raw: str) -> tuple[str, int, bool, int | None] | None:
+    """(role, priority, is_euroc, time scale) of a header name, or None."""
+    base, scale = _split_unit(raw)
+    if base in _TIME_NAMES or base == "field.header.stamp":
+        return "t", 0 if base.endswith("header.stamp") else 1, False, scale
+    if base == "%time":
+        return "t", 2, False, scale
+    match = _EUROC_POSITION.match(base)
+    if match:
+        return match.group(1), 1, True, None
+    match = _EUROC_QUATERNION.match(base)
+    if match:
+        return "q" + match.group(1), 1, True, None
+    for axis in "xyz":
+        if base.endswith((".position." + axis, ".translation." + axis)):
+            return axis, 1, False, None
+        if base in {p + s + axis for p in _POSITION_PREFIXES for s in _SEPARATORS}:
+            return axis, 0, False, None
+    for axis in "xyzw":
+        if base.endswith((".orientation." + axis, ".rotation." + axis)):
+            return "q" + axis, 1, False, None
+        if base in {p + s + axis for p in _QUATERNION_PREFIXES for s in _SEPARATORS}:
+            return "q" + axis, 0, False, None
+    return None
+
+
+def _named_roles(names: Sequence[str]) -> tuple[dict[str, int], bool, int | None] | None:
+    """(role -> column, is EuRoC, time scale) when the names identify all 8 roles, else None."""
+    best: dict[str, tuple[int, int]] = {}
+    euroc = False
+    t_scale: int | None = None
+    for column, raw in enumerate(names):
+        found = _role_of(raw)
+        if found is None:
+            continue
+        role, priority, is_euroc, scale = found
+        if role not in best or priority < best[role][0]:
+            best[role] = (priority, column)
+            if role == "t":
+                t_scale = scale
+        euroc = euroc or is_euroc
+    if any(role not in best for role in _ROLES):
+        return None
+    mapping = {role: best[role][1] for role in _ROLES}
+    if euroc and t_scale is None:
+        t_scale = 10**9
+    return mapping, euroc, t_scale
+
+
+def _parse_columns_spec(
+    spec: str | Sequence[int | str], lines: _Lines, n_columns: int, order: str, name: str
+) -> list[int]:
+    """File column indices of t, x, y, z and the quaternion components in ``order``."""
+    items = [s.strip() for s in spec.split(",")] if isinstance(spec, str) else list(spec)
+    wanted = f"t, x, y, z, q{order[0]}, q{order[1]}, q{order[2]}, q{order[3]}"
+    if len(items) != 8:
+        raise AxxbError(f"{name}: --columns needs 8 entries ({wanted}), got {len(items)}: {spec!r}")
+    indices: list[int] = []
+    for item in items:
+        if isinstance(item, int) or (isinstance(item, str) and item.isdigit()):
+            index = int(item)
+            if not 0 <= index < n_columns:
+                raise AxxbError(
+                    f"{name}: --columns index {index} is out of range: rows have {n_columns} "
+                    f"values (indices 0 to {n_columns - 1})"
+                )
+        else:
+            index = _find_header_name(str(item), lines, name)
+        if index in indices:
+            raise AxxbError(f"{name}: --columns uses column {item!r} twice ({spec!r})")
+        indices.append(index)
+    return indices
+
+
+def _fold(header_name: str) -> str:
+    """A header name compared loosely: lower case, without leading ``#`` / ``%``."""
+    return header_name.strip().lower().lstrip("#%").strip()
+
+
+def _find_header_name(item: str, lines: _Lines, name: str) -> int:
+    if lines.header is None:
+        raise AxxbError(
+            f"{name}: --columns names {item!r} but the file has no header; use 0-based indices"
+        )
+    if item in lines.header:
+        return lines.header.index(item)
+    folded = [_fold(h) for h in lines.header]
+    if _fold(item) in folded:
+        return folded.index(_fold(item))
+    shown = ", ".join(lines.header[:20])
+    raise AxxbError(f"{name}: --columns name {item!r} is not in the header ({shown})")
+
+
+def _choose_layout(
+    lines: _Lines, columns: str | Sequence[int | str] | None, order: str, name: str
+) -> _Layout:
+    n_columns = len(lines.header) if lines.header else len(_tokens(lines.data[0], lines.comma))
+    named = _named_roles(lines.header) if lines.header else None
+    if columns is not None:
+        indices = _parse_columns_spec(columns, lines, n_columns, order, name)
+        t_scale = _split_unit(lines.header[indices[0]])[1] if lines.header else None
+        quaternion = dict(zip(order, indices[4:], strict=True))
+        values = indices[1:4] + [quaternion[a] for a in "xyzw"]
+        return _Layout("csv", n_columns, indices[0], values, t_scale)
+    if named is not None:
+        mapping, euroc, t_scale = named
+        values = [mapping[role] for role in _ROLES[1:]]
+        return _Layout("euroc" if euroc else "csv", n_columns, mapping["t"], values, t_scale)
+    if n_columns == 8:
+        quaternion = dict(zip(order, range(4, 8), strict=True))
+        values = [1, 2, 3] + [quaternion[a] for a in "xyzw"]
+        return _Layout("csv", 8, 0, values, None)
+    if n_columns in (13, 17):
+        msgtype = "csv-4x4" if n_columns == 17 else "csv-3x4"
+        return _Layout(msgtype, n_columns, 0, list(range(1, n_columns)), None, matrix=True)
+    where = (
+        f"the header on line {lines.header_line} has {n_columns} names, not recognised as "
+        "t x y z qx qy qz qw"
+        if lines.header
+        else f"line {lines.numbers[0]} has {n_columns} values"
+    )
+    hint = ""
+    if n_columns in (12, 16):
+        hint = f" ({n_columns} values look like a {'4x4' if n_columns == 16 else '3x4'} pose "
+        hint += "without a time column: add one)"
+    raise AxxbError(
+        f"{name}: {where}; expected {QUAT_LAYOUT_HELP}{hint}, or name the columns with --columns"
+    )
+
+
+# --- cells -----------------------------------------------------------------------------------
+
+
+def _check_counts(lines: _Lines, expected: int, name: str) -> None:
+    if lines.comma:
+        counts = np.fromiter(
+            (line.count(",") + 1 for line in lines.data), np.int64, len(lines.data)
+        )
+    else:
+        counts = np.fromiter(
+            (len(_BLANKS.split(line)) for line in lines.data), np.int64, len(lines.data)
+        )
+    wrong = np.flatnonzero(counts != expected)
+    if wrong.size:
+        row = int(wrong[0])
+        basis = (
+            f"as in the header on line {lines.header_line}"
+            if lines.header and not lines.header_is_comment
+            else f"as on line {lines.numbers[0]}"
+        )
+        separator = "comma" if lines.comma else "blank"
+        raise AxxbError(
+            f"{name}: line {lines.numbers[row]}: expected {expected} {separator}-separated values "
+            f"({basis}), found {counts[row]}"
+        )
+
+
+def _parse_table(lines: _Lines, layout: _Layout, name: str) -> dict[int, np.ndarray]:
+    """The used columns as numeric arrays (time column may stay integer)."""
+    used = sorted({layout.t_column, *layout.value_columns})
+    try:
+        frame = pd.read_csv(
+            io.StringIO("\n".join(lines.data)),
+            header=None,
+            sep="," if lines.comma else r"\s+",
+            skipinitialspace=lines.comma,
+            usecols=used,
+            na_filter=False,
+            quoting=csv.QUOTE_NONE,
+            engine="c",
+        )
+    except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise AxxbError(f"{name}: cannot parse the rows ({first})") from None
+    if frame.shape[0] != len(lines.data):  # pragma: no cover - guarded by the line checks
+        raise AxxbError(
+            f"{name}: cannot parse the rows (read {frame.shape[0]} of {len(lines.data)})"
+        )
+    table: dict[int, np.ndarray] = {}
+    for column in used:
+        table[column] = _numeric_column(frame[column], column, lines.numbers, name)
+    return table
+
+
+def _numeric_column(series: pd.Series, column: int, numbers: np.ndarray, name: str) -> np.ndarray:
+    """A column as int64 or float64, or an error naming the first bad cell's line and column."""
+    dtype = series.dtype
+    if isinstance(dtype, np.dtype) and dtype.kind in "iuf":
+        values = series.to_numpy()
+    else:
+        text = series.astype(str)
+        converted = pd.to_numeric(text.str.strip(), errors="coerce")
+        bad = np.flatnonzero(converted.isna().to_numpy())
+        if bad.size:
+            row = int(bad[0])
+            cell = text.iloc[row]
+            shown = cell if len(cell) <= 24 else cell[:21] + "..."
+            what = "NaN (not a number)" if _is_number(cell) else "not a number"
+            raise AxxbError(
+                f"{name}: line {numbers[row]}, column {column + 1}: {shown!r} is {what}; "
+                "every cell used must be a finite number"
+            )
+        values = converted.to_numpy()
+    if values.dtype.kind == "u":
+        values = values.astype(np.float64)
+    if values.dtype.kind == "f":
+        infinite = np.flatnonzero(~np.isfinite(values))
+        if infinite.size:
+            row = int(infinite[0])
+            raise AxxbError(
+                f"{name}: line {numbers[row]}, column {column + 1}: value {values[row]} is not "
+                "finite (NaN or inf); fix or remove the row"
+            )
+    return values
+
+
+def _seconds(
+    raw: np.ndarray, scale: int | None, column: int, name: str, warnings: list[str]
+) -> np.ndarray:
+    """Time column in float64 seconds (integer ticks split to keep precision)."""
+    if scale is None:
+        smallest = float(np.min(np.abs(raw.astype(np.float64))))
+        for threshold, ticks, unit in (
+            (1e17, 10**9, "ns"),
+            (1e14, 10**6, "us"),
+            (1e11, 10**3, "ms"),
+        ):
+            if smallest >= threshold:
+                scale = ticks
+                warnings.append(
+                    f"{name}: time column {column + 1} has no unit and values >= {threshold:g}: "
+                    f"read as {unit} (name it e.g. 't [{unit}]' to say so)"
+                )
+                break
+        else:
+            scale = 1
+    if scale == 1:
+        return raw.astype(np.float64)
+    if raw.dtype.kind == "i":
+        whole, rest = np.divmod(raw, scale)
+        return whole.astype(np.float64) + rest.astype(np.float64) / scale
+    return raw.astype(np.float64) / scale
+
+
+# --- poses -----------------------------------------------------------------------------------
+
+
+def _poses_from_quaternions(
+    values: np.ndarray, numbers: np.ndarray, name: str, warnings: list[str]
+) -> np.ndarray:
+    """(n, 4, 4) from rows x y z qx qy qz qw, with the norm checks of the module docstring."""
+    quaternions = values[:, 3:7]
+    norms = np.linalg.norm(quaternions, axis=1)
+    deviation = np.abs(norms - 1.0)
+    far = np.flatnonzero(deviation > QUAT_REJECT_TOL)
+    if far.size:
+        row = int(far[0])
+        raise AxxbError(
+            f"{name}: line {numbers[row]}: quaternion norm {norms[row]:.6g} is far from 1 "
+            f"(tolerance {QUAT_REJECT_TOL:g}); check the column order (t x y z qx qy qz qw) "
+            "or give --quat-order / --columns"
+        )
+    off = np.flatnonzero(deviation > QUAT_SILENT_TOL)
+    if off.size:
+        worst = int(off[np.argmax(deviation[off])])
+        warnings.append(
+            f"{name}: {off.size} quaternion(s) with | |q| - 1 | > {QUAT_SILENT_TOL:g} normalised "
+            f"(worst norm {norms[worst]:.6g} on line {numbers[worst]})"
+        )
+    poses = np.zeros((values.shape[0], 4, 4))
+    poses[:, :3, :3] = Rotation.from_quat(quaternions / norms[:, None]).as_matrix()
+    poses[:, :3, 3] = values[:, :3]
+    poses[:, 3, 3] = 1.0
+    return poses
+
+
+def _poses_from_matrices(
+    values: np.ndarray, numbers: np.ndarray, name: str, warnings: list[str]
+) -> np.ndarray:
+    """(n, 4, 4) from row-major 4x4 (16 values) or 3x4 (12 values) rows, checked to be rigid."""
+    n = values.shape[0]
+    poses = np.zeros((n, 4, 4))
+    if values.shape[1] == 16:
+        given = values.reshape(n, 4, 4)
+        last = np.max(np.abs(given[:, 3, :] - np.array([0.0, 0.0, 0.0, 1.0])), axis=1)
+        bad = np.flatnonzero(last > LAST_ROW_TOL)
+        if bad.size:
+            row = int(bad[0])
+            shown = " ".join(f"{v:.6g}" for v in given[row, 3])
+            raise AxxbError(
+                f"{name}: line {numbers[row]}: last row of the 4x4 is [{shown}], expected 0 0 0 1; "
+                "not a rigid transform (is the matrix row-major?)"
+            )
+        poses[:, :3, :] = given[:, :3, :]
+    else:
+        poses[:, :3, :] = values.reshape(n, 3, 4)
+    poses[:, 3, 3] = 1.0
+    rotations = poses[:, :3, :3]
+    gram = np.einsum("nji,njk->nik", rotations, rotations) - np.eye(3)
+    determinants = np.linalg.det(rotations)
+    deviation = np.maximum(np.max(np.abs(gram), axis=(1, 2)), np.abs(determinants - 1.0))
+    far = np.flatnonzero(deviation > ROT_REJECT_TOL)
+    if far.size:
+        row = int(far[0])
+        raise AxxbError(
+            f"{name}: line {numbers[row]}: the rotation block is not a rotation "
+            f"(max |R^T R - I| / |det R - 1| = {deviation[row]:.3g}, det {determinants[row]:.6g}, "
+            f"tolerance {ROT_REJECT_TOL:g}); not a rigid transform"
+        )
+    off = np.flatnonzero(deviation > ROT_SILENT_TOL)
+    if off.size:
+        worst = int(off[np.argmax(deviation[off])])
+        warnings.append(
+            f"{name}: {off.size} rotation block(s) off orthonormal by more than {ROT_SILENT_TOL:g} "
+            f"projected to the nearest rotation (worst {deviation[worst]:.3g} on line "
+            f"{numbers[worst]})"
+        )
+    inexact = np.flatnonzero(deviation > 1e-12)
+    if inexact.size:
+        u, _, vt = np.linalg.svd(rotations[inexact])
+        sign = np.sign(np.linalg.det(u @ vt))
+        u[:, :, 2] *= sign[:, None]
+        poses[inexact, :3, :3] = u @ vt
+    return poses
+
+
+def _sort_and_deduplicate(
+    t: np.ndarray, poses: np.ndarray, numbers: np.ndarray, name: str, warnings: list[str]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Stable sort by time, drop rows repeating an earlier stamp (module docstring rule)."""
+    backwards = np.flatnonzero(np.diff(t) < 0)
+    if backwards.size:
+        warnings.append(
+            f"{name}: timestamps go backwards at {backwards.size} row(s) (first on line "
+            f"{numbers[backwards[0] + 1]}); rows sorted by time"
+        )
+    order = np.argsort(t, kind="stable")
+    t, poses, numbers = t[order], poses[order], numbers[order]
+    keep = np.ones(t.shape[0], dtype=bool)
+    keep[1:] = t[1:] != t[:-1]
+    dropped = np.flatnonzero(~keep)
+    if dropped.size:
+        warnings.append(
+            f"{name}: {dropped.size} row(s) repeating an earlier timestamp dropped, the first "
+            f"row of each stamp kept (first dropped: line {numbers[dropped[0]]})"
+        )
+    return t[keep], poses[keep]

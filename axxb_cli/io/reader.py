@@ -1,0 +1,178 @@
+"""The single reader entry point: detect a source's format and dispatch to its reader.
+
+Detection, in order:
+
+1. A directory is a ROS 2 bag when it holds ``metadata.yaml`` or a ``.db3`` / ``.mcap`` storage
+   file; any other directory is an error.
+2. A file's first bytes decide when they are a log signature: ``#ROSBAG V2.0`` (ROS 1 bag),
+   ``\\x89MCAP0\\r\\n`` (MCAP) or ``SQLite format 3\\x00`` (ROS 2 sqlite3 storage), whatever the
+   file's name, so a misnamed log still reads.
+3. A file named ``.bag``, ``.db3`` or ``.mcap`` without its signature is an error (truncated,
+   corrupted or not that format).
+4. Anything else (``.csv``, ``.txt``, ``.tum``, any other name) is read as a text pose file by
+   :func:`axxb_cli.io.csvfile.read_csv_stream`, which rejects binary content.
+
+Logs are read by :mod:`axxb_cli.io.logs`, imported only when a log is read, so that reading CSV
+files does not import rosbags.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from axxb_cli.core.stream import PoseStream
+from axxb_cli.errors import AxxbError
+from axxb_cli.io import csvfile
+
+ROS1_MAGIC = b"#ROSBAG V2.0"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+SQLITE_MAGIC = b"SQLite format 3\x00"
+
+TIME_SOURCES = ("header", "log")
+
+# Signature expected for each log file extension, and the format's name for messages.
+_LOG_EXTENSIONS: dict[str, tuple[bytes, str]] = {
+    ".bag": (ROS1_MAGIC, "ROS 1 bag"),
+    ".mcap": (MCAP_MAGIC, "MCAP file"),
+    ".db3": (SQLITE_MAGIC, "ROS 2 sqlite3 bag"),
+}
+
+
+def detect_format(path: str | Path) -> str:
+    """The source's format: ``"ros2-dir"``, ``"rosbag1"``, ``"mcap"``, ``"sqlite"`` or ``"csv"``.
+
+    Raises:
+        AxxbError: the path does not exist, cannot be read, is a directory that is not a ROS 2
+            bag, or has a log extension without the log's signature.
+    """
+    source = Path(path)
+    name = str(path)
+    try:
+        if source.is_dir():
+            return _detect_directory(source, name)
+        if not source.exists():
+            raise AxxbError(f"{name}: no such file or directory; check the path")
+        with source.open("rb") as handle:
+            head = handle.read(len(SQLITE_MAGIC))
+    except PermissionError:
+        raise AxxbError(
+            f"{name}: cannot read it (permission denied); check its permissions"
+        ) from None
+    except OSError as exc:
+        raise AxxbError(f"{name}: cannot read it ({exc.strerror or exc})") from None
+    if head.startswith(ROS1_MAGIC):
+        return "rosbag1"
+    if head.startswith(MCAP_MAGIC):
+        return "mcap"
+    if head.startswith(SQLITE_MAGIC):
+        return "sqlite"
+    expected = _LOG_EXTENSIONS.get(source.suffix.lower())
+    if expected is not None:
+        magic, what = expected
+        if not head:
+            raise AxxbError(f"{name}: the file is empty; expected a {what}")
+        raise AxxbError(
+            f"{name}: does not start with the {what} signature {magic!r}: the file is truncated, "
+            f"corrupted or not a {what}"
+        )
+    return "csv"
+
+
+def _detect_directory(source: Path, name: str) -> str:
+    if (source / "metadata.yaml").is_file():
+        return "ros2-dir"
+    if any(source.glob("*.db3")) or any(source.glob("*.mcap")):
+        return "ros2-dir"
+    raise AxxbError(
+        f"{name}: is a directory but not a ROS 2 bag (no metadata.yaml, .db3 or .mcap inside); "
+        "give a file or a bag directory"
+    )
+
+
+def read_stream(
+    path: str | Path,
+    topic: str | None = None,
+    frames: str | None = None,
+    *,
+    time_source: str = "header",
+    columns: str | Sequence[int | str] | None = None,
+    quat_order: str | None = None,
+    kind: str | None = None,
+) -> PoseStream:
+    """Read a pose stream from a CSV / text file, a ROS 1 or ROS 2 bag, or an MCAP file.
+
+    Args:
+        path: the file, or a ROS 2 bag directory.
+        topic: the log topic to read (logs only).
+        frames: ``"PARENT:CHILD"`` to compose from ``/tf`` and ``/tf_static`` (logs only).
+        time_source: ``"header"`` (``header.stamp``) or ``"log"`` (receive time); logs only,
+            CSV rows have a single time column, used as is.
+        columns: CSV column override (see :mod:`axxb_cli.io.csvfile`); CSV only.
+        quat_order: ``"xyzw"`` or ``"wxyz"``; CSV only.
+        kind: ``"poses"`` or ``"motions"`` to override the stream's kind.
+
+    Returns:
+        The stream with ``t`` sorted ascending without duplicates and ``poses`` (n, 4, 4).
+
+    Raises:
+        AxxbError: for every problem with the source, naming it.
+    """
+    name = str(path)
+    if time_source not in TIME_SOURCES:
+        raise AxxbError(
+            f"{name}: unknown time source {time_source!r}; use one of {', '.join(TIME_SOURCES)}"
+        )
+    if kind is not None and kind not in csvfile.KINDS:
+        raise AxxbError(f"{name}: unknown kind {kind!r}; use one of {', '.join(csvfile.KINDS)}")
+    if detect_format(path) == "csv":
+        if topic is not None or frames is not None:
+            given = f"--topic {topic}" if topic is not None else f"--frames {frames}"
+            raise AxxbError(
+                f"{name}: is a CSV file, which has no topics or TF frames; drop {given}"
+            )
+        return csvfile.read_csv_stream(path, columns=columns, quat_order=quat_order, kind=kind)
+    if columns is not None or quat_order is not None:
+        option = "--columns" if columns is not None else "--quat-order"
+        raise AxxbError(f"{name}: is a log, not a CSV file; {option} applies to CSV files only")
+    from axxb_cli.io import logs
+
+    stream = logs.read_log_stream(path, topic=topic, frames=frames, time_source=time_source)
+    return stream.replace(kind=kind) if kind is not None else stream
+
+
+def describe_source(
+    path: str | Path,
+    *,
+    columns: str | Sequence[int | str] | None = None,
+    quat_order: str | None = None,
+) -> dict[str, Any]:
+    """What ``axxb inspect`` prints about a source.
+
+    For a CSV / text file: ``{format, rows, t_start, t_end, rate_hz, kind, warnings}`` where
+    ``format`` is the reader's msgtype (``csv``, ``euroc``, ``csv-4x4``, ``csv-3x4``), ``rows`` the
+    poses kept, ``rate_hz`` = (rows - 1) / (t_end - t_start) or None for fewer than two rows or
+    a zero span. For logs: :func:`axxb_cli.io.logs.describe_log`.
+    """
+    if detect_format(path) != "csv":
+        if columns is not None or quat_order is not None:
+            raise AxxbError(
+                f"{path}: is a log, not a CSV file; --columns / --quat-order do not apply"
+            )
+        from axxb_cli.io import logs
+
+        return logs.describe_log(path)
+    stream = csvfile.read_csv_stream(path, columns=columns, quat_order=quat_order)
+    t_start, t_end = float(stream.t[0]), float(stream.t[-1])
+    span = t_end - t_start
+    rate = (len(stream) - 1) / span if len(stream) > 1 and span > 0 else None
+    return {
+        "format": stream.msgtype,
+        "rows": len(stream),
+        "t_start": t_start,
+        "t_end": t_end,
+        "rate_hz": None if rate is None else float(rate),
+        "kind": stream.kind,
+        "warnings": list(stream.warnings),
+    }

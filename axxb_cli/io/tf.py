@@ -1,0 +1,370 @@
+"""The TF tree of a log: compose ``PARENT:CHILD`` pose streams from /tf and /tf_static.
+
+Each TF edge is a ``geometry_msgs/TransformStamped`` giving the pose of ``child`` in
+``parent`` (``header.frame_id`` -> ``child_frame_id``). Edges from ``/tf`` are dynamic
+(time series); edges from ``/tf_static`` are static (the last value received holds for all
+time, as in tf2). Frame names are compared without leading slashes (``/base_link`` and
+``base_link`` are the same frame, as in tf2).
+
+Lookup rule (:meth:`TfBuffer.lookup`):
+
+* The chain is the shortest path of edges between the two frames in the undirected tree;
+  an edge walked from child to parent contributes its inverse, so ``CHILD:PARENT`` gives
+  the inverse poses of ``PARENT:CHILD`` at the same stamps.
+* Output stamps: the chain can be evaluated on ``[max_e t_e[0], min_e t_e[-1]]`` over its
+  dynamic edges e. Inside that interval, the stamps of the dynamic edge with the most
+  samples there are used (ties: the edge nearest ``PARENT``); that edge's poses are used
+  as recorded, every other dynamic edge is interpolated at those stamps (slerp for
+  rotation, linear for translation, :func:`axxb_cli.core.interpolate.interpolate_poses`).
+  Static edges are constant.
+* A fully static chain gives a one-pose stream stamped with the latest header stamp of its
+  edges, with a warning; the caller decides whether one pose is enough.
+* Frames that do not exist, or are not connected, raise :class:`AxxbError` listing the
+  frames that exist.
+
+The composition is vectorised: one batched matmul per edge of the chain.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from axxb_cli.core.interpolate import interpolate_poses
+from axxb_cli.core.stream import PoseStream
+from axxb_cli.errors import AxxbError
+
+TF_MSGTYPE = "tf2_msgs/msg/TFMessage"
+
+QUAT_NORM_TOLERANCE = 1e-2
+"""Quaternions with | |q| - 1 | <= this are normalised; beyond it they are rejected."""
+
+_MAX_LISTED = 40
+
+
+def normalize_frame(name: str) -> str:
+    """A frame id as tf2 compares it: surrounding whitespace and leading '/' removed."""
+    return name.strip().lstrip("/")
+
+
+def list_names(names: list[str], limit: int = _MAX_LISTED) -> str:
+    """Comma-separated names, truncated with a count after ``limit`` entries."""
+    if not names:
+        return "(none)"
+    shown = ", ".join(names[:limit])
+    return shown if len(names) <= limit else f"{shown}, ... ({len(names) - limit} more)"
+
+
+class RowBuffer:
+    """A growable (n, width) float64 array: amortised O(1) appends, memory ~ rows kept."""
+
+    def __init__(self, width: int, capacity: int = 256) -> None:
+        self._data = np.empty((capacity, width), dtype=np.float64)
+        self._n = 0
+
+    def __len__(self) -> int:
+        return self._n
+
+    def append(self, row: tuple[float, ...] | list[float]) -> None:
+        """Add one row."""
+        if self._n == self._data.shape[0]:
+            grown = np.empty((2 * self._data.shape[0], self._data.shape[1]), dtype=np.float64)
+            grown[: self._n] = self._data[: self._n]
+            self._data = grown
+        self._data[self._n] = row
+        self._n += 1
+
+    def array(self) -> np.ndarray:
+        """The rows appended so far, (n, width) (a view)."""
+        return self._data[: self._n]
+
+
+def poses_from_rows(
+    rows: np.ndarray, where: str, warnings: list[str] | None = None
+) -> np.ndarray:
+    """(n, 4, 4) poses from (n, 7) rows ``x y z qx qy qz qw``.
+
+    Quaternions within :data:`QUAT_NORM_TOLERANCE` of unit norm are normalised (with a
+    note in ``warnings`` when some are off by more than 1e-6, i.e. more than float32
+    rounding); others, and non-finite values, raise AxxbError naming ``where`` and the
+    index of the first bad message.
+    """
+    rows = np.asarray(rows, dtype=np.float64).reshape(-1, 7)
+    finite = np.all(np.isfinite(rows), axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        norms = np.linalg.norm(rows[:, 3:], axis=1)
+    bad = ~finite | ~(np.abs(norms - 1.0) <= QUAT_NORM_TOLERANCE)
+    if np.any(bad):
+        k = int(np.flatnonzero(bad)[0])
+        what = "non-finite values" if not finite[k] else f"a quaternion of norm {norms[k]:.6g}"
+        raise AxxbError(
+            f"{where}: message {k} has {what} (expected unit quaternions, tolerance "
+            f"{QUAT_NORM_TOLERANCE}); the log may be damaged or the poses are not rotations"
+        )
+    off = np.abs(norms - 1.0) > 1e-6
+    if warnings is not None and np.any(off):
+        warnings.append(
+            f"{where}: normalised {int(np.count_nonzero(off))} quaternion(s) whose norm was off "
+            f"by up to {float(np.max(np.abs(norms - 1.0))):.3g}"
+        )
+    poses = np.zeros((rows.shape[0], 4, 4))
+    poses[:, 3, 3] = 1.0
+    poses[:, :3, 3] = rows[:, :3]
+    if rows.shape[0]:
+        poses[:, :3, :3] = Rotation.from_quat(rows[:, 3:]).as_matrix()
+    return poses
+
+
+def sort_and_dedupe(
+    t: np.ndarray, poses: np.ndarray, where: str
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Stable sort by time, drop exact duplicate stamps keeping the first; with warnings.
+
+    The same rule as the CSV reader: out-of-order stamps are sorted (stable, so among
+    equal stamps the order of the file is kept), and of several samples with exactly the
+    same stamp only the first in file order is kept.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    warnings: list[str] = []
+    if t.shape[0] > 1 and np.any(np.diff(t) < 0):
+        order = np.argsort(t, kind="stable")
+        backwards = int(np.count_nonzero(np.diff(t) < 0))
+        t, poses = t[order], poses[order]
+        warnings.append(f"{where}: timestamps went backwards {backwards} time(s); sorted by time")
+    if t.shape[0] > 1:
+        keep = np.ones(t.shape[0], dtype=bool)
+        keep[1:] = np.diff(t) != 0
+        dropped = int(t.shape[0] - np.count_nonzero(keep))
+        if dropped:
+            t, poses = t[keep], poses[keep]
+            warnings.append(
+                f"{where}: dropped {dropped} sample(s) with duplicate timestamps (kept the first)"
+            )
+    return t, poses, warnings
+
+
+def invert_rigid(poses: np.ndarray) -> np.ndarray:
+    """Inverse of (..., 4, 4) rigid transforms: [R^T, -R^T p]."""
+    out = np.zeros_like(poses)
+    rt = np.swapaxes(poses[..., :3, :3], -1, -2)
+    out[..., :3, :3] = rt
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", rt, poses[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
+
+
+@dataclass
+class TfEdge:
+    """One parent -> child edge of the tree, after sorting and de-duplication.
+
+    Attributes:
+        parent, child: frame ids (normalised).
+        static: True when every sample came from a static topic (/tf_static).
+        t: (n,) sorted unique stamps; a static edge keeps only its last sample.
+        poses: (n, 4, 4) poses of ``child`` in ``parent``.
+        count: messages received for this edge (before de-duplication).
+        topics: the topics the edge was seen on.
+        warnings: notes made while building the edge.
+    """
+
+    parent: str
+    child: str
+    static: bool
+    t: np.ndarray
+    poses: np.ndarray
+    count: int
+    topics: tuple[str, ...]
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def rate(self) -> float | None:
+        """Mean sample rate in Hz over the edge's stamps; None for static / single samples."""
+        if self.static or self.t.shape[0] < 2 or self.t[-1] <= self.t[0]:
+            return None
+        return float((self.t.shape[0] - 1) / (self.t[-1] - self.t[0]))
+
+
+@dataclass
+class _EdgeSamples:
+    rows: RowBuffer
+    static: bool
+    topics: set[str]
+
+
+class TfBuffer:
+    """All TF edges of a log, built by :meth:`add` and queried by :meth:`lookup`."""
+
+    def __init__(self, source: str = "") -> None:
+        self.source = source
+        self._samples: dict[tuple[str, str], _EdgeSamples] = {}
+        self._edges: dict[tuple[str, str], TfEdge] | None = None
+
+    # ----------------------------------------------------------------- building
+
+    def add(
+        self,
+        parent: str,
+        child: str,
+        t: float,
+        translation: tuple[float, float, float],
+        quaternion_xyzw: tuple[float, float, float, float],
+        *,
+        static: bool,
+        topic: str = "",
+    ) -> None:
+        """Record one transform sample (the pose of ``child`` in ``parent`` at ``t``)."""
+        key = (normalize_frame(parent), normalize_frame(child))
+        entry = self._samples.get(key)
+        if entry is None:
+            entry = _EdgeSamples(RowBuffer(8, 16 if static else 256), static, set())
+            self._samples[key] = entry
+        entry.static = entry.static and static
+        entry.topics.add(topic)
+        entry.rows.append((t, *translation, *quaternion_xyzw))
+        self._edges = None
+
+    def _build(self) -> dict[tuple[str, str], TfEdge]:
+        if self._edges is not None:
+            return self._edges
+        edges: dict[tuple[str, str], TfEdge] = {}
+        for (parent, child), entry in self._samples.items():
+            rows = entry.rows.array()
+            where = f"{self.source} [TF {parent} -> {child}]"
+            warnings: list[str] = []
+            poses = poses_from_rows(rows[:, 1:], where, warnings)
+            t = rows[:, 0].copy()
+            if entry.static:
+                # tf2 semantics: the latest static transform replaces earlier ones.
+                t, poses = t[-1:], poses[-1:]
+            else:
+                t, poses, more = sort_and_dedupe(t, poses, where)
+                warnings.extend(more)
+            edges[(parent, child)] = TfEdge(
+                parent,
+                child,
+                entry.static,
+                t,
+                poses,
+                int(rows.shape[0]),
+                tuple(sorted(entry.topics)),
+                warnings,
+            )
+        self._edges = edges
+        return edges
+
+    # ----------------------------------------------------------------- queries
+
+    @property
+    def edges(self) -> list[TfEdge]:
+        """All edges, sorted by (parent, child)."""
+        built = self._build()
+        return [built[k] for k in sorted(built)]
+
+    @property
+    def frames(self) -> list[str]:
+        """All frame ids, sorted."""
+        return sorted({f for key in self._samples for f in key})
+
+    def _adjacency(self) -> dict[str, list[tuple[str, tuple[str, str], bool]]]:
+        adj: dict[str, list[tuple[str, tuple[str, str], bool]]] = {}
+        for parent, child in sorted(self._samples):
+            adj.setdefault(parent, []).append((child, (parent, child), True))
+            adj.setdefault(child, []).append((parent, (parent, child), False))
+        return adj
+
+    def chain(self, parent: str, child: str) -> list[tuple[TfEdge, bool]]:
+        """Edges from ``parent`` to ``child``: (edge, forward), forward = walked parent->child.
+
+        Raises:
+            AxxbError: a frame is unknown, the two are the same, or not connected.
+        """
+        parent, child = normalize_frame(parent), normalize_frame(child)
+        frames = self.frames
+        known = f"known frames: {list_names(frames)}"
+        for name in (parent, child):
+            if name not in frames:
+                raise AxxbError(f"{self.source}: TF frame {name!r} does not exist; {known}")
+        if parent == child:
+            raise AxxbError(
+                f"{self.source}: --frames {parent}:{child} names the same frame twice; "
+                "give two different frames PARENT:CHILD"
+            )
+        adj = self._adjacency()
+        previous: dict[str, tuple[str, tuple[str, str], bool]] = {}
+        queue = deque([parent])
+        seen = {parent}
+        while queue and child not in seen:
+            node = queue.popleft()
+            for nxt, key, forward in adj.get(node, []):
+                if nxt not in seen:
+                    seen.add(nxt)
+                    previous[nxt] = (node, key, forward)
+                    queue.append(nxt)
+        if child not in seen:
+            raise AxxbError(
+                f"{self.source}: TF frames {parent!r} and {child!r} are not connected "
+                f"(no chain of /tf or /tf_static edges joins them); {known}"
+            )
+        built = self._build()
+        steps: list[tuple[TfEdge, bool]] = []
+        node = child
+        while node != parent:
+            prev, key, forward = previous[node]
+            steps.append((built[key], forward))
+            node = prev
+        steps.reverse()
+        return steps
+
+    def lookup(self, parent: str, child: str) -> PoseStream:
+        """The poses of ``child`` in ``parent`` composed along the chain (rule: module doc)."""
+        parent, child = normalize_frame(parent), normalize_frame(child)
+        steps = self.chain(parent, child)
+        frames = f"{parent}:{child}"
+        where = f"{self.source} [--frames {frames}]"
+        warnings = [w for edge, _ in steps for w in edge.warnings]
+        dynamic = [edge for edge, _ in steps if not edge.static]
+        if not dynamic:
+            t_out = np.array([max(float(edge.t[-1]) for edge, _ in steps)])
+            warnings.append(
+                f"{where}: every edge of the chain is static; the stream is a single pose"
+            )
+            driver: TfEdge | None = None
+            mask = None
+        else:
+            lo = max(float(edge.t[0]) for edge in dynamic)
+            hi = min(float(edge.t[-1]) for edge in dynamic)
+            if lo > hi:
+                spans = ", ".join(
+                    f"{e.parent}->{e.child} [{e.t[0]:.9g}, {e.t[-1]:.9g}]" for e in dynamic
+                )
+                raise AxxbError(
+                    f"{where}: the dynamic TF edges of the chain never overlap in time "
+                    f"({spans}); no pose can be composed"
+                )
+            inside = [np.count_nonzero((e.t >= lo) & (e.t <= hi)) for e in dynamic]
+            driver = dynamic[int(np.argmax(inside))]
+            mask = (driver.t >= lo) & (driver.t <= hi)
+            t_out = driver.t[mask]
+        n = t_out.shape[0]
+        result = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+        for edge, forward in steps:
+            if edge.static:
+                pose = np.broadcast_to(edge.poses[-1], (n, 4, 4))
+            elif edge is driver:
+                pose = edge.poses[mask]
+            else:
+                pose = interpolate_poses(edge.t, edge.poses, t_out)
+            result = np.matmul(result, pose if forward else invert_rigid(pose))
+        return PoseStream(
+            t=t_out,
+            poses=result,
+            source=self.source,
+            frames=frames,
+            msgtype=TF_MSGTYPE,
+            frame_id=parent,
+            child_frame_id=child,
+            warnings=warnings,
+        )
