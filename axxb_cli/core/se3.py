@@ -2,15 +2,15 @@
 
 Every function works on arrays with any number of leading batch dimensions:
 twists ``(..., 6)`` ordered (omega, v) as in the paper's Eq. (16), rigid transforms
-``(..., 4, 4)``. Rotation logarithms go through :class:`scipy.spatial.transform.Rotation`
-(quaternion-based, accurate at angles near 0 and near pi); the SE(3) parts (the left
-Jacobian V and its inverse) are evaluated with series expansions near zero.
+``(..., 4, 4)``. The rotation logarithm is a closed form accurate over the whole range
+[0, pi] (angle from atan2, axis from the symmetric part near pi), written with a few
+whole-array numpy operations so that small batches are cheap too; the SE(3) parts (the
+left Jacobian V and its inverse) are evaluated with series expansions near zero.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 _SMALL_ANGLE = 1e-2
 
@@ -75,14 +75,57 @@ def so3_exp(omega: np.ndarray) -> np.ndarray:
     return np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
 
 
-def so3_log(R: np.ndarray) -> np.ndarray:
-    """Rotation vectors ``(..., 3)`` of rotation matrices, angle in [0, pi]."""
+# Constant linear maps on row-major flattened 3x3 matrices, applied with one matmul:
+# columns 0-2 give vee(R - R^T) = 2 sin(theta) n, column 3 the trace (exact sums of entries).
+_VEE_TRACE_MAP = np.zeros((9, 4))
+for _col, (_plus, _minus) in enumerate(((7, 5), (2, 6), (3, 1))):
+    _VEE_TRACE_MAP[_plus, _col] = 1.0
+    _VEE_TRACE_MAP[_minus, _col] = -1.0
+_VEE_TRACE_MAP[[0, 4, 8], 3] = 1.0
+#: cos(theta) below which the rotation axis is taken from the symmetric part of R.
+_NEAR_PI_COS = -0.5
+
+
+def _so3_log_and_angle(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation vectors ``(..., 3)`` and angles ``(...)`` in [0, pi], in closed form.
+
+    With s = vee(R - R^T) = 2 sin(theta) n and cos(theta) = (tr R - 1) / 2, the angle
+    theta = atan2(|s| / 2, cos theta) is accurate to machine precision over all of
+    [0, pi] (both arguments are), and omega = theta / (2 sin theta) s. The ratio
+    theta / |s| needs no series: atan2 returns theta with full relative accuracy as s -> 0.
+    Near pi, s loses its relative accuracy; there (cos theta < -1/2) the axis comes from
+    the symmetric part, (R + R^T) / 2 - cos(theta) I = (1 - cos theta) n n^T: the column
+    with the largest diagonal entry, normalised, with the sign that makes n . s >= 0.
+    """
     R = np.asarray(R, dtype=np.float64)
-    flat = R.reshape(-1, 3, 3)
-    if flat.shape[0] == 0:
-        return np.zeros((*R.shape[:-2], 3))
-    rotvec = Rotation.from_matrix(flat).as_rotvec()
-    return rotvec.reshape(*R.shape[:-2], 3)
+    lead = R.shape[:-2]
+    flat = R.reshape(*lead, 9)
+    vee_trace = flat @ _VEE_TRACE_MAP
+    s = vee_trace[..., :3]
+    cos_theta = 0.5 * (vee_trace[..., 3] - 1.0)
+    two_sin = np.sqrt(np.einsum("...i,...i->...", s, s))
+    theta = np.arctan2(0.5 * two_sin, cos_theta)
+    omega = s * (theta / np.maximum(two_sin, 1e-300))[..., None]
+    near_pi = cos_theta < _NEAR_PI_COS
+    if near_pi.any():
+        R_pi = R[near_pi]
+        sym = 0.5 * (R_pi + np.swapaxes(R_pi, -1, -2))
+        sym -= cos_theta[near_pi][:, None, None] * np.eye(3)
+        k = np.argmax(np.diagonal(sym, axis1=-2, axis2=-1), axis=-1)
+        column = sym[np.arange(k.shape[0]), :, k]
+        axis = column / np.linalg.norm(column, axis=-1, keepdims=True)
+        sign = np.where(np.einsum("ij,ij->i", axis, s[near_pi]) < 0.0, -1.0, 1.0)
+        omega[near_pi] = axis * (sign * theta[near_pi])[:, None]
+    return omega, theta
+
+
+def so3_log(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors ``(..., 3)`` of rotation matrices, angle in [0, pi] (closed form).
+
+    Exact near 0 and near pi; see :func:`_so3_log_and_angle`. At an angle of exactly pi
+    either axis sign is a valid logarithm; the one returned satisfies exp(log R) == R.
+    """
+    return _so3_log_and_angle(R)[0]
 
 
 def exp(xi: np.ndarray) -> np.ndarray:
@@ -102,29 +145,38 @@ def exp(xi: np.ndarray) -> np.ndarray:
     return out
 
 
-def log(g: np.ndarray) -> np.ndarray:
-    """Logarithm SE(3) -> se(3) as twists ``(..., 6)`` = (omega, v), angle in [0, pi].
-
-    At an angle of exactly pi the rotation axis sign is the one scipy picks; the
-    translation part stays consistent with it, so ``exp(log(g)) == g`` always holds.
-    """
-    g = np.asarray(g, dtype=np.float64)
-    omega = so3_log(g[..., :3, :3])
-    theta = np.linalg.norm(omega, axis=-1)
+def _inverse_left_jacobian_coefficient(theta: np.ndarray) -> np.ndarray:
+    """d of V^-1 = I - W/2 + d W^2: d = (1 - (t/2) cot(t/2)) / t^2, series near 0."""
     small = theta < _SMALL_ANGLE
     t = np.where(small, 1.0, theta)
     t2 = theta * theta
-    # V^-1 = I - W/2 + d W^2 with d = (1 - t sin t / (2 (1 - cos t))) / t^2.
     half = 0.5 * t
-    d = np.where(
+    return np.where(
         small,
         1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0,
         (1.0 - half * np.cos(half) / np.sin(half)) / (t * t),
     )
+
+
+def log(g: np.ndarray) -> np.ndarray:
+    """Logarithm SE(3) -> se(3) as twists ``(..., 6)`` = (omega, v), angle in [0, pi].
+
+    omega from :func:`so3_log` (closed form, exact near 0 and pi), v = V^-1 t with
+    V^-1 = I - W/2 + d W^2 and W^2 t = omega (omega . t) - theta^2 t. At an angle of
+    exactly pi the translation part stays consistent with the axis sign returned, so
+    ``exp(log(g)) == g`` always holds.
+    """
+    g = np.asarray(g, dtype=np.float64)
+    omega, theta = _so3_log_and_angle(g[..., :3, :3])
+    t = g[..., :3, 3]
+    d = _inverse_left_jacobian_coefficient(theta)
     W = so3_hat(omega)
-    V_inv = np.eye(3) - 0.5 * W + d[..., None, None] * (W @ W)
-    v = np.einsum("...ij,...j->...i", V_inv, g[..., :3, 3])
-    return np.concatenate([omega, v], axis=-1)
+    Wt = np.einsum("...ij,...j->...i", W, t)
+    WWt = np.einsum("...ij,...j->...i", W, Wt)
+    out = np.empty((*omega.shape[:-1], 6))
+    out[..., :3] = omega
+    out[..., 3:] = t - 0.5 * Wt + d[..., None] * WWt
+    return out
 
 
 def inverse(g: np.ndarray) -> np.ndarray:
@@ -166,9 +218,18 @@ def project_to_so3(M: np.ndarray) -> np.ndarray:
     return U @ Vt
 
 
-def rotation_angle(R: np.ndarray) -> np.ndarray:
-    """Rotation angles ``(...)`` in [0, pi] of rotation matrices ``(..., 3, 3)``."""
-    return np.linalg.norm(so3_log(R), axis=-1)
+def rotation_angle(R: np.ndarray) -> np.ndarray | float:
+    """Rotation angles ``(...)`` in [0, pi] of rotation matrices ``(..., 3, 3)``.
+
+    theta = atan2(|vee(R - R^T)| / 2, (tr R - 1) / 2): accurate over all of [0, pi].
+    A single matrix gives a numpy float.
+    """
+    R = np.asarray(R, dtype=np.float64)
+    vee_trace = R.reshape(*R.shape[:-2], 9) @ _VEE_TRACE_MAP
+    s = vee_trace[..., :3]
+    return np.arctan2(
+        0.5 * np.sqrt(np.einsum("...i,...i->...", s, s)), 0.5 * (vee_trace[..., 3] - 1.0)
+    )
 
 
 def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -539,7 +539,7 @@ def _ros1_segments(path: Path, topic: str, msgtype: str) -> Iterator[_Segment]:
             pending_positions.append(data_pos + offsets)
             pending_times.append(times)
             continue
-        yield from _ros1_flush(mapped, pending_positions, pending_times)
+        yield from _ros1_flush(mapped, pending_positions, pending_times, conn_ids)
         raw = bytes(mapped[data_pos : data_pos + data_len])
         if compression == "bz2":
             chunk = bz2.decompress(raw)
@@ -554,11 +554,11 @@ def _ros1_segments(path: Path, topic: str, msgtype: str) -> Iterator[_Segment]:
         buffer = np.frombuffer(chunk, dtype=np.uint8)
         starts, lengths = _ros1_message_payloads(buffer, offsets, times, conn_ids)
         yield _Segment(buffer, starts, lengths, times)
-    yield from _ros1_flush(mapped, pending_positions, pending_times)
+    yield from _ros1_flush(mapped, pending_positions, pending_times, conn_ids)
 
 
 def _ros1_flush(
-    mapped: mmap.mmap, positions: list[np.ndarray], times: list[np.ndarray]
+    mapped: mmap.mmap, positions: list[np.ndarray], times: list[np.ndarray], conn_ids: set[int]
 ) -> Iterator[_Segment]:
     """Uncompressed chunks waiting to be decoded (in file order), through mapped windows."""
     if not positions:
@@ -568,13 +568,13 @@ def _ros1_flush(
     times.clear()
 
     def payloads(buffer: np.ndarray, part: slice) -> tuple[np.ndarray, np.ndarray]:
-        return _ros1_message_payloads(buffer, all_positions[part], all_times[part], None)
+        return _ros1_message_payloads(buffer, all_positions[part], all_times[part], conn_ids)
 
     yield from _windows(mapped, all_positions, all_times, payloads)
 
 
 def _ros1_message_payloads(
-    buffer: np.ndarray, positions: np.ndarray, times: np.ndarray, conn_ids: set[int] | None
+    buffer: np.ndarray, positions: np.ndarray, times: np.ndarray, conn_ids: set[int]
 ) -> tuple[np.ndarray, np.ndarray]:
     """(payload starts, lengths) of message-data records at ``positions``.
 
@@ -613,11 +613,10 @@ def _ros1_message_payloads(
     stamp = np.ascontiguousarray(record[:, time_at : time_at + 8]).view("<u4").astype(np.int64)
     if np.any(stamp[:, 0] * _NS_PER_S + stamp[:, 1] != times):
         raise _Unsupported("record time differs from the index")
-    if conn_ids is not None:
-        conn_at = fields_at["conn"][0]
-        conn = np.ascontiguousarray(record[:, conn_at : conn_at + 4]).view("<u4").ravel()
-        if not np.all(np.isin(conn, list(conn_ids))):
-            raise _Unsupported("record of another connection")
+    conn_at = fields_at["conn"][0]
+    conn = np.ascontiguousarray(record[:, conn_at : conn_at + 4]).view("<u4").ravel()
+    if not np.all(np.isin(conn, list(conn_ids))):
+        raise _Unsupported("record of another connection")
     lengths = np.ascontiguousarray(record[:, -4:]).view("<u4").ravel().astype(np.int64)
     return positions + 4 + header_len + 4, lengths
 

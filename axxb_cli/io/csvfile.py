@@ -55,7 +55,7 @@ import csv
 import io
 import re
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -84,7 +84,7 @@ LOG_SIGNATURES: dict[bytes, str] = {
 }
 
 _CONTROL_BYTES = re.compile(rb"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")
-_LINE_BREAK = re.compile(r"\r\n|\r|\n")
+_TEXT_BYTES = bytes([9, 10, 13, *range(0x20, 0x7F), *range(0x80, 0x100)])
 _BLANKS = re.compile(r"[ \t]+")
 _KIND_LINE = re.compile(r"^#\s*axxb\s+kind\s*[:=]\s*(\S*)\s*$", re.IGNORECASE)
 _UNIT_SUFFIX = re.compile(r"^(.*?)\s*[\[(]([^\])]*)[\])]\s*$")
@@ -111,6 +111,7 @@ class _Lines:
     header_line: int | None
     header_is_comment: bool
     file_kind: str | None  # from "# axxb kind: ..."
+    raw: bytes = b""  # the file's bytes, parsed directly when the data lines are contiguous
 
 
 @dataclass
@@ -123,7 +124,6 @@ class _Layout:
     value_columns: list[int]  # x y z qx qy qz qw, or the 16 / 12 matrix entries
     t_scale: int | None  # ticks per second, None when the file does not say
     matrix: bool = False
-    notes: list[str] = field(default_factory=list)
 
 
 def read_csv_stream(
@@ -152,12 +152,12 @@ def read_csv_stream(
     order = _check_choice(quat_order or "xyzw", QUAT_ORDERS, "quaternion order", name)
     if kind is not None:
         _check_choice(kind, KINDS, "kind", name)
-    text = _read_text(Path(path), name)
-    lines = _split_lines(text, name)
+    raw, text = _read_file(Path(path), name)
+    lines = _split_lines(raw, text, name)
     layout = _choose_layout(lines, columns, order, name)
     _check_counts(lines, layout.n_columns, name)
     table = _parse_table(lines, layout, name)
-    warnings = list(layout.notes)
+    warnings: list[str] = []
     t_raw = table[layout.t_column]
     values = np.column_stack([table[c] for c in layout.value_columns]).astype(np.float64)
     t = _seconds(t_raw, layout.t_scale, layout.t_column, name, warnings)
@@ -185,8 +185,8 @@ def _check_choice(value: str, choices: tuple[str, ...], what: str, name: str) ->
 # --- bytes to lines ------------------------------------------------------------------------
 
 
-def _read_text(path: Path, name: str) -> str:
-    """The file's text, after the checks that need only its bytes."""
+def _read_file(path: Path, name: str) -> tuple[bytes, str]:
+    """The file's bytes and text, checked to be non-empty UTF-8 text that is not a log."""
     try:
         data = path.read_bytes()
     except FileNotFoundError:
@@ -209,7 +209,7 @@ def _read_text(path: Path, name: str) -> str:
                 f"{name}: is {what}, not a CSV file; read it with axxb_cli.read_stream, "
                 "which detects logs"
             )
-    control = _CONTROL_BYTES.search(data)
+    control = _CONTROL_BYTES.search(data) if data.translate(None, _TEXT_BYTES) else None
     if control is not None:
         line = data.count(b"\n", 0, control.start()) + 1
         raise AxxbError(
@@ -217,13 +217,14 @@ def _read_text(path: Path, name: str) -> str:
             f"{control.start()}); expected a text CSV file"
         )
     try:
-        return data.decode("utf-8-sig")
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         line = data.count(b"\n", 0, exc.start) + 1
         raise AxxbError(
             f"{name}: line {line}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset "
             f"{exc.start}); a binary file, or save it as UTF-8"
         ) from None
+    return data, text
 
 
 def _tokens(line: str, comma: bool) -> list[str]:
@@ -240,9 +241,11 @@ def _is_number(token: str) -> bool:
     return True
 
 
-def _split_lines(text: str, name: str) -> _Lines:
+def _split_lines(raw: bytes, text: str, name: str) -> _Lines:
     """Separate comments, the header and the data lines, keeping file line numbers."""
-    stripped = [line.strip(" \t") for line in _LINE_BREAK.split(text)]
+    if "\r" in text:  # CR LF and lone CR end lines too, as for pandas
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
+    stripped = [line.strip(" \t") for line in text.split("\n")]
     content = [i for i, line in enumerate(stripped) if line and line[0] != "#"]
     file_kind = None
     for line in stripped:
@@ -281,6 +284,7 @@ def _split_lines(text: str, name: str) -> _Lines:
         header_line=header_line,
         header_is_comment=header_is_comment,
         file_kind=file_kind,
+        raw=raw,
     )
 
 
@@ -357,13 +361,16 @@ def _parse_columns_spec(
     spec: str | Sequence[int | str], lines: _Lines, n_columns: int, order: str, name: str
 ) -> list[int]:
     """File column indices of t, x, y, z and the quaternion components in ``order``."""
-    items = [s.strip() for s in spec.split(",")] if isinstance(spec, str) else list(spec)
+    items = spec.split(",") if isinstance(spec, str) else list(spec)
+    items = [item.strip() if isinstance(item, str) else item for item in items]
     wanted = f"t, x, y, z, q{order[0]}, q{order[1]}, q{order[2]}, q{order[3]}"
     if len(items) != 8:
         raise AxxbError(f"{name}: --columns needs 8 entries ({wanted}), got {len(items)}: {spec!r}")
     indices: list[int] = []
     for item in items:
-        if isinstance(item, int) or (isinstance(item, str) and item.isdigit()):
+        if isinstance(item, bool) or not isinstance(item, int | str):
+            raise AxxbError(f"{name}: --columns entry {item!r} is not a column index or name")
+        if isinstance(item, int) or (item.isascii() and item.isdigit()):
             index = int(item)
             if not 0 <= index < n_columns:
                 raise AxxbError(
@@ -371,7 +378,7 @@ def _parse_columns_spec(
                     f"values (indices 0 to {n_columns - 1})"
                 )
         else:
-            index = _find_header_name(str(item), lines, name)
+            index = _find_header_name(item, lines, name)
         if index in indices:
             raise AxxbError(f"{name}: --columns uses column {item!r} twice ({spec!r})")
         indices.append(index)
@@ -420,7 +427,7 @@ def _choose_layout(
         msgtype = "csv-4x4" if n_columns == 17 else "csv-3x4"
         return _Layout(msgtype, n_columns, 0, list(range(1, n_columns)), None, matrix=True)
     where = (
-        f"the header on line {lines.header_line} has {n_columns} names, not recognised as "
+        f"the header on line {lines.header_line} has {n_columns} name(s), not recognised as "
         "t x y z qx qy qz qw"
         if lines.header
         else f"line {lines.numbers[0]} has {n_columns} values"
@@ -438,10 +445,13 @@ def _choose_layout(
 
 
 def _check_counts(lines: _Lines, expected: int, name: str) -> None:
+    """Every data line has ``expected`` values, or an error naming the first line that has not."""
     if lines.comma:
         counts = np.fromiter(
             (line.count(",") + 1 for line in lines.data), np.int64, len(lines.data)
         )
+    elif lines.raw.isascii():  # no Unicode blanks and no control bytes: str.split == [ \t]+
+        counts = np.fromiter((len(line.split()) for line in lines.data), np.int64, len(lines.data))
     else:
         counts = np.fromiter(
             (len(_BLANKS.split(line)) for line in lines.data), np.int64, len(lines.data)
@@ -454,7 +464,7 @@ def _check_counts(lines: _Lines, expected: int, name: str) -> None:
             if lines.header and not lines.header_is_comment
             else f"as on line {lines.numbers[0]}"
         )
-        separator = "comma" if lines.comma else "blank"
+        separator = "comma" if lines.comma else "whitespace"
         raise AxxbError(
             f"{name}: line {lines.numbers[row]}: expected {expected} {separator}-separated values "
             f"({basis}), found {counts[row]}"
@@ -464,13 +474,35 @@ def _check_counts(lines: _Lines, expected: int, name: str) -> None:
 def _parse_table(lines: _Lines, layout: _Layout, name: str) -> dict[int, np.ndarray]:
     """The used columns as numeric arrays (time column may stay integer)."""
     used = sorted({layout.t_column, *layout.value_columns})
+    n = len(lines.data)
+    first, last = int(lines.numbers[0]), int(lines.numbers[-1])
+    frame = None
+    if last - first + 1 == n:  # no comment or blank line among the data: parse the file itself
+        frame = _read_frame(io.BytesIO(lines.raw), lines.comma, used, first - 1, n, name)
+    if frame is None or frame.shape[0] != n:
+        joined = io.BytesIO("\n".join(lines.data).encode("utf-8"))
+        frame = _read_frame(joined, lines.comma, used, 0, n, name)
+    if frame.shape[0] != n:  # pragma: no cover - guarded by the line checks
+        raise AxxbError(f"{name}: cannot parse the rows (read {frame.shape[0]} of {n})")
+    table: dict[int, np.ndarray] = {}
+    for column in used:
+        table[column] = _numeric_column(frame[column], column, lines.numbers, name)
+    return table
+
+
+def _read_frame(
+    source: io.BytesIO, comma: bool, used: list[int], skip: int, n: int, name: str
+) -> pd.DataFrame:
+    """pandas' C parser on ``n`` rows after ``skip`` lines, every cell kept as written."""
     try:
-        frame = pd.read_csv(
-            io.StringIO("\n".join(lines.data)),
+        return pd.read_csv(
+            source,
             header=None,
-            sep="," if lines.comma else r"\s+",
-            skipinitialspace=lines.comma,
+            sep="," if comma else r"\s+",
+            skipinitialspace=comma,
             usecols=used,
+            skiprows=skip,
+            nrows=n,
             na_filter=False,
             quoting=csv.QUOTE_NONE,
             engine="c",
@@ -478,14 +510,6 @@ def _parse_table(lines: _Lines, layout: _Layout, name: str) -> dict[int, np.ndar
     except (ValueError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise AxxbError(f"{name}: cannot parse the rows ({first})") from None
-    if frame.shape[0] != len(lines.data):  # pragma: no cover - guarded by the line checks
-        raise AxxbError(
-            f"{name}: cannot parse the rows (read {frame.shape[0]} of {len(lines.data)})"
-        )
-    table: dict[int, np.ndarray] = {}
-    for column in used:
-        table[column] = _numeric_column(frame[column], column, lines.numbers, name)
-    return table
 
 
 def _numeric_column(series: pd.Series, column: int, numbers: np.ndarray, name: str) -> np.ndarray:
@@ -634,6 +658,8 @@ def _sort_and_deduplicate(
     t: np.ndarray, poses: np.ndarray, numbers: np.ndarray, name: str, warnings: list[str]
 ) -> tuple[np.ndarray, np.ndarray]:
     """Stable sort by time, drop rows repeating an earlier stamp (module docstring rule)."""
+    if np.all(t[1:] > t[:-1]):
+        return t, poses
     backwards = np.flatnonzero(np.diff(t) < 0)
     if backwards.size:
         warnings.append(

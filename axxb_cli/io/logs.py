@@ -133,7 +133,11 @@ def _label(fmt: str) -> str:
 
 
 def _one_line(err: BaseException) -> str:
-    text = " ".join(str(err).split()) or type(err).__name__
+    """The reason on one line; errors not raised by rosbags itself carry their type."""
+    text = " ".join(str(err).split())
+    if not type(err).__module__.startswith("rosbags"):
+        text = f"{type(err).__name__}: {text}" if text else type(err).__name__
+    text = text or type(err).__name__
     return text if len(text) <= 200 else text[:197] + "..."
 
 
@@ -227,7 +231,10 @@ def _iter_messages(
             return
         except Exception as err:
             raise _damaged(path, fmt, err) from None
-        yield item
+        conn, ns, raw = item
+        if not isinstance(ns, int) or not isinstance(raw, bytes | bytearray | memoryview):
+            raise _damaged(path, fmt, ValueError("a message has a non-integer time or no payload"))
+        yield conn, ns, raw
 
 
 def _deserialize(reader: Any, raw: bytes, msgtype: str, path: Path, fmt: str) -> Any:
@@ -567,11 +574,25 @@ def _try_bulk(
         poses = np.asarray(poses, dtype=np.float64)
         if t.shape[0] == 0 or poses.shape != (t.shape[0], 4, 4):
             return None
-        if not np.all(np.isfinite(poses)):
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(poses))):
             return None
+        if not _are_rigid(poses):
+            return None  # let the per-message path name the bad message
         return t, poses, (str(frame_id) if frame_id is not None else None)
     except Exception:
         return None
+
+
+def _are_rigid(poses: np.ndarray, tolerance: float = 1e-6) -> bool:
+    """True when every pose has an orthonormal, right-handed rotation and a [0 0 0 1] row."""
+    rot = poses[:, :3, :3]
+    gram = np.einsum("nij,nkj->nik", rot, rot) - np.eye(3)
+    last_row_ok = np.allclose(poses[:, 3, :], [0.0, 0.0, 0.0, 1.0], rtol=0, atol=tolerance)
+    return (
+        bool(np.all(np.abs(gram) <= tolerance))
+        and bool(np.all(np.linalg.det(rot) > 0))
+        and last_row_ok
+    )
 
 
 def _add_tf_message(buffer: TfBuffer, msg: Any, ns: int, topic: str, time_source: str) -> None:

@@ -27,7 +27,7 @@ import os
 import shutil
 import struct
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -163,12 +163,40 @@ def write_log(
     if (tf or tf_static) and ({TF_TOPIC, TF_STATIC_TOPIC} & set(streams)):
         raise AxxbError(f"{dest}: pose topics may not be named {TF_TOPIC} or {TF_STATIC_TOPIC}")
     ros1 = fmt == "bag"
-    typestore = _typestore(ros1)
+    typestore = log_typestore(ros1)
     messages = _build_messages(
         dest, streams, typestore, msgtype, frame_id, child_frame_id, log_times, ros1
     )
     messages += _build_tf_messages(dest, tf or [], tf_static or [], typestore, ros1, messages)
 
+    return write_raw_log(dest, messages, fmt, typestore=typestore, compression=compression)
+
+
+def write_raw_log(
+    path: str | os.PathLike[str],
+    topics: list[RawTopic],
+    format: str,
+    *,
+    typestore: Any | None = None,
+    compression: str | None = None,
+) -> Path:
+    """Write already serialized messages as a log (atomically; see :func:`write_log`).
+
+    ``typestore`` supplies the message definitions stored in the log (default: Noetic
+    plus TFMessage for ``bag``, Humble otherwise). Used by :func:`write_log` and by tests
+    that need messages :func:`write_log` does not make (other types, bad values).
+    """
+    dest = Path(path)
+    fmt = FORMAT_ALIASES.get(format, format)
+    if fmt not in WRITE_FORMATS:
+        raise AxxbError(
+            f"{dest}: unknown log format {format!r}; choose one of {', '.join(WRITE_FORMATS)}"
+        )
+    if compression not in COMPRESSIONS[fmt]:
+        raise AxxbError(f"{dest}: compression {compression!r} is not available for {fmt}")
+    if typestore is None:
+        typestore = log_typestore(fmt == "bag")
+    messages = topics
     try:
         tmpdir = Path(tempfile.mkdtemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent))
     except OSError as err:
@@ -194,16 +222,27 @@ def write_log(
 
 
 @dataclass
-class _TopicMessages:
-    """All payloads of one topic, ready to write."""
+class RawTopic:
+    """All serialized payloads of one topic, ready to write (see :func:`write_raw_log`).
+
+    ``payloads`` must be ROS 1 serialized for ``bag`` and CDR for the other formats: a
+    list of bytes, or an (n, L) uint8 array when all payloads have the same length (one
+    row per message, turned into bytes only when written, to keep memory at n * L);
+    ``log_ns`` are the receive times in integer nanoseconds.
+    """
 
     topic: str
     msgtype: str
     log_ns: np.ndarray  # (n,) int64
-    payloads: list[bytes]
+    payloads: list[bytes] | np.ndarray
+
+    def payload(self, index: int) -> bytes:
+        """The serialized message ``index``."""
+        data = self.payloads[index]
+        return data.tobytes() if isinstance(data, np.ndarray) else bytes(data)
 
 
-def _typestore(ros1: bool) -> Any:
+def log_typestore(ros1: bool) -> Any:
     """A fresh rosbags typestore: Noetic (plus tf2_msgs/TFMessage) or Humble."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -376,8 +415,8 @@ def _build_messages(
     child_frame_id: str | Mapping[str, str] | None,
     log_times: Mapping[str, np.ndarray] | None,
     ros1: bool,
-) -> list[_TopicMessages]:
-    result: list[_TopicMessages] = []
+) -> list[RawTopic]:
+    result: list[RawTopic] = []
     for topic, stream in streams.items():
         if not topic.startswith("/"):
             raise AxxbError(f"{dest}: topic {topic!r} must start with '/'")
@@ -394,7 +433,7 @@ def _build_messages(
         payloads = encode_pose_payloads(
             typestore, full, ros1, sec, nsec, _pose_fields(stream.poses), parent, child
         )
-        result.append(_TopicMessages(topic, full, log_ns, [row.tobytes() for row in payloads]))
+        result.append(RawTopic(topic, full, log_ns, payloads))
     return result
 
 
@@ -423,11 +462,11 @@ def _build_tf_messages(
     tf_static: list[StaticTransform],
     typestore: Any,
     ros1: bool,
-    others: list[_TopicMessages],
-) -> list[_TopicMessages]:
+    others: list[RawTopic],
+) -> list[RawTopic]:
     """TFMessages for /tf (grouped by stamp) and one for /tf_static."""
     types = typestore.types
-    result: list[_TopicMessages] = []
+    result: list[RawTopic] = []
 
     def transform_msg(parent: str, child: str, sec: int, nsec: int, f: np.ndarray) -> Any:
         return _make_message(
@@ -457,7 +496,7 @@ def _build_tf_messages(
             serialize(typestore, types[TF_MSGTYPE](transforms=by_stamp[k]), TF_MSGTYPE, ros1)
             for k in keys
         ]
-        result.append(_TopicMessages(TF_TOPIC, TF_MSGTYPE, np.asarray(keys, np.int64), payloads))
+        result.append(RawTopic(TF_TOPIC, TF_MSGTYPE, np.asarray(keys, np.int64), payloads))
     if tf_static:
         starts = [int(m.log_ns.min()) for m in [*others, *result] if m.log_ns.size]
         stamp_ns = min(starts) if starts else 0
@@ -473,29 +512,37 @@ def _build_tf_messages(
             )
         payload = serialize(typestore, types[TF_MSGTYPE](transforms=transforms), TF_MSGTYPE, ros1)
         result.append(
-            _TopicMessages(TF_STATIC_TOPIC, TF_MSGTYPE, np.array([stamp_ns], np.int64), [payload])
+            RawTopic(TF_STATIC_TOPIC, TF_MSGTYPE, np.array([stamp_ns], np.int64), [payload])
         )
     return result
 
 
-def _write_order(messages: list[_TopicMessages]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(topic index, message index, log ns) of every message in stable log-time order."""
+def _write_order(messages: list[RawTopic], block: int = 65536) -> Iterator[tuple[int, int, int]]:
+    """(topic index, message index, log ns) of every message in stable log-time order.
+
+    The order is computed with numpy and handed out in blocks, so that no list of Python
+    ints as long as the log is ever built.
+    """
     if not messages:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
+        return
     topic_idx = np.concatenate(
         [np.full(m.log_ns.shape[0], i, dtype=np.int64) for i, m in enumerate(messages)]
     )
     msg_idx = np.concatenate([np.arange(m.log_ns.shape[0], dtype=np.int64) for m in messages])
-    log_ns = np.concatenate([m.log_ns for m in messages])
+    log_ns = np.concatenate([np.asarray(m.log_ns, dtype=np.int64) for m in messages])
     order = np.argsort(log_ns, kind="stable")
-    return topic_idx[order], msg_idx[order], log_ns[order]
+    for start in range(0, order.shape[0], block):
+        sel = order[start : start + block]
+        yield from zip(
+            topic_idx[sel].tolist(), msg_idx[sel].tolist(), log_ns[sel].tolist(), strict=True
+        )
 
 
 # --------------------------------------------------------------------------- writers
 
 
 def _write_ros1(
-    path: Path, messages: list[_TopicMessages], typestore: Any, compression: str | None
+    path: Path, messages: list[RawTopic], typestore: Any, compression: str | None
 ) -> None:
     from rosbags.rosbag1 import Writer
 
@@ -512,14 +559,13 @@ def _write_ros1(
             )
             for m in messages
         ]
-        topic_idx, msg_idx, log_ns = _write_order(messages)
-        for ti, mi, ns in zip(topic_idx.tolist(), msg_idx.tolist(), log_ns.tolist(), strict=True):
-            writer.write(conns[ti], ns, messages[ti].payloads[mi])
+        for ti, mi, ns in _write_order(messages):
+            writer.write(conns[ti], ns, messages[ti].payload(mi))
 
 
 def _write_rosbag2(
     path: Path,
-    messages: list[_TopicMessages],
+    messages: list[RawTopic],
     typestore: Any,
     fmt: str,
     compression: str | None,
@@ -534,13 +580,12 @@ def _write_rosbag2(
         writer.set_compression(mode, CompressionFormat.ZSTD)
     with writer:
         conns = [writer.add_connection(m.topic, m.msgtype, typestore=typestore) for m in messages]
-        topic_idx, msg_idx, log_ns = _write_order(messages)
-        for ti, mi, ns in zip(topic_idx.tolist(), msg_idx.tolist(), log_ns.tolist(), strict=True):
-            writer.write(conns[ti], ns, messages[ti].payloads[mi])
+        for ti, mi, ns in _write_order(messages):
+            writer.write(conns[ti], ns, messages[ti].payload(mi))
 
 
 def _write_mcap(
-    path: Path, messages: list[_TopicMessages], typestore: Any, compression: str | None
+    path: Path, messages: list[RawTopic], typestore: Any, compression: str | None
 ) -> None:
     from mcap.writer import CompressionType, Writer
 
@@ -561,13 +606,12 @@ def _write_mcap(
                     topic=m.topic, message_encoding="cdr", schema_id=schemas[m.msgtype]
                 )
             )
-        topic_idx, msg_idx, log_ns = _write_order(messages)
         sequence = [0] * len(messages)
-        for ti, mi, ns in zip(topic_idx.tolist(), msg_idx.tolist(), log_ns.tolist(), strict=True):
+        for ti, mi, ns in _write_order(messages):
             writer.add_message(
                 channel_id=channels[ti],
                 log_time=ns,
-                data=messages[ti].payloads[mi],
+                data=messages[ti].payload(mi),
                 publish_time=ns,
                 sequence=sequence[ti],
             )

@@ -3,7 +3,7 @@
 Detection, in order:
 
 1. A directory is a ROS 2 bag when it holds ``metadata.yaml`` or a ``.db3`` / ``.mcap`` storage
-   file; any other directory is an error.
+   file; any other directory is an error. A bag's ``metadata.yaml`` stands for its directory.
 2. A file's first bytes decide when they are a log signature: ``#ROSBAG V2.0`` (ROS 1 bag),
    ``\\x89MCAP0\\r\\n`` (MCAP) or ``SQLite format 3\\x00`` (ROS 2 sqlite3 storage), whatever the
    file's name, so a misnamed log still reads.
@@ -52,6 +52,8 @@ def detect_format(path: str | Path) -> str:
     try:
         if source.is_dir():
             return _detect_directory(source, name)
+        if source.name == "metadata.yaml" and source.is_file():
+            return _detect_directory(source.parent, name)
         if not source.exists():
             raise AxxbError(f"{name}: no such file or directory; check the path")
         with source.open("rb") as handle:
@@ -109,8 +111,9 @@ def read_stream(
         frames: ``"PARENT:CHILD"`` to compose from ``/tf`` and ``/tf_static`` (logs only).
         time_source: ``"header"`` (``header.stamp``) or ``"log"`` (receive time); logs only,
             CSV rows have a single time column, used as is.
-        columns: CSV column override (see :mod:`axxb_cli.io.csvfile`); CSV only.
-        quat_order: ``"xyzw"`` or ``"wxyz"``; CSV only.
+        columns: CSV column override (see :mod:`axxb_cli.io.csvfile`); CSV only, ignored for
+            logs (the CLI passes one value for both streams, which may be a CSV and a log).
+        quat_order: ``"xyzw"`` or ``"wxyz"``; CSV only, ignored for logs.
         kind: ``"poses"`` or ``"motions"`` to override the stream's kind.
 
     Returns:
@@ -133,9 +136,6 @@ def read_stream(
                 f"{name}: is a CSV file, which has no topics or TF frames; drop {given}"
             )
         return csvfile.read_csv_stream(path, columns=columns, quat_order=quat_order, kind=kind)
-    if columns is not None or quat_order is not None:
-        option = "--columns" if columns is not None else "--quat-order"
-        raise AxxbError(f"{name}: is a log, not a CSV file; {option} applies to CSV files only")
     from axxb_cli.io import logs
 
     stream = logs.read_log_stream(path, topic=topic, frames=frames, time_source=time_source)
@@ -150,16 +150,13 @@ def describe_source(
 ) -> dict[str, Any]:
     """What ``axxb inspect`` prints about a source.
 
-    For a CSV / text file: ``{format, rows, t_start, t_end, rate_hz, kind, warnings}`` where
+    For a CSV / text file: ``{path, format, rows, t_start, t_end, rate_hz, kind, warnings}`` where
     ``format`` is the reader's msgtype (``csv``, ``euroc``, ``csv-4x4``, ``csv-3x4``), ``rows`` the
     poses kept, ``rate_hz`` = (rows - 1) / (t_end - t_start) or None for fewer than two rows or
-    a zero span. For logs: :func:`axxb_cli.io.logs.describe_log`.
+    a zero span. For logs: :func:`axxb_cli.io.logs.describe_log` (``columns`` and ``quat_order``
+    ignored).
     """
     if detect_format(path) != "csv":
-        if columns is not None or quat_order is not None:
-            raise AxxbError(
-                f"{path}: is a log, not a CSV file; --columns / --quat-order do not apply"
-            )
         from axxb_cli.io import logs
 
         return logs.describe_log(path)
@@ -168,6 +165,7 @@ def describe_source(
     span = t_end - t_start
     rate = (len(stream) - 1) / span if len(stream) > 1 and span > 0 else None
     return {
+        "path": str(path),
         "format": stream.msgtype,
         "rows": len(stream),
         "t_start": t_start,

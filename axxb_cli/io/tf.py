@@ -82,9 +82,7 @@ class RowBuffer:
         return self._data[: self._n]
 
 
-def poses_from_rows(
-    rows: np.ndarray, where: str, warnings: list[str] | None = None
-) -> np.ndarray:
+def poses_from_rows(rows: np.ndarray, where: str, warnings: list[str] | None = None) -> np.ndarray:
     """(n, 4, 4) poses from (n, 7) rows ``x y z qx qy qz qw``.
 
     Quaternions within :data:`QUAT_NORM_TOLERANCE` of unit norm are normalised (with a

@@ -1,0 +1,267 @@
+"""``axxb compare``: the paper's Sec. IV experiment, or all methods on the user's files."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from axxb_cli.cli.options import (
+    ChoiceListType,
+    FloatListType,
+    LazyDefaultOption,
+    MethodListType,
+    StreamOptions,
+    solver_names,
+    stream_options,
+)
+from axxb_cli.errors import AxxbError
+
+GENERATORS = ("eq44", "eq45")
+EXPERIMENT_OPTIONS = ("generators", "rates", "trials", "n", "sigma", "seed", "plot")
+
+
+@click.command(short_help="Compare the methods: paper experiment or your files.")
+@click.argument("files", nargs=-1, metavar="[A B]")
+@click.option(
+    "--methods",
+    cls=LazyDefaultOption,
+    type=MethodListType(),
+    default=lambda: ",".join(solver_names()),
+    show_default=True,
+    help="Comma-separated solvers to compare.",
+)
+@click.option(
+    "--generators",
+    type=ChoiceListType(GENERATORS),
+    default="eq44,eq45",
+    show_default=True,
+    help="Experiment: data generators, Eqs. (44) and (45).",
+)
+@click.option(
+    "--rates",
+    type=FloatListType(),
+    default="0,0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1",
+    show_default=True,
+    help="Experiment: scrambling rates (fractions of B that lose their partner).",
+)
+@click.option(
+    "--trials",
+    type=click.IntRange(min=1),
+    default=70,
+    show_default=True,
+    help="Experiment: trials per generator and rate.",
+)
+@click.option(
+    "--n",
+    "n",
+    type=click.IntRange(min=3),
+    default=50,
+    show_default=True,
+    help="Experiment: motions per set.",
+)
+@click.option(
+    "--sigma",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=0.9,
+    show_default=True,
+    help="Experiment: spread of Eqs. (44)/(45).",
+)
+@click.option(
+    "--seed",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="Experiment: random seed (results are deterministic for a seed).",
+)
+@click.option(
+    "--out",
+    "-o",
+    "output",
+    metavar="FILE",
+    help="Experiment: raw per-trial results as .csv or .json. Files: all results "
+    "as .yaml or .json.",
+)
+@click.option(
+    "--plot",
+    metavar="FILE.png",
+    help="Experiment: figure of error vs. rate as in the paper's Figs. 2-7.",
+)
+@click.option("--truth", metavar="FILE", help="Files: ground-truth X, adds Eqs. (47)-(48).")
+@stream_options
+@click.pass_context
+def compare(
+    ctx: click.Context,
+    files: tuple[str, ...],
+    methods: list[str],
+    generators: list[str],
+    rates: list[float],
+    trials: int,
+    n: int,
+    sigma: float,
+    seed: int,
+    output: str | None,
+    plot: str | None,
+    truth: str | None,
+    **stream_kwargs: Any,
+) -> None:
+    """Compare the solvers.
+
+    Without files: the paper's Sec. IV experiment. For every generator, scrambling rate
+    and trial, a random X and B0 are drawn, 50 pairs are generated (Eq. 44 or 45, sigma
+    0.9), B is scrambled at the rate and every method solves the same data. Prints the
+    mean and median errors of Eqs. (47)-(48) per method, generator and rate.
+
+    With two files A B (options as for `axxb solve`): solves with every method and
+    prints the results side by side, with the pairwise differences of the X's, so you
+    can see whether the methods agree on your data.
+
+    \b
+    Examples:
+      axxb compare --trials 20
+      axxb compare --methods batch,kronecker --rates 0,0.5,1 --out raw.csv --plot fig.png
+      axxb compare sim/A.csv sim/B.csv --truth sim/truth.yaml
+      axxb compare run.bag run.bag --a-frames base:tool0 --b-topic /camera/pose
+    """
+    if files and len(files) != 2:
+        raise click.UsageError("give no files (the paper's experiment) or exactly two: A B")
+    if files:
+        given = [
+            name
+            for name in EXPERIMENT_OPTIONS
+            if ctx.get_parameter_source(name) is click.core.ParameterSource.COMMANDLINE
+        ]
+        if given:
+            raise click.UsageError(
+                f"--{given[0]} applies to the simulated experiment, not to files A B"
+            )
+        _compare_files(files[0], files[1], methods, output, truth, stream_kwargs)
+        return
+    given = [
+        key
+        for key in (*stream_kwargs, "truth")
+        if ctx.get_parameter_source(key) is click.core.ParameterSource.COMMANDLINE
+    ]
+    if given:
+        raise click.UsageError(
+            f"--{given[0].replace('_', '-')} applies to files A B, not to the experiment"
+        )
+    _compare_experiment(methods, generators, rates, trials, n, sigma, seed, output, plot)
+
+
+def _compare_experiment(
+    methods: list[str],
+    generators: list[str],
+    rates: list[float],
+    trials: int,
+    n: int,
+    sigma: float,
+    seed: int,
+    output: str | None,
+    plot: str | None,
+) -> None:
+    from axxb_cli.cli.console import note
+    from axxb_cli.cli.tables import (
+        experiment_csv,
+        format_experiment_summary,
+        summarize_experiment,
+    )
+    from axxb_cli.core.experiment import run_paper_experiment
+    from axxb_cli.io.writers import to_json, write_atomic
+
+    for rate in rates:
+        if not 0.0 <= rate <= 1.0:
+            raise click.BadParameter(f"{rate:g} is not in [0, 1]", param_hint="'--rates'")
+    out_kind = None
+    if output:
+        out_kind = Path(output).suffix.lower()
+        if out_kind not in (".csv", ".json"):
+            raise click.BadParameter(
+                f"{output!r}: the raw results are written as .csv or .json",
+                param_hint="'--out'",
+            )
+    if plot and Path(plot).suffix.lower() != ".png":
+        raise click.BadParameter(f"{plot!r}: the figure is written as .png", param_hint="'--plot'")
+
+    total = len(generators) * len(rates) * trials
+    kwargs = dict(
+        methods=methods,
+        generators=generators,
+        rates=rates,
+        trials=trials,
+        n=n,
+        sigma=sigma,
+        seed=seed,
+    )
+    if sys.stderr.isatty():
+        with click.progressbar(length=total, label="trials", file=sys.stderr) as bar:
+            records = run_paper_experiment(**kwargs, progress=bar.update)
+    else:
+        records = run_paper_experiment(**kwargs)
+    summary = summarize_experiment(records)
+    figure = None
+    if plot:
+        from axxb_cli.cli.plot import experiment_figure_png
+
+        figure = experiment_figure_png(summary, trials)
+    if output:
+        if out_kind == ".csv":
+            write_atomic(output, experiment_csv(records))
+        else:
+            parameters = {**kwargs, "rates": list(rates)}
+            write_atomic(
+                output,
+                to_json({"parameters": parameters, "summary": summary, "records": records}),
+            )
+        note(f"wrote {len(records)} records to {output}")
+    if figure is not None and plot:
+        write_atomic(plot, figure)
+        note(f"wrote {plot}")
+    click.echo(format_experiment_summary(summary), nl=False)
+
+
+def _compare_files(
+    a_file: str,
+    b_file: str,
+    methods: list[str],
+    output: str | None,
+    truth: str | None,
+    stream_kwargs: dict[str, Any],
+) -> None:
+    from axxb_cli.cli.console import emit, result_format, warn
+    from axxb_cli.cli.pipeline import frame_names, read_streams, solve_streams
+    from axxb_cli.cli.tables import format_method_results, pairwise_differences
+    from axxb_cli.io.writers import dump, read_truth, result_to_dict
+
+    out_format = result_format(output, None) if output else None
+    options = StreamOptions.from_kwargs(stream_kwargs)
+    X_true = read_truth(truth) if truth else None
+    streams = read_streams(a_file, b_file, options)
+    warn(streams.warnings)
+    frames = frame_names(streams)
+    results: dict[str, dict[str, Any]] = {}
+    for method in methods:
+        try:
+            result, sets = solve_streams(streams, method)
+        except AxxbError as err:
+            results[method] = {"error": str(err)}
+            continue
+        results[method] = result_to_dict(
+            result, truth=X_true, frames=frames, motions=sets.info, warnings=sets.warnings
+        )
+    if all("error" in r for r in results.values()):
+        first = next(iter(results.values()))["error"]
+        raise AxxbError(f"every method failed; {methods[0]}: {first}")
+    for method, result in results.items():
+        warn(f"{method}: {w}" for w in result.get("warnings", []))
+    if output and out_format:
+        import numpy as np
+
+        transforms = {m: np.array(r["X"]) for m, r in results.items() if "error" not in r}
+        emit(
+            dump({"methods": results, "differences": pairwise_differences(transforms)}, out_format),
+            output,
+        )
+    click.echo(format_method_results(results), nl=False)

@@ -1,0 +1,260 @@
+"""Option types and the option groups shared by several commands.
+
+Everything here imports only click at module level: the solver registry (which pulls in
+numpy) is consulted when a value is converted or a subcommand's help is shown, never
+for ``axxb --help``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import click
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+TIME_SOURCES = ("header", "log")
+KINDS = ("poses", "motions")
+CONSTRUCTIONS = ("reference", "consecutive")
+QUAT_ORDERS = ("xyzw", "wxyz")
+DEFAULT_MAX_DT = 0.05
+
+
+def solver_names() -> list[str]:
+    """Registered solver names (imports the core)."""
+    from axxb_cli.core.solvers import SOLVERS
+
+    return list(SOLVERS)
+
+
+def default_method() -> str:
+    """The default solver (imports the core)."""
+    from axxb_cli.core.solvers import DEFAULT_METHOD
+
+    return DEFAULT_METHOD
+
+
+class LazyDefaultOption(click.Option):
+    """An option whose callable default is evaluated for the help text too.
+
+    Used for defaults that live in the core (e.g. the default method), so that they are
+    stated once there and shown by ``axxb solve --help`` without slowing ``axxb --help``.
+    """
+
+    def get_default(self, ctx: click.Context, call: bool = True) -> Any:
+        value = super().get_default(ctx, call=call)
+        if not call and callable(value):
+            return value()
+        return value
+
+
+class MethodType(click.ParamType):
+    """A solver name from the registry; unknown names are usage errors (exit 2)."""
+
+    name = "method"
+
+    def get_metavar(self, param: click.Parameter, ctx: click.Context | None = None) -> str:
+        return "[" + "|".join(solver_names()) + "]"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> str:
+        names = solver_names()
+        text = str(value).strip().lower()
+        if text not in names:
+            self.fail(f"unknown method {value!r}; choose one of {', '.join(names)}", param, ctx)
+        return text
+
+
+class MethodListType(click.ParamType):
+    """A comma-separated list of solver names, e.g. ``batch,batch1,kronecker``."""
+
+    name = "methods"
+
+    def convert(
+        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
+    ) -> list[str]:
+        if isinstance(value, list):
+            return value
+        names = solver_names()
+        chosen = [item.strip().lower() for item in str(value).split(",") if item.strip()]
+        if not chosen:
+            self.fail("give at least one method", param, ctx)
+        unknown = [item for item in chosen if item not in names]
+        if unknown:
+            self.fail(f"unknown method {unknown[0]!r}; choose from {', '.join(names)}", param, ctx)
+        return list(dict.fromkeys(chosen))
+
+
+class ChoiceListType(click.ParamType):
+    """A comma-separated list of values from a fixed set."""
+
+    name = "list"
+
+    def __init__(self, choices: tuple[str, ...]) -> None:
+        self.choices = choices
+
+    def convert(
+        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
+    ) -> list[str]:
+        if isinstance(value, list):
+            return value
+        chosen = [item.strip().lower() for item in str(value).split(",") if item.strip()]
+        unknown = [item for item in chosen if item not in self.choices]
+        if not chosen or unknown:
+            self.fail(
+                f"{value!r}: give a comma-separated list from {', '.join(self.choices)}",
+                param,
+                ctx,
+            )
+        return list(dict.fromkeys(chosen))
+
+
+class FloatListType(click.ParamType):
+    """A comma-separated list of floats, e.g. ``0,0.5,1``."""
+
+    name = "floats"
+
+    def __init__(self, length: int | None = None) -> None:
+        self.length = length
+
+    def convert(
+        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
+    ) -> list[float]:
+        if isinstance(value, list):
+            return value
+        try:
+            numbers = [float(item) for item in str(value).replace(" ", "").split(",") if item]
+        except ValueError:
+            self.fail(f"{value!r} is not a comma-separated list of numbers", param, ctx)
+        if not numbers:
+            self.fail("give at least one number", param, ctx)
+        if self.length is not None and len(numbers) != self.length:
+            self.fail(f"{value!r}: expected {self.length} numbers, got {len(numbers)}", param, ctx)
+        return numbers
+
+
+@dataclass
+class StreamOptions:
+    """How to read the two streams and make motion sets from them (solve, compare)."""
+
+    a_topic: str | None = None
+    b_topic: str | None = None
+    a_frames: str | None = None
+    b_frames: str | None = None
+    time_source: str = "header"
+    start: float | None = None
+    end: float | None = None
+    time_offset: float = 0.0
+    invert_a: bool = False
+    invert_b: bool = False
+    kind: str | None = None
+    construction: str = "reference"
+    max_dt: float = DEFAULT_MAX_DT
+    columns: str | None = None
+    quat_order: str | None = None
+
+    @classmethod
+    def from_kwargs(cls, kwargs: dict[str, Any]) -> StreamOptions:
+        """Pop the stream options out of a command's keyword arguments."""
+        names = [name for name in cls.__dataclass_fields__ if name in kwargs]
+        values = {name: kwargs.pop(name) for name in names}
+        if "motions" in kwargs:
+            values["construction"] = kwargs.pop("motions")
+        return cls(**values)
+
+
+def stream_options(func: F) -> F:
+    """The options that select and prepare the A and B streams."""
+    decorators = [
+        click.option(
+            "--a-topic",
+            metavar="TOPIC",
+            help="Topic of the A (hand) stream in a bag / MCAP file.",
+        ),
+        click.option(
+            "--b-topic",
+            metavar="TOPIC",
+            help="Topic of the B (eye) stream in a bag / MCAP file.",
+        ),
+        click.option(
+            "--a-frames",
+            metavar="PARENT:CHILD",
+            help="A stream from the TF tree (/tf + /tf_static): pose of CHILD in PARENT.",
+        ),
+        click.option(
+            "--b-frames",
+            metavar="PARENT:CHILD",
+            help="B stream from the TF tree: pose of CHILD in PARENT.",
+        ),
+        click.option(
+            "--kind",
+            type=click.Choice(KINDS),
+            default=None,
+            help="Rows are absolute poses, or already motions A_i / B_j. "
+            "Default: the file's '# axxb kind:' line, else poses.",
+        ),
+        click.option(
+            "--time",
+            "time_source",
+            type=click.Choice(TIME_SOURCES),
+            default="header",
+            show_default=True,
+            help="Timestamps of log messages: header.stamp or the log's receive time.",
+        ),
+        click.option(
+            "--start", type=float, metavar="SECONDS", help="Ignore poses before this time."
+        ),
+        click.option("--end", type=float, metavar="SECONDS", help="Ignore poses after this time."),
+        click.option(
+            "--time-offset",
+            type=float,
+            default=0.0,
+            show_default=True,
+            metavar="SECONDS",
+            help="Added to B's timestamps (clock offset between the recorders).",
+        ),
+        click.option(
+            "--invert-a",
+            is_flag=True,
+            help="Invert every A pose (e.g. base-in-hand instead of hand-in-base).",
+        ),
+        click.option(
+            "--invert-b",
+            is_flag=True,
+            help="Invert every B pose (e.g. target-in-camera instead of camera-in-target).",
+        ),
+        click.option(
+            "--motions",
+            type=click.Choice(CONSTRUCTIONS),
+            default="reference",
+            show_default=True,
+            help="Motions from poses: relative to the pose at the start of the common time "
+            "window (right for unsynchronised streams), or between consecutive poses "
+            "(synchronised, station-based data).",
+        ),
+        click.option(
+            "--max-dt",
+            type=click.FloatRange(min=0.0),
+            default=DEFAULT_MAX_DT,
+            show_default=True,
+            metavar="SECONDS",
+            help="kronecker on pose streams: pair a pose with the other stream's pose "
+            "interpolated between samples at most this far away.",
+        ),
+        click.option(
+            "--columns",
+            metavar="LIST",
+            help="CSV: columns (0-based indices or header names) of t,x,y,z and the "
+            "quaternion, e.g. 0,1,2,3,4,5,6,7.",
+        ),
+        click.option(
+            "--quat-order",
+            type=click.Choice(QUAT_ORDERS),
+            default=None,
+            help="CSV: quaternion component order (default xyzw; EuRoC files are detected).",
+        ),
+    ]
+    for decorator in reversed(decorators):
+        func = decorator(func)
+    return func

@@ -1,0 +1,113 @@
+"""``axxb solve A B``: X from two streams, as YAML or JSON."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import click
+
+from axxb_cli.cli.options import (
+    LazyDefaultOption,
+    MethodType,
+    StreamOptions,
+    default_method,
+    stream_options,
+)
+
+
+@click.command(short_help="Solve AX = XB for X from two streams.")
+@click.argument("a_file", metavar="A")
+@click.argument("b_file", metavar="B")
+@click.option(
+    "--method",
+    "-m",
+    cls=LazyDefaultOption,
+    type=MethodType(),
+    default=default_method,
+    show_default=True,
+    help="Solver: batch (Eq. 14a mean), batch1 (Eqs. 31-34), batch2 (Eqs. 39-43) or "
+    "kronecker (needs corresponding pairs).",
+)
+@click.option(
+    "--format",
+    "fmt",
+    type=click.Choice(["yaml", "json"]),
+    default=None,
+    help="Output format (default: from -o's extension, else yaml).",
+)
+@click.option(
+    "-o",
+    "--output",
+    metavar="FILE",
+    help="Write the result to FILE (atomically) instead of stdout.",
+)
+@click.option(
+    "--truth",
+    metavar="FILE",
+    help="Ground-truth X (YAML/JSON with key X, e.g. truth.yaml from simulate): adds the "
+    "errors of Eqs. (47)-(48).",
+)
+@click.option("--hand-frame", metavar="NAME", help="Name of X's parent frame (the hand).")
+@click.option("--eye-frame", metavar="NAME", help="Name of X's child frame (the eye).")
+@stream_options
+def solve(
+    a_file: str,
+    b_file: str,
+    method: str,
+    fmt: str | None,
+    output: str | None,
+    truth: str | None,
+    hand_frame: str | None,
+    eye_frame: str | None,
+    **stream_kwargs: Any,
+) -> None:
+    """Solve AX = XB for X, the pose of the eye (B's body) in the hand (A's body) frame.
+
+    A and B are files holding the hand and the eye streams: CSV (t x y z qx qy qz qw and
+    other layouts), ROS 1 .bag, ROS 2 bag directories or .mcap. The same log may be
+    given twice with different topics or TF frames. Pose streams are turned into motions
+    relative to the pose at the start of their common time window; files written by
+    `axxb simulate` hold motions already and say so in a header line.
+
+    Warnings are printed on stderr and listed in the output.
+
+    \b
+    Examples:
+      axxb solve sim/A.csv sim/B.csv --truth sim/truth.yaml
+      axxb solve hand.csv eye.csv --method batch2 -o X.yaml
+      axxb solve run.bag run.bag --a-frames base_link:tool0 --b-topic /camera/pose
+      axxb solve run.mcap run.mcap --a-topic /hand/pose --b-topic /eye/pose --format json
+      axxb solve tum_hand.txt tracker.csv --invert-b --time-offset 0.12
+      axxb solve hand.csv eye.csv --method kronecker --max-dt 0.02
+    """
+    from axxb_cli.cli.console import emit, result_format, warn
+    from axxb_cli.cli.pipeline import (
+        frame_names,
+        input_summary,
+        read_streams,
+        solve_streams,
+    )
+    from axxb_cli.io.writers import dump, read_truth, result_to_dict
+
+    out_format = result_format(output, fmt)
+    options = StreamOptions.from_kwargs(stream_kwargs)
+    X_true = read_truth(truth) if truth else None
+    streams = read_streams(a_file, b_file, options)
+    result, sets = solve_streams(streams, method)
+    frames = frame_names(streams)
+    if hand_frame:
+        frames["hand"] = hand_frame
+    if eye_frame:
+        frames["eye"] = eye_frame
+    warnings = [*streams.warnings, *sets.warnings]
+    data = result_to_dict(
+        result,
+        truth=X_true,
+        frames=frames,
+        motions=sets.info,
+        inputs=input_summary(streams),
+        warnings=warnings,
+    )
+    text = dump(data, out_format)
+    warn(data["warnings"])
+    emit(text, output)

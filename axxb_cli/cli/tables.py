@@ -1,0 +1,228 @@
+"""Tables for ``axxb compare``: summaries of the paper's experiment and side-by-side results.
+
+The functions here build plain rows and strings; the commands only print them.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+RAW_FIELDS = (
+    "generator",
+    "rate",
+    "trial",
+    "method",
+    "rotation_error",
+    "translation_error",
+    "warnings",
+)
+
+
+def format_table(
+    headers: Sequence[str],
+    rows: Sequence[Sequence[str]],
+    title: str = "",
+    align: str | None = None,
+) -> str:
+    """A plain-text table; ``align`` has one 'l' or 'r' per column (default: first
+    column left-aligned, the others right-aligned)."""
+    if align is None:
+        align = "l" + "r" * (len(headers) - 1)
+    widths = [len(h) for h in headers]
+    for row in rows:
+        for k, cell in enumerate(row):
+            widths[k] = max(widths[k], len(cell))
+
+    def line(cells: Sequence[str]) -> str:
+        parts = [
+            cell.ljust(widths[k]) if align[k] == "l" else cell.rjust(widths[k])
+            for k, cell in enumerate(cells)
+        ]
+        return "  ".join(parts).rstrip()
+
+    out = [title] if title else []
+    out.append(line(headers))
+    out.append("  ".join("-" * w for w in widths))
+    out.extend(line(row) for row in rows)
+    return "\n".join(out) + "\n"
+
+
+def sci(value: float | None, digits: int = 1) -> str:
+    """A compact scientific number, '-' for None / NaN."""
+    if value is None or not math.isfinite(value):
+        return "-"
+    return f"{value:.{digits}e}"
+
+
+# --------------------------------------------------------------------------- experiment
+
+
+def summarize_experiment(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Mean and median errors per (generator, method, rate), in first-seen order."""
+    groups: dict[tuple[str, str, float], list[Mapping[str, Any]]] = {}
+    for record in records:
+        key = (str(record["generator"]), str(record["method"]), float(record["rate"]))
+        groups.setdefault(key, []).append(record)
+    summary = []
+    for (generator, method, rate), group in groups.items():
+        rot = np.array([r["rotation_error"] for r in group], dtype=np.float64)
+        trans = np.array([r["translation_error"] for r in group], dtype=np.float64)
+        summary.append(
+            {
+                "generator": generator,
+                "method": method,
+                "rate": rate,
+                "trials": len(group),
+                "rotation_mean": float(rot.mean()),
+                "rotation_median": float(np.median(rot)),
+                "translation_mean": float(trans.mean()),
+                "translation_median": float(np.median(trans)),
+                "with_warnings": int(sum(1 for r in group if r.get("warnings"))),
+            }
+        )
+    return summary
+
+
+def format_experiment_summary(summary: Sequence[Mapping[str, Any]]) -> str:
+    """One table per generator and error type: rows are rates, cells 'mean / median'."""
+    generators = list(dict.fromkeys(row["generator"] for row in summary))
+    methods = list(dict.fromkeys(row["method"] for row in summary))
+    rates = sorted({row["rate"] for row in summary})
+    index = {(row["generator"], row["method"], row["rate"]): row for row in summary}
+    trials = max((row["trials"] for row in summary), default=0)
+    blocks = []
+    for generator in generators:
+        for error, label in (
+            ("rotation", "rotation error (rad), Eq. (47)"),
+            ("translation", "relative translation error, Eq. (48)"),
+        ):
+            rows = []
+            for rate in rates:
+                cells = [f"{100 * rate:.0f}%"]
+                for method in methods:
+                    row = index.get((generator, method, rate))
+                    if row is None:
+                        cells.append("-")
+                    else:
+                        cells.append(f"{sci(row[error + '_mean'])} / {sci(row[error + '_median'])}")
+                rows.append(cells)
+            title = f"{generator}: {label}, mean / median over {trials} trials"
+            blocks.append(format_table(["rate", *methods], rows, title))
+    return "\n".join(blocks)
+
+
+def experiment_csv(records: Sequence[Mapping[str, Any]]) -> str:
+    """The raw per-trial records as CSV (floats at full precision)."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(RAW_FIELDS)
+    for record in records:
+        writer.writerow(
+            [repr(record[f]) if isinstance(record[f], float) else record[f] for f in RAW_FIELDS]
+        )
+    return buffer.getvalue()
+
+
+# --------------------------------------------------------------------------- user files
+
+
+def pairwise_differences(transforms: Mapping[str, np.ndarray]) -> list[dict[str, Any]]:
+    """Rotation (deg) and translation differences between every two methods' X."""
+    from axxb_cli.core.metrics import transform_difference
+
+    names = list(transforms)
+    out = []
+    for i, first in enumerate(names):
+        for second in names[i + 1 :]:
+            rot, trans = transform_difference(transforms[first], transforms[second])
+            out.append(
+                {
+                    "methods": [first, second],
+                    "rotation_deg": math.degrees(rot),
+                    "translation": trans,
+                }
+            )
+    return out
+
+
+def format_method_results(results: Mapping[str, Mapping[str, Any]]) -> str:
+    """Side-by-side text for ``axxb compare A B``: residuals, X, differences."""
+    blocks = []
+    has_truth = any("errors" in r for r in results.values())
+    headers = ["method", "n_a", "n_b", "rot. resid (rad)", "trans. resid", "cov. resid"]
+    if has_truth:
+        headers += ["rot. err (rad)", "trans. err (rel)"]
+    headers.append("warnings")
+    rows = []
+    for method, result in results.items():
+        if "error" in result:
+            rows.append([method, *["-"] * (len(headers) - 2), "failed"])
+            continue
+        metrics = result["metrics"]
+        row = [
+            method,
+            str(result["n_a"]),
+            str(result["n_b"]),
+            sci(metrics.get("rotation_residual_rad"), 3),
+            sci(metrics.get("translation_residual"), 3),
+            sci(metrics.get("covariance_residual"), 3),
+        ]
+        if has_truth:
+            errors = result.get("errors", {})
+            row += [sci(errors.get("rotation_rad"), 3), sci(errors.get("translation_rel"), 3)]
+        row.append(str(len(result["warnings"])))
+        rows.append(row)
+    blocks.append(format_table(headers, rows, "residuals of Eqs. (17)-(18)"))
+
+    pose_rows = []
+    for method, result in results.items():
+        if "error" in result:
+            continue
+        values = [*result["translation"], *result["quaternion_xyzw"]]
+        pose_rows.append([method, *(f"{v:.6f}" for v in values)])
+    if pose_rows:
+        blocks.append(
+            format_table(
+                ["method", "x", "y", "z", "qx", "qy", "qz", "qw"],
+                pose_rows,
+                "X: translation and quaternion (xyzw) of the eye in the hand frame",
+            )
+        )
+    for method, result in results.items():
+        if "error" in result:
+            blocks.append(f"{method}: failed: {result['error']}\n")
+            continue
+        matrix = "\n".join("  " + "  ".join(f"{v: .9f}" for v in row) for row in result["X"])
+        text = f"X ({method}):\n{matrix}\n"
+        for warning in result["warnings"]:
+            text += f"  warning: {warning}\n"
+        blocks.append(text)
+
+    transforms = {m: np.array(r["X"]) for m, r in results.items() if "error" not in r}
+    differences = pairwise_differences(transforms)
+    if differences:
+        names = list(transforms)
+        lookup = {tuple(d["methods"]): d for d in differences}
+        rows = []
+        for first in names:
+            cells = [first]
+            for second in names:
+                d = lookup.get((first, second)) or lookup.get((second, first))
+                cells.append(
+                    "-" if d is None else f"{d['rotation_deg']:.3g} deg / {d['translation']:.3g}"
+                )
+            rows.append(cells)
+        blocks.append(
+            format_table(
+                ["", *names],
+                rows,
+                "pairwise differences: rotation (deg) / translation (input units)",
+            )
+        )
+    return "\n".join(blocks)

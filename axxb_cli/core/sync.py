@@ -1,0 +1,359 @@
+"""Clock offset between two pose streams, and time-aligned pairs for correspondence methods.
+
+The hand and the eye are rigidly attached, so at every instant they rotate by the same
+angle: with Q(t) = Y^-1 P(t) X, the relative rotation over any interval has the same
+angle in both streams whatever X and Y are. The angular speed |omega(t)| is therefore
+an X-free signal shared by both streams, and the clock offset is the shift that best
+aligns the two angular-speed signals.
+
+:func:`estimate_offset`:
+
+1. both streams' angular speed on a uniform grid (step :data:`GRID_FRACTION` of the
+   denser stream's median sample period), from the rotation between the slerp-interpolated
+   poses at t - h and t + h (a central difference over ``2 h``; ``h`` defaults to the
+   sparser stream's median period, which also smooths measurement noise). Grid points
+   whose window touches a gap (a sample interval longer than ``max_gap``) are masked;
+2. the masked normalised cross-correlation (Padfield 2012) of the two signals for every
+   integer grid lag at once, by FFT, restricted to lags with enough overlap (and to
+   ``|offset - guess| <= max_offset`` when given);
+3. sub-sample refinement: a parabola through the peak and its two neighbours.
+
+:func:`refine_offset` then polishes the offset by minimising the rotation residual of
+kronecker on the time-aligned pairs (a bounded scalar search around the estimate).
+
+Convention: the offset is **added to B's stamps** (as ``--time-offset``), i.e. a B pose
+stamped t_b on B's clock was taken at t_b + offset on A's clock.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+from scipy.signal import correlate, correlation_lags
+
+from axxb_cli.core import se3
+from axxb_cli.core.interpolate import interpolate_poses
+from axxb_cli.core.stream import PoseStream
+from axxb_cli.errors import AxxbError
+
+#: Grid step as a fraction of the denser stream's median sample period.
+GRID_FRACTION = 0.5
+#: A sample interval longer than this many median periods is a gap (default ``max_gap``).
+GAP_FACTOR = 3.0
+#: Minimum overlap of the two masked signals, as a fraction of the shorter valid signal.
+MIN_OVERLAP_FRACTION = 0.3
+#: A lag window of this many seconds around the peak is excluded when looking for a
+#: second peak (the ambiguity measure ``second_correlation``).
+PEAK_EXCLUSION = 0.5
+#: Correlation below which the offset estimate is reported as unreliable.
+WEAK_CORRELATION = 0.5
+#: Upper bound on grid points, to keep the FFT small on very long recordings.
+MAX_GRID_POINTS = 2_000_000
+
+
+@dataclass
+class OffsetEstimate:
+    """A clock offset estimate.
+
+    Attributes:
+        offset: seconds to add to B's stamps to put them on A's clock.
+        correlation: peak normalised cross-correlation of the angular speeds (-1 .. 1).
+        second_correlation: highest correlation at least PEAK_EXCLUSION s from the peak
+            (close to ``correlation`` means the peak is ambiguous, e.g. periodic motion).
+        overlap: seconds of valid overlap of the two signals at the peak.
+        grid_step: the grid step in seconds (the integer-lag resolution before refinement).
+        half_window: the central-difference half window ``h`` in seconds.
+        method: how the final value was obtained ("xcorr" or "xcorr+residual").
+        residual_rad: RMS rotation residual of kronecker on the aligned pairs, when refined.
+        warnings: reasons to distrust the estimate.
+    """
+
+    offset: float
+    correlation: float
+    second_correlation: float
+    overlap: float
+    grid_step: float
+    half_window: float
+    method: str = "xcorr"
+    residual_rad: float | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain-Python summary for YAML / JSON output."""
+        return {
+            "offset_s": float(self.offset),
+            "correlation": float(self.correlation),
+            "second_correlation": float(self.second_correlation),
+            "overlap_s": float(self.overlap),
+            "grid_step_s": float(self.grid_step),
+            "half_window_s": float(self.half_window),
+            "method": self.method,
+            "residual_rad": None if self.residual_rad is None else float(self.residual_rad),
+            "warnings": list(self.warnings),
+        }
+
+
+def median_period(stream: PoseStream) -> float:
+    """Median sample interval of a stream (AxxbError for fewer than two samples)."""
+    if len(stream) < 2:
+        raise AxxbError(f"{stream.name}: at least two poses are needed to estimate a clock offset")
+    return float(np.median(np.diff(stream.t)))
+
+
+def shift_stream(stream: PoseStream, offset: float) -> PoseStream:
+    """The stream with ``offset`` seconds added to every stamp."""
+    return stream.replace(t=stream.t + offset)
+
+
+def covered(stream: PoseStream, t_query: np.ndarray, half_window: float, max_gap: float) -> np.ndarray:
+    """True where [t - h, t + h] lies inside the stream's range and touches no gap.
+
+    A gap is a sample interval longer than ``max_gap``.
+    """
+    t = stream.t
+    t_query = np.asarray(t_query, dtype=np.float64)
+    inside = (t_query - half_window >= t[0]) & (t_query + half_window <= t[-1])
+    dt = np.diff(t)
+    gap = dt > max_gap
+    gap_start, gap_end = t[:-1][gap], t[1:][gap]
+    # gaps with start < t + h minus gaps with end <= t - h = gaps overlapping the window
+    n_started = np.searchsorted(gap_start, t_query + half_window, side="left")
+    n_ended = np.searchsorted(gap_end, t_query - half_window, side="right")
+    return inside & (n_started - n_ended == 0)
+
+
+def angular_speed(
+    stream: PoseStream, t_grid: np.ndarray, half_window: float, max_gap: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """|omega| (rad/s) at ``t_grid`` by a central difference of slerp-interpolated poses.
+
+    Returns (speed, valid); speed is 0 where not valid.
+    """
+    valid = covered(stream, t_grid, half_window, max_gap)
+    speed = np.zeros(t_grid.shape[0])
+    if valid.any():
+        tv = t_grid[valid]
+        before = interpolate_poses(stream.t, stream.poses, tv - half_window)
+        after = interpolate_poses(stream.t, stream.poses, tv + half_window)
+        rel = np.swapaxes(before[:, :3, :3], 1, 2) @ after[:, :3, :3]
+        speed[valid] = se3.rotation_angle(rel) / (2.0 * half_window)
+    return speed, valid
+
+
+def masked_ncc(
+    f: np.ndarray, mf: np.ndarray, g: np.ndarray, mg: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Masked normalised cross-correlation for every integer lag, by FFT.
+
+    ``ncc[k]`` compares f[n + lag[k]] with g[n] over the samples where both masks hold.
+    Returns (lags, ncc, overlap counts).
+    """
+    mf = mf.astype(np.float64)
+    mg = mg.astype(np.float64)
+    f = np.where(mf > 0, f, 0.0)
+    g = np.where(mg > 0, g, 0.0)
+
+    def xc(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return correlate(x, y, mode="full", method="fft")
+
+    n = np.rint(xc(mf, mg))
+    sf, sg = xc(f, mg), xc(mf, g)
+    sff, sgg = xc(f * f, mg), xc(mf, g * g)
+    sfg = xc(f, g)
+    safe_n = np.maximum(n, 1.0)
+    cov = sfg - sf * sg / safe_n
+    var_f = np.maximum(sff - sf * sf / safe_n, 0.0)
+    var_g = np.maximum(sgg - sg * sg / safe_n, 0.0)
+    denom = np.sqrt(var_f * var_g)
+    ncc = np.where((n > 1) & (denom > 0), cov / np.where(denom > 0, denom, 1.0), 0.0)
+    lags = correlation_lags(f.shape[0], g.shape[0], mode="full")
+    return lags, np.clip(ncc, -1.0, 1.0), n
+
+
+def estimate_offset(
+    a: PoseStream,
+    b: PoseStream,
+    max_offset: float | None = None,
+    guess: float = 0.0,
+    half_window: float | None = None,
+    max_gap: float | None = None,
+    grid_step: float | None = None,
+) -> OffsetEstimate:
+    """Clock offset (added to B's stamps) from the cross-correlation of angular speed.
+
+    Args:
+        a, b: the hand and eye streams.
+        max_offset: search only |offset - guess| <= max_offset seconds (None: every lag
+            with at least MIN_OVERLAP_FRACTION overlap).
+        guess: centre of the search window.
+        half_window: central-difference half window h (default: the larger median period).
+        max_gap: sample intervals longer than this are gaps (default GAP_FACTOR times each
+            stream's own median period).
+        grid_step: correlation grid step (default GRID_FRACTION times the smaller median
+            period).
+
+    Raises AxxbError when the streams are too short or barely rotate.
+    """
+    period_a, period_b = median_period(a), median_period(b)
+    h = float(half_window) if half_window is not None else max(period_a, period_b)
+    step = float(grid_step) if grid_step is not None else GRID_FRACTION * min(period_a, period_b)
+    span = max(a.t[-1] - a.t[0], b.t[-1] - b.t[0])
+    if span / step > MAX_GRID_POINTS:
+        step = span / MAX_GRID_POINTS
+    gap_a = float(max_gap) if max_gap is not None else GAP_FACTOR * period_a
+    gap_b = float(max_gap) if max_gap is not None else GAP_FACTOR * period_b
+    grid_a = a.t[0] + step * np.arange(int(np.floor((a.t[-1] - a.t[0]) / step)) + 1)
+    grid_b = b.t[0] + step * np.arange(int(np.floor((b.t[-1] - b.t[0]) / step)) + 1)
+    f, mf = angular_speed(a, grid_a, h, gap_a)
+    g, mg = angular_speed(b, grid_b, h, gap_b)
+    for stream, valid, speed in ((a, mf, f), (b, mg, g)):
+        if valid.sum() < 10:
+            raise AxxbError(
+                f"{stream.name}: too few gap-free samples to estimate the clock offset; "
+                "pass --time-offset instead"
+            )
+        if np.ptp(speed[valid]) <= 1e-9:
+            raise AxxbError(
+                f"{stream.name}: the stream does not rotate, so its clock offset cannot be "
+                "estimated from angular speed; pass --time-offset instead"
+            )
+    lags, ncc, overlap = masked_ncc(f, mf, g, mg)
+    # f[n + lag] vs g[n]: A time grid_a[0] + (n + lag) step == B time grid_b[0] + n step + offset
+    offsets = grid_a[0] - grid_b[0] + lags * step
+    min_overlap = MIN_OVERLAP_FRACTION * min(mf.sum(), mg.sum())
+    allowed = overlap >= min_overlap
+    if max_offset is not None:
+        allowed &= np.abs(offsets - guess) <= max_offset
+    if not allowed.any():
+        raise AxxbError(
+            f"{a.name} and {b.name}: no clock offset within the search range gives enough "
+            "overlap of the two streams; widen the search or pass --time-offset"
+        )
+    score = np.where(allowed, ncc, -np.inf)
+    k = int(np.argmax(score))
+    peak = float(ncc[k])
+    delta = 0.0
+    if 0 < k < len(score) - 1 and np.isfinite(score[k - 1]) and np.isfinite(score[k + 1]):
+        y0, y1, y2 = score[k - 1], score[k], score[k + 1]
+        curvature = y0 - 2.0 * y1 + y2
+        if curvature < 0:
+            delta = float(np.clip(0.5 * (y0 - y2) / curvature, -0.5, 0.5))
+    offset = float(offsets[k] + delta * step)
+    far = allowed & (np.abs(offsets - offsets[k]) > PEAK_EXCLUSION)
+    second = float(ncc[far].max()) if far.any() else float("nan")
+    warnings: list[str] = []
+    if peak < WEAK_CORRELATION:
+        warnings.append(
+            f"the angular speeds of the two streams correlate weakly (peak {peak:.2f}); "
+            "the clock offset may be wrong: check the result or pass --time-offset"
+        )
+    if np.isfinite(second) and second > 0.9 * peak:
+        warnings.append(
+            f"the clock offset is ambiguous: another offset correlates almost as well "
+            f"({second:.2f} vs {peak:.2f}); the motion may be periodic"
+        )
+    return OffsetEstimate(
+        offset=offset,
+        correlation=peak,
+        second_correlation=second,
+        overlap=float(overlap[k] * step),
+        grid_step=step,
+        half_window=h,
+        warnings=warnings,
+    )
+
+
+def aligned_pairs(
+    a: PoseStream, b: PoseStream, offset: float, max_dt: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Poses of both streams at common instants after shifting B by ``offset``.
+
+    Returns (t on A's clock, poses_a, poses_b, n_dropped) as
+    :func:`axxb_cli.core.motions.pair_by_time` does.
+    """
+    from axxb_cli.core.motions import pair_by_time
+
+    return pair_by_time(a, shift_stream(b, offset), max_dt)
+
+
+def spread_pair_indices(n: int, n_motions: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i, j), i < j, for motions between time-aligned poses.
+
+    Each pose i is paired with the poses n/2 and n/3 samples later (cyclically), so every
+    pose is used a few times, motions are large (well conditioned) and no single pose's
+    noise is shared by all motions, as it is with one reference pose.
+    """
+    if n < 3:
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+    idx = np.arange(n)
+    strides = sorted({max(1, n // 2), max(1, n // 3)})
+    first = np.concatenate([idx for _ in strides])
+    second = np.concatenate([(idx + s) % n for s in strides])
+    lo, hi = np.minimum(first, second), np.maximum(first, second)
+    keep = lo != hi
+    lo, hi = lo[keep], hi[keep]
+    if n_motions is not None and lo.shape[0] > n_motions:
+        pick = np.linspace(0, lo.shape[0] - 1, n_motions).round().astype(int)
+        lo, hi = lo[pick], hi[pick]
+    return lo, hi
+
+
+def paired_spread_motions(
+    poses_a: np.ndarray, poses_b: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Corresponding motions A = P_i^-1 P_j, B = Q_i^-1 Q_j for :func:`spread_pair_indices`."""
+    i, j = spread_pair_indices(poses_a.shape[0])
+    A = se3.inverse(poses_a[i]) @ poses_a[j]
+    B = se3.inverse(poses_b[i]) @ poses_b[j]
+    return A, B
+
+
+def kronecker_residual(poses_a: np.ndarray, poses_b: np.ndarray) -> tuple[np.ndarray, float]:
+    """kronecker's X on spread motions of aligned poses, and its RMS rotation residual (rad)."""
+    from axxb_cli.core.solvers import solve
+
+    A, B = paired_spread_motions(poses_a, poses_b)
+    result = solve(A, B, "kronecker")
+    return result.X, float(result.metrics["rotation_residual_rad"])
+
+
+def refine_offset(
+    a: PoseStream,
+    b: PoseStream,
+    estimate: OffsetEstimate,
+    max_dt: float | None = None,
+    search: float | None = None,
+) -> OffsetEstimate:
+    """Polish an offset by minimising kronecker's rotation residual on the aligned pairs.
+
+    A bounded scalar search over ``estimate.offset +- search`` (default two grid steps
+    plus the half window). The residual is smallest when the pairs correspond, because
+    a wrong offset pairs poses taken at different instants.
+    """
+    gap = max_dt if max_dt is not None else GAP_FACTOR * max(median_period(a), median_period(b))
+    width = search if search is not None else 2.0 * estimate.grid_step + estimate.half_window
+
+    def cost(offset: float) -> float:
+        _, pa, pb, _ = aligned_pairs(a, b, offset, gap)
+        if pa.shape[0] < 10:
+            return np.inf
+        try:
+            return kronecker_residual(pa, pb)[1]
+        except AxxbError:
+            return np.inf
+
+    lo, hi = estimate.offset - width, estimate.offset + width
+    best = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-4})
+    refined = float(best.x)
+    start_cost = cost(estimate.offset)
+    if not np.isfinite(best.fun) or best.fun > start_cost:
+        refined, residual = estimate.offset, start_cost
+    else:
+        residual = float(best.fun)
+    out = OffsetEstimate(**{**estimate.__dict__, "warnings": list(estimate.warnings)})
+    out.offset = refined
+    out.method = "xcorr+residual"
+    out.residual_rad = residual if np.isfinite(residual) else None
+    return out
