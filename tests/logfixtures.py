@@ -132,7 +132,7 @@ def raw_pose_messages(
     frame_id: str = "world",
 ) -> tuple[Any, list[bytes]]:
     """Payloads serialized one by one by rosbags, with arbitrary (even invalid) fields."""
-    from axxb_cli.io.logwriters import _make_message, seconds_to_sec_nsec
+    from axxb_cli.io.logwriters import make_pose_message, seconds_to_sec_nsec
 
     ros1 = fmt == "bag"
     store = log_typestore(ros1)
@@ -140,7 +140,7 @@ def raw_pose_messages(
     payloads = [
         serialize(
             store,
-            _make_message(
+            make_pose_message(
                 store, msgtype, ros1, int(s), int(ns), k, frame_id, "child", tuple(map(float, f))
             ),
             msgtype,

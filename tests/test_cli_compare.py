@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -153,3 +154,19 @@ def test_compare_files_side_by_side(tmp_path: Path) -> None:
     assert pairs[("batch", "kronecker")]["rotation_deg"] > 0.1
     solo = json.loads(invoke("solve", a, b, "-m", "batch2", "--format", "json"))
     assert data["methods"]["batch2"]["X"] == solo["X"]
+
+
+def test_plot_without_matplotlib_is_a_clear_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # makes `import matplotlib` fail
+    result = CliRunner().invoke(
+        cli,
+        ["compare", "--trials", "1", "--rates", "0", "--out", str(tmp_path / "raw.csv"),
+         "--plot", str(tmp_path / "fig.png")],
+    )  # fmt: skip
+    assert result.exit_code == 1
+    assert "needs matplotlib" in result.stderr
+    assert "pip install" in result.stderr
+    assert "Traceback" not in result.stderr
+    assert list(tmp_path.iterdir()) == []  # no raw results either: nothing half-done

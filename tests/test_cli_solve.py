@@ -275,3 +275,48 @@ def test_kronecker_pairs_by_time_and_reports_pairs(tmp_path: Path) -> None:
     assert data["n_a"] == data["n_b"] == 44
     assert data["motions"]["max_dt"] == 0.06
     assert rotation_error(np.array(data["X"]), X) < 5e-3  # interpolation error only
+
+
+def test_eye_to_hand_as_documented_in_conventions(tmp_path: Path) -> None:
+    """docs/conventions.md: hand in base inverted, marker-in-camera inverted -> camera in base."""
+    rng = np.random.default_rng(12)
+    C = simulate.random_transform(rng, 2.0)  # camera in base (the unknown)
+    Y = simulate.random_transform(rng, 0.5)  # marker in hand
+    P = se3.exp(rng.normal(scale=0.8, size=(30, 6)))  # hand in base
+    M = se3.inverse(C) @ P @ Y  # marker in camera, as a detector reports it
+    t = np.arange(30) * 0.1
+    a = _pose_csv(tmp_path / "hand_in_base.csv", t, P)
+    b = _pose_csv(tmp_path / "marker_in_camera.csv", t, M)
+    data = run("solve", a, b, "--invert-a", "--invert-b", "--format", "json")
+    assert rotation_error(np.array(data["X"]), C) <= 1e-10
+    assert translation_error(np.array(data["X"]), C) <= 1e-10
+    plain = run("solve", a, b, "--format", "json")  # no inversion: marker in hand
+    assert rotation_error(np.array(plain["X"]), Y) <= 1e-10
+    assert translation_error(np.array(plain["X"]), Y) <= 1e-10
+
+
+def test_uniform_motions_for_streams_with_dropped_frames(tmp_path: Path) -> None:
+    """Hand at 50 Hz, eye at 30 Hz with 2 s of dropped frames: uniform resampling keeps the
+    two motion distributions alike, reference-relative samples do not (docs/conventions.md)."""
+    rng = np.random.default_rng(8)
+    X = simulate.random_transform(rng)
+    twist = np.array([0.3, -0.2, 0.25, 0.1, 0.05, -0.1])
+    wobble = np.array([1.0, 0, 0, 0, 0.2, 0])
+
+    def hand(t: np.ndarray) -> np.ndarray:
+        return se3.exp(np.sin(0.7 * t)[:, None] * twist) @ se3.exp(
+            0.5 * np.sin(1.3 * t)[:, None] * wobble
+        )
+
+    t_hand = np.arange(0, 20, 0.02)
+    t_eye = np.arange(0.01, 20, 1 / 30)
+    t_eye = np.delete(t_eye, np.arange(100, 160))
+    a = _pose_csv(tmp_path / "hand.csv", t_hand, hand(t_hand))
+    b = _pose_csv(tmp_path / "eye.csv", t_eye, hand(t_eye) @ X)
+    uniform = run("solve", a, b, "--motions", "uniform", "--format", "json")
+    assert uniform["motions"]["construction"] == "uniform"
+    assert uniform["motions"]["support_segments"] == 2
+    assert rotation_error(np.array(uniform["X"]), X) < 2e-3
+    assert translation_error(np.array(uniform["X"]), X) < 5e-3
+    reference = run("solve", a, b, "--motions", "reference", "--format", "json")
+    assert rotation_error(np.array(reference["X"]), X) > 1e-2

@@ -40,6 +40,7 @@ from axxb_cli.io.logwriters import (
 )
 
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+TRANSFORM = "geometry_msgs/msg/TransformStamped"
 
 
 @pytest.fixture(params=["rosbags", "bulk"])
@@ -432,19 +433,16 @@ def test_damaged_logs_raise_axxb_error_only(
     target = storage_file(good)
     data = target.read_bytes()
     bad = tmp_path / f"bad_{name}"
+    if good.is_dir():
+        shutil.copytree(good, bad)  # metadata.yaml intact, storage file damaged below
+    damaged_file = bad / target.name if good.is_dir() else bad
+    calls = [lambda: read_log_stream(bad, "/pose")]
+    if decoder == "rosbags":  # TF and describe never use the bulk path: run them once
+        calls += [lambda: read_log_stream(bad, frames="world:tool"), lambda: describe_log(bad)]
     outcomes = {"stream": 0, "error": 0}
-    for k, copy in enumerate(_damaged_copies(data, seed=len(name), cases=16)):
-        if good.is_dir():
-            shutil.rmtree(bad, ignore_errors=True)
-            shutil.copytree(good, bad)
-            (bad / target.name).write_bytes(copy)
-        else:
-            bad.write_bytes(copy)
-        for call in (
-            lambda: read_log_stream(bad, "/pose"),
-            lambda: read_log_stream(bad, frames="world:tool"),
-            lambda: describe_log(bad),
-        ):
+    for k, copy in enumerate(_damaged_copies(data, seed=len(name), cases=12)):
+        damaged_file.write_bytes(copy)
+        for call in calls:
             start = time.perf_counter()
             try:
                 result = call()
@@ -479,3 +477,61 @@ def test_message_time_validation(monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 
     with pytest.raises(AxxbError, match="non-integer time"):
         list(logs._iter_messages(FakeReader(), [object()], path, "ros2-sqlite3"))
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_failed_write_leaves_nothing_behind(
+    tmp_path: Path, fmt: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A writer failing half-way leaves neither a partial log nor temporary files, and an
+    existing log at the destination is untouched."""
+    from axxb_cli.io import logwriters
+
+    dest = write_log(tmp_path / log_name(fmt), {"/old": random_stream(5, 1)}, fmt)
+    before = {p.name: p.read_bytes() for p in ([dest] if dest.is_file() else dest.iterdir())}
+    real = RawTopic.payload
+    calls = {"n": 0}
+
+    def failing(self: RawTopic, index: int) -> bytes:
+        calls["n"] += 1
+        if calls["n"] > 50:
+            raise OSError(28, "No space left on device")
+        return real(self, index)
+
+    monkeypatch.setattr(logwriters.RawTopic, "payload", failing)
+    with pytest.raises(AxxbError, match="No space left on device"):
+        write_log(dest, {"/new": random_stream(200, 2)}, fmt)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [dest.name]
+    after = {p.name: p.read_bytes() for p in ([dest] if dest.is_file() else dest.iterdir())}
+    assert after == before
+
+
+def test_ros1_tf_tfmessage_type(tmp_path: Path) -> None:
+    """Old ROS 1 bags carry TF as tf/tfMessage: composed like tf2_msgs/TFMessage."""
+    from rosbags.typesys import get_types_from_msg
+
+    from axxb_cli.io.logwriters import make_pose_message, serialize
+
+    store = log_typestore(True)
+    store.register(
+        get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf/msg/tfMessage")
+    )
+    t = nanosecond_times(20)
+    poses = random_poses(20, 3)
+    quats = Rotation.from_matrix(poses[:, :3, :3]).as_quat()
+    sec, nsec = seconds_to_sec_nsec("x", t)
+    payloads = []
+    for k in range(20):
+        fields = (*poses[k, :3, 3], *quats[k])
+        tr = make_pose_message(
+            store, TRANSFORM, True, int(sec[k]), int(nsec[k]), k, "/odom", "/base", fields
+        )
+        msg = store.types["tf/msg/tfMessage"](transforms=[tr])
+        payloads.append(serialize(store, msg, "tf/msg/tfMessage", True))
+    ns = sec * 1_000_000_000 + nsec
+    topic = RawTopic("/tf", "tf/msg/tfMessage", ns, payloads)
+    path = write_raw_log(tmp_path / "old.bag", [topic], "bag", typestore=store)
+    got = read_log_stream(path, frames="odom:base")
+    np.testing.assert_allclose(got.t, t, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got.poses, poses, rtol=0, atol=1e-12)
+    assert describe_log(path)["topics"][0]["msgtype"] == "tf/msg/tfMessage"

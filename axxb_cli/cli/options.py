@@ -17,7 +17,12 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 TIME_SOURCES = ("header", "log")
 KINDS = ("poses", "motions")
-CONSTRUCTIONS = ("reference", "consecutive")
+CONSTRUCTIONS = ("reference", "consecutive", "uniform")
+#: The CLI's default motion construction. ``reference`` keeps every recorded sample and is
+#: exact on simulated logs (whose poses are independent draws, not a trajectory);
+#: ``uniform`` (core.motions.DEFAULT_CONSTRUCTION) resamples both streams on uniform
+#: grids over their common support, for real streams with gaps and dropped frames.
+DEFAULT_CONSTRUCTION = "reference"
 QUAT_ORDERS = ("xyzw", "wxyz")
 DEFAULT_MAX_DT = 0.05
 
@@ -149,7 +154,7 @@ class StreamOptions:
     invert_a: bool = False
     invert_b: bool = False
     kind: str | None = None
-    construction: str = "reference"
+    construction: str = DEFAULT_CONSTRUCTION
     max_dt: float = DEFAULT_MAX_DT
     columns: str | None = None
     quat_order: str | None = None
@@ -227,11 +232,13 @@ def stream_options(func: F) -> F:
         click.option(
             "--motions",
             type=click.Choice(CONSTRUCTIONS),
-            default="reference",
+            default=DEFAULT_CONSTRUCTION,
             show_default=True,
-            help="Motions from poses: relative to the pose at the start of the common time "
-            "window (right for unsynchronised streams), or between consecutive poses "
-            "(synchronised, station-based data).",
+            help="Motions from poses. reference: every sample relative to the pose at the "
+            "start of the common time window (unsynchronised streams); consecutive: between "
+            "consecutive poses (synchronised, station-based data); uniform: both streams "
+            "resampled on uniform grids over the time both cover, gaps excluded, relative to "
+            "its start (streams with gaps or dropped frames).",
         ),
         click.option(
             "--max-dt",

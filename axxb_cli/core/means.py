@@ -1,11 +1,17 @@
 """Means and covariances of sets of rigid-body motions on SE(3).
 
-* :func:`batch_mean` — the mean of Eq. (14a), sum_i log(M^-1 A_i) = 0, iterated to convergence.
+* :func:`batch_mean` — the mean of Eq. (14a), sum_i log(M^-1 A_i) = 0, solved to convergence.
 * :func:`first_order_mean` — M^1 of Eqs. (31)-(34): the arithmetic mean of the 4x4 matrices,
   its rotation block projected onto SO(3).
 * :func:`second_order_mean` — M^2: the root of Eq. (39) by the linearised update of
   Eqs. (40)-(42), started from M^1, then projected onto SE(3).
 * :func:`covariance` — Eq. (14b) about any given mean.
+
+Each iterative mean also has a *stacked* form (:func:`batch_mean_stack`,
+:func:`second_order_mean_stack`) that works on S sets of equal size at once, an array
+(S, n, 4, 4); the solvers use it to process A and B (and many trials) in one pass. Every
+set is iterated independently (a set that has converged is frozen), so a set's result
+does not depend on the sets stacked with it.
 """
 
 from __future__ import annotations
@@ -39,11 +45,191 @@ class MeanResult:
     residual: float = 0.0
 
 
+@dataclass
+class StackMeans:
+    """Means of S sets at once (the stacked form of :class:`MeanResult`).
+
+    Attributes:
+        mean: (S, 4, 4) rigid transforms.
+        iterations: (S,) int.
+        converged: (S,) bool.
+        residual: (S,) float.
+        twists: (S, n, 6) log^v(M^-1 A_i) at the returned means (Eq. 14b's summands),
+            or None when the method did not need them.
+    """
+
+    mean: np.ndarray
+    iterations: np.ndarray
+    converged: np.ndarray
+    residual: np.ndarray
+    twists: np.ndarray | None = None
+
+    def result(self, index: int) -> MeanResult:
+        """The :class:`MeanResult` of set ``index``."""
+        return MeanResult(
+            self.mean[index],
+            int(self.iterations[index]),
+            bool(self.converged[index]),
+            float(self.residual[index]),
+        )
+
+
 def first_order_mean(poses: np.ndarray) -> np.ndarray:
-    """M^1 of Eqs. (31)-(34): SVD-projected mean rotation block, mean translation."""
+    """M^1 of Eqs. (31)-(34): SVD-projected mean rotation block, mean translation.
+
+    ``poses`` (..., n, 4, 4); leading dimensions are batched (one mean per set).
+    """
     poses = np.asarray(poses, dtype=np.float64)
     mean_matrix = poses.mean(axis=-3)
     return se3.make_transform(se3.project_to_so3(mean_matrix[..., :3, :3]), mean_matrix[..., :3, 3])
+
+
+def relative_twists(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """log^v(M_s^-1 A_si) (S, n, 6) and their rotation angles (S, n) for stacks of sets."""
+    return se3.log_with_angle(se3.inverse(means)[:, None] @ poses)
+
+
+# ------------------------------------------------------------------ Eq. (14a), Newton
+
+# ad(xi) = [[hat(omega), 0], [hat(v), hat(omega)]] as a linear map: ad(xi) = xi @ _AD_MAP.
+_AD_MAP = np.zeros((6, 36))
+for _block_row, _block_col, _offset in ((0, 0, 0), (1, 1, 0), (1, 0, 3)):
+    for _row, _col, _k, _sign in (
+        (0, 1, 2, -1.0),
+        (0, 2, 1, 1.0),
+        (1, 0, 2, 1.0),
+        (1, 2, 0, -1.0),
+        (2, 0, 1, -1.0),
+        (2, 1, 0, 1.0),
+    ):
+        _AD_MAP[_offset + _k, 6 * (3 * _block_row + _row) + 3 * _block_col + _col] = _sign
+
+
+def _inverse_jacobian_coefficients(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """alpha_1, alpha_2 of J_l^-1(xi) = I - ad/2 + alpha_1 ad^2 + alpha_2 ad^4 on SE(3).
+
+    ad(xi) satisfies ad (ad^2 + theta^2)^2 = 0 (theta = |omega|), so the series
+    J_l^-1 = ad / (e^ad - I) = -ad/2 + g(ad^2), g(y) = (sqrt(y)/2) coth(sqrt(y)/2), is the
+    Hermite interpolant of g at y = 0 (value) and y = -theta^2 (value and slope):
+    with G = (theta/2) cot(theta/2) and G' = 1 / (8 sin^2(theta/2)) - cot(theta/2) / (4 theta),
+    alpha_2 = (1 - G - G' theta^2) / theta^4 and alpha_1 = (2 - 2G - G' theta^2) / theta^2;
+    series below theta = 0.1 (1/12 - theta^4/30240, -1/720 - theta^2/15120). Only the
+    Newton direction depends on them, not the root.
+    """
+    t = np.maximum(theta, 0.1)
+    half_tan = np.tan(0.5 * t)
+    t2 = t * t
+    G = 0.5 * t / half_tan
+    G_slope = (1.0 + half_tan * half_tan) / (8.0 * half_tan * half_tan) - 0.25 / (t * half_tan)
+    rest = 1.0 - G - G_slope * t2
+    alpha_2 = rest / (t2 * t2)
+    alpha_1 = (rest + 1.0 - G) / t2
+    small = theta < 0.1
+    if small.any():
+        s2 = theta[small] ** 2
+        alpha_1[small] = 1.0 / 12.0 - s2 * s2 / 30240.0
+        alpha_2[small] = -1.0 / 720.0 - s2 / 15120.0
+    return alpha_1, alpha_2
+
+
+def mean_inverse_left_jacobian(twists: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """(S, 6, 6): 1/n sum_i J_l^-1(xi_si), the Jacobian of Eq. (14a)'s left side.
+
+    For M <- M exp(delta): log(exp(-delta) exp(xi)) = xi - J_l^-1(xi) delta + O(delta^2),
+    so mean_i log(M^-1 A_i) changes by -H delta with H this matrix.
+    """
+    S, n = twists.shape[:2]
+    ad = (twists.reshape(-1, 6) @ _AD_MAP).reshape(-1, 6, 6)
+    ad2 = ad @ ad
+    ad4 = ad2 @ ad2
+    alpha_1, alpha_2 = _inverse_jacobian_coefficients(angles.reshape(-1))
+    weighted = (alpha_1.reshape(S, 1, n) / n) @ ad2.reshape(S, n, 36)
+    weighted += (alpha_2.reshape(S, 1, n) / n) @ ad4.reshape(S, n, 36)
+    mean_ad = (twists.mean(axis=1) @ _AD_MAP).reshape(S, 6, 6)
+    return np.eye(6) - 0.5 * mean_ad + weighted.reshape(S, 6, 6)
+
+
+def batch_mean_stack(
+    poses: np.ndarray,
+    initial: np.ndarray | None = None,
+    tolerance: float = BATCH_MEAN_TOLERANCE,
+    max_iterations: int = 200,
+) -> StackMeans:
+    """The mean of Eq. (14a) for S sets at once, ``poses`` (S, n, 4, 4).
+
+    Newton's method on F(M) = 1/n sum_i log^v(M^-1 A_i) = 0 with the update
+    M <- M exp(delta), H delta = F(M), H = 1/n sum_i J_l^-1(xi_i)
+    (:func:`mean_inverse_left_jacobian`); the fixed-point iteration
+    M <- M exp(F(M)) of the paper is the same update with H replaced by I. Newton
+    converges quadratically (3-4 evaluations of F from M^1 instead of 12-20); when a
+    Newton step does not reduce |F| the set falls back to fixed-point steps from then on.
+    It starts from M^1 (Eqs. 31-34) unless ``initial`` (S, 4, 4) is given: M^1 is
+    equivariant under conjugation, so for B_j = X^-1 A_i X both sets converge to
+    corresponding means (Eq. 17); starting from a data element instead lets scrambled sets
+    converge to non-corresponding roots.
+
+    A set stops when |F| falls below ``tolerance`` or stops decreasing (round-off floor);
+    ``converged`` is |F| < 1e-10, ``iterations`` counts evaluations of F, ``residual`` is
+    the last |F| (the fixed-point step), and ``twists`` are the xi_i at the returned mean.
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    S = poses.shape[0]
+    M = first_order_mean(poses) if initial is None else np.array(initial, dtype=np.float64)
+    twists, angles = relative_twists(poses, M)
+    F = twists.mean(axis=1)
+    residual = np.sqrt(np.einsum("si,si->s", F, F))
+    iterations = np.ones(S, dtype=np.int64)
+    best = residual.copy()
+    stalled = np.zeros(S, dtype=np.int64)
+    fixed_point = np.zeros(S, dtype=bool)
+    active = residual >= tolerance
+    while active.any():
+        idx = np.flatnonzero(active & (iterations < max_iterations))
+        if idx.size == 0:
+            break
+        F_act = F[idx]
+        step = F_act.copy()
+        newton = ~fixed_point[idx]
+        if newton.any():
+            H = mean_inverse_left_jacobian(twists[idx[newton]], angles[idx[newton]])
+            try:
+                step[newton] = np.linalg.solve(H, F_act[newton][:, :, None])[:, :, 0]
+            except np.linalg.LinAlgError:
+                fixed_point[idx[newton]] = True
+        M_new = M[idx] @ se3.exp(step)
+        tw_new, ang_new = relative_twists(poses[idx], M_new)
+        F_new = tw_new.mean(axis=1)
+        res_new = np.sqrt(np.einsum("si,si->s", F_new, F_new))
+        iterations[idx] += 1
+        # A Newton step that does not reduce |F| (far from the root, or at the round-off
+        # floor): discard it and continue with fixed-point steps from the previous M.
+        rejected = newton & ~fixed_point[idx] & (res_new >= residual[idx])
+        fixed_point[idx[rejected]] = True
+        keep = ~rejected
+        kept = idx[keep]
+        M[kept] = M_new[keep]
+        twists[kept] = tw_new[keep]
+        angles[kept] = ang_new[keep]
+        F[kept] = F_new[keep]
+        residual[kept] = res_new[keep]
+        for s, r in zip(kept.tolist(), res_new[keep].tolist(), strict=True):
+            if r < tolerance:
+                active[s] = False
+            elif r < best[s] * 0.999:
+                best[s] = r
+                stalled[s] = 0
+            else:
+                stalled[s] += 1
+                if stalled[s] >= 3 and r < 1e-10:
+                    active[s] = False
+    # Many fixed-point products accumulate round-off in R; re-orthonormalise those.
+    long_runs = np.flatnonzero(iterations > 10)
+    if long_runs.size:
+        M[long_runs] = se3.make_transform(
+            se3.project_to_so3(M[long_runs, :3, :3]), M[long_runs, :3, 3]
+        )
+        twists[long_runs] = relative_twists(poses[long_runs], M[long_runs])[0]
+    return StackMeans(M, iterations, residual < 1e-10, residual, twists)
 
 
 def batch_mean(
@@ -54,37 +240,20 @@ def batch_mean(
 ) -> MeanResult:
     """The mean of Eq. (14a): the M with sum_i log(M^-1 A_i) = 0.
 
-    Fixed-point iteration ``M <- M exp(mean_i log(M^-1 A_i))``. It starts from M^1
-    (Eqs. 31-34) unless ``initial`` is given: M^1 is equivariant under conjugation,
-    so for B_j = X^-1 A_i X both sets converge to corresponding means (Eq. 17). Starting
-    from a data element instead lets scrambled sets converge to non-corresponding roots.
+    Newton's method on Eq. (14a) from M^1 (see :func:`batch_mean_stack`, of which this is
+    the one-set case): M^1 is equivariant under conjugation, so for B_j = X^-1 A_i X both
+    sets converge to corresponding means (Eq. 17). Starting from a data element instead
+    lets scrambled sets converge to non-corresponding roots.
 
     The iteration stops when the step norm falls below ``tolerance`` or stops decreasing
     (round-off floor); ``converged`` is True when the last step is below 1e-10.
     """
     poses = np.asarray(poses, dtype=np.float64)
-    M = first_order_mean(poses) if initial is None else np.array(initial, dtype=np.float64)
-    best_step = np.inf
-    stalled = 0
-    iterations = 0
-    step_norm = np.inf
-    for iteration in range(1, max_iterations + 1):
-        iterations = iteration
-        step = se3.log(se3.inverse(M) @ poses).mean(axis=0)
-        step_norm = float(np.linalg.norm(step))
-        M = M @ se3.exp(step)
-        if step_norm < tolerance:
-            break
-        if step_norm < best_step * 0.999:
-            best_step = step_norm
-            stalled = 0
-        else:
-            stalled += 1
-            if stalled >= 3 and step_norm < 1e-10:
-                break
-    # Re-orthonormalise the rotation: repeated products accumulate round-off.
-    M = se3.make_transform(se3.project_to_so3(M[:3, :3]), M[:3, 3])
-    return MeanResult(M, iterations, bool(step_norm < 1e-10), step_norm)
+    start = None if initial is None else np.asarray(initial, dtype=np.float64)[None]
+    return batch_mean_stack(poses[None], start, tolerance, max_iterations).result(0)
+
+
+# ------------------------------------------------------------- Eq. (39), second order
 
 
 def second_order_residual(M: np.ndarray, poses: np.ndarray) -> np.ndarray:
@@ -121,6 +290,110 @@ def second_order_jacobian(M: np.ndarray, poses: np.ndarray) -> np.ndarray:
 _TOP_ROWS = np.array([4 * col + row for col in range(4) for row in range(3)])
 
 
+def _vec(Y: np.ndarray) -> np.ndarray:
+    """Column-major vec of stacked 4x4 matrices: (S, 4, 4) -> (S, 16)."""
+    return np.swapaxes(Y, -1, -2).reshape(Y.shape[0], 16)
+
+
+def second_order_sums(poses: np.ndarray) -> np.ndarray:
+    """T_s = sum_i A_si^T kron A_si (S, 16, 16): vec(sum_i A_i Y A_i) = T vec(Y) (col-major).
+
+    Eq. (39)'s quadratic term and its Jacobian are linear in M^-1 through T:
+    sum_i A_i M^-1 A_i = unvec(T vec(M^-1)) and
+    sum_i (M^-1 A_i)^T kron A_i = T (M^-T kron I), so each Newton step costs O(1) in n.
+    """
+    S, n = poses.shape[:2]
+    flat = poses.reshape(S, n, 16)
+    # K[4c+a, 4b+d] = sum_i A_i[c, a] A_i[b, d]; T[4a+b, 4c+d] = K[4c+a, 4b+d].
+    K = np.swapaxes(flat, 1, 2) @ flat
+    return K.reshape(S, 4, 4, 4, 4).transpose(0, 2, 3, 1, 4).reshape(S, 16, 16)
+
+
+def second_order_mean_stack(
+    poses: np.ndarray,
+    initial: np.ndarray | None = None,
+    tolerance: float = SECOND_ORDER_TOLERANCE,
+    max_iterations: int = 30,
+) -> StackMeans:
+    """M^2 for S sets at once, ``poses`` (S, n, 4, 4); see :func:`second_order_mean`.
+
+    Each set follows exactly the iteration of :func:`second_order_mean`; the sums over
+    the samples are formed once (:func:`second_order_sums`), after which an iteration
+    works on 16 x 16 matrices only.
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    S, n = poses.shape[:2]
+    mean_matrix = poses.mean(axis=1)
+    if initial is None:
+        M = se3.make_transform(
+            se3.project_to_so3(mean_matrix[:, :3, :3]), mean_matrix[:, :3, 3]
+        )
+    else:
+        M = np.array(initial, dtype=np.float64)
+    scale = np.maximum(1.0, np.sqrt(np.einsum("sij,sij->s", mean_matrix, mean_matrix)))
+    T = second_order_sums(poses) / (2.0 * n)
+    T_top = T[:, _TOP_ROWS]  # rows of the top three rows of Eq. (39)
+    T_top4 = T_top.reshape(S, 12, 4, 4)  # [r, a, d] = T_top[r, 4a + d]
+    eye4 = np.eye(4)
+
+    def residual_of(M_s: np.ndarray, T_s: np.ndarray, mean_s: np.ndarray):
+        M_inv = np.linalg.inv(M_s)
+        quad = np.swapaxes((T_s @ _vec(M_inv)[:, :, None]).reshape(-1, 4, 4), -1, -2)
+        F = 2.0 * mean_s - quad - 1.5 * M_s
+        return F, M_inv, np.sqrt(np.einsum("sij,sij->s", F, F))
+
+    F, M_inv, res_norm = residual_of(M, T, mean_matrix)
+    best_norm = res_norm.copy()
+    best_M = M.copy()
+    iterations = np.zeros(S, dtype=np.int64)
+    active = np.ones(S, dtype=bool)
+    for iteration in range(1, max_iterations + 1):
+        done = active & (res_norm <= tolerance * scale)
+        iterations[done] = iteration - 1
+        active &= ~done
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        iterations[idx] = iteration
+        # J restricted to the top rows: T (M^-T kron I) - 3/2 (I kron M), columns of Omega's
+        # top three rows; column 3c + d of Omega[d, c] <- sum_a T[r, 4a + d] M^-1[c, a].
+        J = np.einsum("srad,sca->srcd", T_top4[idx], M_inv[idx])[:, :, :, :3].reshape(-1, 12, 12)
+        J -= 1.5 * np.einsum("ac,sbd->sabcd", eye4, M[idx, :3, :3]).reshape(-1, 12, 12)
+        b = -np.swapaxes(F[idx, :3, :], -1, -2).reshape(-1, 12)
+        try:
+            omega_top = np.linalg.solve(J, b[:, :, None])[:, :, 0]
+        except np.linalg.LinAlgError:
+            omega_top = np.full((idx.size, 12), np.nan)
+            for j, s in enumerate(idx.tolist()):
+                try:
+                    omega_top[j] = np.linalg.solve(J[j], b[j])
+                except np.linalg.LinAlgError:
+                    active[s] = False  # singular Jacobian: stop this set
+        Omega = np.zeros((idx.size, 4, 4))
+        Omega[:, :3, :] = np.swapaxes(omega_top.reshape(-1, 4, 3), -1, -2)
+        M_new = M[idx] @ (eye4 + Omega)
+        usable = (
+            active[idx]
+            & np.isfinite(M_new).all(axis=(1, 2))
+            & (np.abs(np.linalg.det(np.nan_to_num(M_new))) >= 1e-12)
+        )
+        active[idx[~usable]] = False
+        if not usable.any():
+            continue
+        ok = idx[usable]
+        M[ok] = M_new[usable]
+        F_ok, M_inv_ok, norm_ok = residual_of(M[ok], T[ok], mean_matrix[ok])
+        F[ok], M_inv[ok], res_norm[ok] = F_ok, M_inv_ok, norm_ok
+        finite = np.isfinite(norm_ok)
+        active[ok[~finite]] = False
+        better = finite & (norm_ok < best_norm[ok])
+        best_norm[ok[better]] = norm_ok[better]
+        best_M[ok[better]] = M[ok[better]]
+    converged = best_norm <= tolerance * scale
+    projected = se3.make_transform(se3.project_to_so3(best_M[:, :3, :3]), best_M[:, :3, 3])
+    return StackMeans(projected, iterations, converged, best_norm / scale)
+
+
 def second_order_mean(
     poses: np.ndarray,
     initial: np.ndarray | None = None,
@@ -137,38 +410,16 @@ def second_order_mean(
     projection of the best iterate found (callers must not use it silently).
     """
     poses = np.asarray(poses, dtype=np.float64)
-    M = first_order_mean(poses) if initial is None else np.array(initial, dtype=np.float64)
-    scale = max(1.0, float(np.linalg.norm(poses.mean(axis=0))))
-    residual = second_order_residual(M, poses)
-    res_norm = float(np.linalg.norm(residual))
-    best = (res_norm, M)
-    iterations = 0
-    for iterations in range(1, max_iterations + 1):
-        if res_norm <= tolerance * scale:
-            iterations -= 1
-            break
-        J = second_order_jacobian(M, poses)[np.ix_(_TOP_ROWS, _TOP_ROWS)]
-        b = -residual.reshape(16, order="F")[_TOP_ROWS]
-        try:
-            omega_top = np.linalg.solve(J, b)
-        except np.linalg.LinAlgError:
-            break
-        omega = np.zeros(16)
-        omega[_TOP_ROWS] = omega_top
-        M_new = M @ (np.eye(4) + omega.reshape(4, 4, order="F"))
-        if not np.all(np.isfinite(M_new)) or abs(np.linalg.det(M_new)) < 1e-12:
-            break
-        M = M_new
-        residual = second_order_residual(M, poses)
-        res_norm = float(np.linalg.norm(residual))
-        if not np.isfinite(res_norm):
-            break
-        if res_norm < best[0]:
-            best = (res_norm, M)
-    res_norm, M = best
-    converged = res_norm <= tolerance * scale
-    projected = se3.make_transform(se3.project_to_so3(M[:3, :3]), M[:3, 3])
-    return MeanResult(projected, iterations, bool(converged), res_norm / scale)
+    start = None if initial is None else np.asarray(initial, dtype=np.float64)[None]
+    return second_order_mean_stack(poses[None], start, tolerance, max_iterations).result(0)
+
+
+# ------------------------------------------------------------------------ covariance
+
+
+def covariance_from_twists(twists: np.ndarray) -> np.ndarray:
+    """Eq. (14b) from the twists xi_i = log^v(M^-1 A_i): (..., n, 6) -> (..., 6, 6)."""
+    return np.swapaxes(twists, -1, -2) @ twists / twists.shape[-2]
 
 
 def covariance(poses: np.ndarray, mean: np.ndarray) -> np.ndarray:

@@ -64,7 +64,9 @@ class Rejection:
         }
 
 
-def neighbour_deviation(t: np.ndarray, poses: np.ndarray, max_gap: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def neighbour_deviation(
+    t: np.ndarray, poses: np.ndarray, max_gap: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rotation (rad) and translation deviation of each pose from its neighbours' interpolation.
 
     Returns (rot, trans, usable); ``usable`` is False for the first and last pose and
@@ -189,7 +191,9 @@ def mahalanobis_trim(
     if n < 4 * dof:
         mean = batch_mean(motions).mean
         xi = se3.log(se3.inverse(mean) @ motions)
-        return RobustStatistics(mean, xi.T @ xi / n, Rejection(np.ones(n, bool), "mahalanobis", quantile))
+        return RobustStatistics(
+            mean, xi.T @ xi / n, Rejection(np.ones(n, bool), "mahalanobis", quantile)
+        )
     h = max(int(np.ceil(fraction * n)), dof + 1)
     subset = np.ones(n, dtype=bool)
     mean = batch_mean(motions).mean

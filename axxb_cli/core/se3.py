@@ -29,6 +29,19 @@ def so3_hat(omega: np.ndarray) -> np.ndarray:
     return out
 
 
+# hat as a linear map: so3_hat(w) == (w @ _HAT_MAP).reshape(3, 3) for finite w.
+_HAT_MAP = np.zeros((3, 9))
+for _row, _col, _k, _sign in (
+    (0, 1, 2, -1.0),
+    (0, 2, 1, 1.0),
+    (1, 0, 2, 1.0),
+    (1, 2, 0, -1.0),
+    (2, 0, 1, -1.0),
+    (2, 1, 0, 1.0),
+):
+    _HAT_MAP[_k, 3 * _row + _col] = _sign
+
+
 def so3_vee(W: np.ndarray) -> np.ndarray:
     """Inverse of :func:`so3_hat` (uses the skew-symmetric part of ``W``)."""
     W = np.asarray(W, dtype=np.float64)
@@ -59,9 +72,7 @@ def _exp_coefficients(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     t = np.where(small, 1.0, theta)
     t2 = theta * theta
     a = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, np.sin(t) / t)
-    b = np.where(
-        small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, 2.0 * np.sin(0.5 * t) ** 2 / (t * t)
-    )
+    b = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, 2.0 * np.sin(0.5 * t) ** 2 / (t * t))
     c = np.where(small, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0, (t - np.sin(t)) / t**3)
     return a, b, c
 
@@ -75,57 +86,81 @@ def so3_exp(omega: np.ndarray) -> np.ndarray:
     return np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
 
 
-# Constant linear maps on row-major flattened 3x3 matrices, applied with one matmul:
-# columns 0-2 give vee(R - R^T) = 2 sin(theta) n, column 3 the trace (exact sums of entries).
-_VEE_TRACE_MAP = np.zeros((9, 4))
-for _col, (_plus, _minus) in enumerate(((7, 5), (2, 6), (3, 1))):
-    _VEE_TRACE_MAP[_plus, _col] = 1.0
-    _VEE_TRACE_MAP[_minus, _col] = -1.0
-_VEE_TRACE_MAP[[0, 4, 8], 3] = 1.0
+# Constant linear maps applied to row-major flattened matrices with one matmul each
+# (entries of 0 and +-1/2, so every output is an exactly rounded sum of entries).
+# _LOG_MAP_*: columns 0-2 give vee(R - R^T) / 2 = sin(theta) n, column 3 tr(R) / 2,
+# and for 4x4 input columns 4-6 the translation. _SYM_MAP_*: the three columns of
+# (R + R^T) / 2, column k in outputs 3k..3k+2.
+def _maps(width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def at(i: int, j: int) -> int:
+        return width * i + j
+
+    log_map = np.zeros((width * width, 7 if width == 4 else 4))
+    for col, (i, j) in enumerate(((2, 1), (0, 2), (1, 0))):
+        log_map[at(i, j), col] = 0.5
+        log_map[at(j, i), col] = -0.5
+    for k in range(3):
+        log_map[at(k, k), 3] = 0.5
+        if width == 4:
+            log_map[at(k, 3), 4 + k] = 1.0
+    sym_map = np.zeros((width * width, 9))
+    for k in range(3):
+        for i in range(3):
+            sym_map[at(i, k), 3 * k + i] += 0.5
+            sym_map[at(k, i), 3 * k + i] += 0.5
+    diagonal = np.array([at(k, k) for k in range(3)])
+    return log_map, sym_map, diagonal
+
+
+_LOG_MAP_3, _SYM_MAP_3, _DIAG_3 = _maps(3)
+_LOG_MAP_4, _SYM_MAP_4, _DIAG_4 = _maps(4)
 #: cos(theta) below which the rotation axis is taken from the symmetric part of R.
-_NEAR_PI_COS = -0.5
+_NEAR_PI_COS = -0.9
 
 
-def _so3_log_and_angle(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rotation vectors ``(..., 3)`` and angles ``(...)`` in [0, pi], in closed form.
+def _rotation_log_flat(
+    flat: np.ndarray, parts: np.ndarray, sym_map: np.ndarray, diagonal: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation vectors (N, 3) and angles (N,) from flattened matrices ``flat`` (N, 9|16).
 
-    With s = vee(R - R^T) = 2 sin(theta) n and cos(theta) = (tr R - 1) / 2, the angle
-    theta = atan2(|s| / 2, cos theta) is accurate to machine precision over all of
-    [0, pi] (both arguments are), and omega = theta / (2 sin theta) s. The ratio
-    theta / |s| needs no series: atan2 returns theta with full relative accuracy as s -> 0.
-    Near pi, s loses its relative accuracy; there (cos theta < -1/2) the axis comes from
-    the symmetric part, (R + R^T) / 2 - cos(theta) I = (1 - cos theta) n n^T: the column
-    with the largest diagonal entry, normalised, with the sign that makes n . s >= 0.
+    ``parts`` is ``flat @ _LOG_MAP_*``. With s = vee(R - R^T) / 2 = sin(theta) n and
+    cos(theta) = (tr R - 1) / 2, theta = atan2(|s|, cos theta) is accurate to machine
+    precision over all of [0, pi] (both arguments are), and omega = theta / sin(theta) s;
+    the ratio needs no series, as atan2 keeps full relative accuracy when s -> 0. Near pi
+    s loses its relative accuracy, so there (cos theta < -0.9) the axis comes from the
+    symmetric part, (R + R^T) / 2 - cos(theta) I = (1 - cos theta) n n^T: its column with
+    the largest diagonal entry, normalised, signed so that n . s >= 0.
     """
-    R = np.asarray(R, dtype=np.float64)
-    lead = R.shape[:-2]
-    flat = R.reshape(*lead, 9)
-    vee_trace = flat @ _VEE_TRACE_MAP
-    s = vee_trace[..., :3]
-    cos_theta = 0.5 * (vee_trace[..., 3] - 1.0)
-    two_sin = np.sqrt(np.einsum("...i,...i->...", s, s))
-    theta = np.arctan2(0.5 * two_sin, cos_theta)
-    omega = s * (theta / np.maximum(two_sin, 1e-300))[..., None]
-    near_pi = cos_theta < _NEAR_PI_COS
-    if near_pi.any():
-        R_pi = R[near_pi]
-        sym = 0.5 * (R_pi + np.swapaxes(R_pi, -1, -2))
-        sym -= cos_theta[near_pi][:, None, None] * np.eye(3)
-        k = np.argmax(np.diagonal(sym, axis1=-2, axis2=-1), axis=-1)
-        column = sym[np.arange(k.shape[0]), :, k]
-        axis = column / np.linalg.norm(column, axis=-1, keepdims=True)
+    s = parts[:, :3]
+    cos_theta = parts[:, 3] - 0.5
+    sin_theta = np.sqrt(np.einsum("ij,ij->i", s, s))
+    theta = np.arctan2(sin_theta, cos_theta)
+    omega = s * (theta / np.maximum(sin_theta, 1e-300))[:, None]
+    near_pi = np.flatnonzero(cos_theta < _NEAR_PI_COS)
+    if near_pi.size:
+        rows = flat[near_pi]
+        columns = (rows @ sym_map).reshape(-1, 3, 3)
+        k = np.argmax(rows[:, diagonal], axis=1)
+        index = np.arange(near_pi.size)
+        column = columns[index, k]
+        column[index, k] -= cos_theta[near_pi]
+        axis = column / np.sqrt(np.einsum("ij,ij->i", column, column))[:, None]
         sign = np.where(np.einsum("ij,ij->i", axis, s[near_pi]) < 0.0, -1.0, 1.0)
         omega[near_pi] = axis * (sign * theta[near_pi])[:, None]
     return omega, theta
 
 
 def so3_log(R: np.ndarray) -> np.ndarray:
-    """Rotation vectors ``(..., 3)`` of rotation matrices, angle in [0, pi] (closed form).
+    """Rotation vectors ``(..., 3)`` of rotation matrices, angle in [0, pi], closed form.
 
-    Exact near 0 and near pi; see :func:`_so3_log_and_angle`. At an angle of exactly pi
+    Exact near 0 and near pi (see :func:`_rotation_log_flat`). At an angle of exactly pi
     either axis sign is a valid logarithm; the one returned satisfies exp(log R) == R.
     """
-    return _so3_log_and_angle(R)[0]
+    R = np.asarray(R, dtype=np.float64)
+    lead = R.shape[:-2]
+    flat = R.reshape(-1, 9)
+    omega, _ = _rotation_log_flat(flat, flat @ _LOG_MAP_3, _SYM_MAP_3, _DIAG_3)
+    return omega.reshape(*lead, 3)
 
 
 def exp(xi: np.ndarray) -> np.ndarray:
@@ -147,36 +182,42 @@ def exp(xi: np.ndarray) -> np.ndarray:
 
 def _inverse_left_jacobian_coefficient(theta: np.ndarray) -> np.ndarray:
     """d of V^-1 = I - W/2 + d W^2: d = (1 - (t/2) cot(t/2)) / t^2, series near 0."""
-    small = theta < _SMALL_ANGLE
-    t = np.where(small, 1.0, theta)
-    t2 = theta * theta
+    t = np.maximum(theta, _SMALL_ANGLE)
     half = 0.5 * t
-    return np.where(
-        small,
-        1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0,
-        (1.0 - half * np.cos(half) / np.sin(half)) / (t * t),
-    )
+    d = (1.0 - half / np.tan(half)) / (t * t)
+    small = np.flatnonzero(theta < _SMALL_ANGLE)
+    if small.size:
+        t2 = theta[small] ** 2
+        d[small] = 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0
+    return d
+
+
+def log_with_angle(g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`log` and the rotation angles ``(...)`` of ``g`` in one pass."""
+    g = np.asarray(g, dtype=np.float64)
+    lead = g.shape[:-2]
+    flat = g.reshape(-1, 16)
+    parts = flat @ _LOG_MAP_4
+    omega, theta = _rotation_log_flat(flat, parts, _SYM_MAP_4, _DIAG_4)
+    t = parts[:, 4:]
+    d = _inverse_left_jacobian_coefficient(theta)
+    W = (omega @ _HAT_MAP).reshape(-1, 3, 3)
+    Wt = (W @ t[:, :, None])[:, :, 0]
+    WWt = (W @ Wt[:, :, None])[:, :, 0]
+    out = np.empty((flat.shape[0], 6))
+    out[:, :3] = omega
+    out[:, 3:] = t - 0.5 * Wt + d[:, None] * WWt
+    return out.reshape(*lead, 6), theta.reshape(lead)
 
 
 def log(g: np.ndarray) -> np.ndarray:
     """Logarithm SE(3) -> se(3) as twists ``(..., 6)`` = (omega, v), angle in [0, pi].
 
-    omega from :func:`so3_log` (closed form, exact near 0 and pi), v = V^-1 t with
-    V^-1 = I - W/2 + d W^2 and W^2 t = omega (omega . t) - theta^2 t. At an angle of
-    exactly pi the translation part stays consistent with the axis sign returned, so
-    ``exp(log(g)) == g`` always holds.
+    omega from the closed form of :func:`so3_log` (exact near 0 and pi), v = V^-1 t with
+    V^-1 = I - W/2 + d W^2, W = hat(omega). At an angle of exactly pi the translation
+    part stays consistent with the axis sign returned, so ``exp(log(g)) == g`` holds.
     """
-    g = np.asarray(g, dtype=np.float64)
-    omega, theta = _so3_log_and_angle(g[..., :3, :3])
-    t = g[..., :3, 3]
-    d = _inverse_left_jacobian_coefficient(theta)
-    W = so3_hat(omega)
-    Wt = np.einsum("...ij,...j->...i", W, t)
-    WWt = np.einsum("...ij,...j->...i", W, Wt)
-    out = np.empty((*omega.shape[:-1], 6))
-    out[..., :3] = omega
-    out[..., 3:] = t - 0.5 * Wt + d[..., None] * WWt
-    return out
+    return log_with_angle(g)[0]
 
 
 def inverse(g: np.ndarray) -> np.ndarray:
@@ -218,18 +259,15 @@ def project_to_so3(M: np.ndarray) -> np.ndarray:
     return U @ Vt
 
 
-def rotation_angle(R: np.ndarray) -> np.ndarray | float:
+def rotation_angle(R: np.ndarray) -> np.ndarray:
     """Rotation angles ``(...)`` in [0, pi] of rotation matrices ``(..., 3, 3)``.
 
-    theta = atan2(|vee(R - R^T)| / 2, (tr R - 1) / 2): accurate over all of [0, pi].
-    A single matrix gives a numpy float.
+    theta = atan2(|vee(R - R^T)| / 2, (tr R - 1) / 2), accurate over all of [0, pi].
     """
     R = np.asarray(R, dtype=np.float64)
-    vee_trace = R.reshape(*R.shape[:-2], 9) @ _VEE_TRACE_MAP
-    s = vee_trace[..., :3]
-    return np.arctan2(
-        0.5 * np.sqrt(np.einsum("...i,...i->...", s, s)), 0.5 * (vee_trace[..., 3] - 1.0)
-    )
+    parts = R.reshape(*R.shape[:-2], 9) @ _LOG_MAP_3
+    s = parts[..., :3]
+    return np.arctan2(np.sqrt(np.einsum("...i,...i->...", s, s)), parts[..., 3] - 0.5)
 
 
 def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:

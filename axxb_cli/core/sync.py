@@ -10,8 +10,9 @@ aligns the two angular-speed signals.
 
 1. both streams' angular speed on a uniform grid (step :data:`GRID_FRACTION` of the
    denser stream's median sample period), from the rotation between the slerp-interpolated
-   poses at t - h and t + h (a central difference over ``2 h``; ``h`` defaults to the
-   sparser stream's median period, which also smooths measurement noise). Grid points
+   poses at t - h and t + h (a central difference over ``2 h``; ``h`` defaults to
+   :data:`HALF_WINDOW_FACTOR` times the sparser stream's median period, which smooths
+   tracker noise). Grid points
    whose window touches a gap (a sample interval longer than ``max_gap``) are masked;
 2. the masked normalised cross-correlation (Padfield 2012) of the two signals for every
    integer grid lag at once, by FFT, restricted to lags with enough overlap (and to
@@ -35,6 +36,8 @@ from scipy.signal import correlate, correlation_lags
 
 from axxb_cli.core import se3
 from axxb_cli.core.interpolate import interpolate_poses
+from axxb_cli.core.motions import MotionSets, paired_motions, pair_by_time, spread_pair_indices
+from axxb_cli.core.solvers import Result, solve
 from axxb_cli.core.stream import PoseStream
 from axxb_cli.errors import AxxbError
 
@@ -43,7 +46,10 @@ GRID_FRACTION = 0.5
 #: A sample interval longer than this many median periods is a gap (default ``max_gap``).
 GAP_FACTOR = 3.0
 #: Minimum overlap of the two masked signals, as a fraction of the shorter valid signal.
-MIN_OVERLAP_FRACTION = 0.3
+MIN_OVERLAP_FRACTION = 0.5
+#: Default central-difference half window, in multiples of the sparser stream's median
+#: period: long enough to average out tracker noise, short against the motion.
+HALF_WINDOW_FACTOR = 3.0
 #: A lag window of this many seconds around the peak is excluded when looking for a
 #: second peak (the ambiguity measure ``second_correlation``).
 PEAK_EXCLUSION = 0.5
@@ -107,7 +113,9 @@ def shift_stream(stream: PoseStream, offset: float) -> PoseStream:
     return stream.replace(t=stream.t + offset)
 
 
-def covered(stream: PoseStream, t_query: np.ndarray, half_window: float, max_gap: float) -> np.ndarray:
+def covered(
+    stream: PoseStream, t_query: np.ndarray, half_window: float, max_gap: float
+) -> np.ndarray:
     """True where [t - h, t + h] lies inside the stream's range and touches no gap.
 
     A gap is a sample interval longer than ``max_gap``.
@@ -188,7 +196,8 @@ def estimate_offset(
         max_offset: search only |offset - guess| <= max_offset seconds (None: every lag
             with at least MIN_OVERLAP_FRACTION overlap).
         guess: centre of the search window.
-        half_window: central-difference half window h (default: the larger median period).
+        half_window: central-difference half window h (default HALF_WINDOW_FACTOR times the
+            larger median period).
         max_gap: sample intervals longer than this are gaps (default GAP_FACTOR times each
             stream's own median period).
         grid_step: correlation grid step (default GRID_FRACTION times the smaller median
@@ -197,7 +206,11 @@ def estimate_offset(
     Raises AxxbError when the streams are too short or barely rotate.
     """
     period_a, period_b = median_period(a), median_period(b)
-    h = float(half_window) if half_window is not None else max(period_a, period_b)
+    h = (
+        float(half_window)
+        if half_window is not None
+        else HALF_WINDOW_FACTOR * max(period_a, period_b)
+    )
     step = float(grid_step) if grid_step is not None else GRID_FRACTION * min(period_a, period_b)
     span = max(a.t[-1] - a.t[0], b.t[-1] - b.t[0])
     if span / step > MAX_GRID_POINTS:
@@ -273,37 +286,16 @@ def aligned_pairs(
     Returns (t on A's clock, poses_a, poses_b, n_dropped) as
     :func:`axxb_cli.core.motions.pair_by_time` does.
     """
-    from axxb_cli.core.motions import pair_by_time
-
     return pair_by_time(a, shift_stream(b, offset), max_dt)
-
-
-def spread_pair_indices(n: int, n_motions: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Index pairs (i, j), i < j, for motions between time-aligned poses.
-
-    Each pose i is paired with the poses n/2 and n/3 samples later (cyclically), so every
-    pose is used a few times, motions are large (well conditioned) and no single pose's
-    noise is shared by all motions, as it is with one reference pose.
-    """
-    if n < 3:
-        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
-    idx = np.arange(n)
-    strides = sorted({max(1, n // 2), max(1, n // 3)})
-    first = np.concatenate([idx for _ in strides])
-    second = np.concatenate([(idx + s) % n for s in strides])
-    lo, hi = np.minimum(first, second), np.maximum(first, second)
-    keep = lo != hi
-    lo, hi = lo[keep], hi[keep]
-    if n_motions is not None and lo.shape[0] > n_motions:
-        pick = np.linspace(0, lo.shape[0] - 1, n_motions).round().astype(int)
-        lo, hi = lo[pick], hi[pick]
-    return lo, hi
 
 
 def paired_spread_motions(
     poses_a: np.ndarray, poses_b: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Corresponding motions A = P_i^-1 P_j, B = Q_i^-1 Q_j for :func:`spread_pair_indices`."""
+    """Corresponding motions A = P_i^-1 P_j, B = Q_i^-1 Q_j over spread index pairs.
+
+    See :func:`axxb_cli.core.motions.spread_pair_indices`.
+    """
     i, j = spread_pair_indices(poses_a.shape[0])
     A = se3.inverse(poses_a[i]) @ poses_a[j]
     B = se3.inverse(poses_b[i]) @ poses_b[j]
@@ -312,8 +304,6 @@ def paired_spread_motions(
 
 def kronecker_residual(poses_a: np.ndarray, poses_b: np.ndarray) -> tuple[np.ndarray, float]:
     """kronecker's X on spread motions of aligned poses, and its RMS rotation residual (rad)."""
-    from axxb_cli.core.solvers import solve
-
     A, B = paired_spread_motions(poses_a, poses_b)
     result = solve(A, B, "kronecker")
     return result.X, float(result.metrics["rotation_residual_rad"])
@@ -357,3 +347,63 @@ def refine_offset(
     out.method = "xcorr+residual"
     out.residual_rad = residual if np.isfinite(residual) else None
     return out
+
+
+@dataclass
+class AlignedSolution:
+    """The time-aligned correspondence answer: offset, pairs and the solver's result."""
+
+    offset: OffsetEstimate
+    result: Result
+    motions: MotionSets
+
+    def as_dict(self) -> dict[str, object]:
+        """Plain-Python summary (offset, pairs made / dropped) for YAML / JSON output."""
+        return {
+            "offset": self.offset.as_dict(),
+            "method": self.result.method,
+            "construction": self.motions.info.get("construction"),
+            "pairs": self.motions.info.get("pairs"),
+            "pairs_dropped": self.motions.info.get("pairs_dropped"),
+            "max_dt_s": self.motions.info.get("max_dt"),
+        }
+
+
+def default_max_dt(a: PoseStream, b: PoseStream) -> float:
+    """Pairing tolerance: GAP_FACTOR times the denser stream's median period."""
+    return GAP_FACTOR * min(median_period(a), median_period(b))
+
+
+def time_aligned_solution(
+    a: PoseStream,
+    b: PoseStream,
+    offset: float | None = None,
+    max_dt: float | None = None,
+    method: str = "kronecker",
+    construction: str = "uniform",
+    refine: bool = True,
+) -> AlignedSolution:
+    """Estimate the clock offset (unless given), pair the streams and solve with pairs.
+
+    ``offset=None``: :func:`estimate_offset` and, with ``refine``, :func:`refine_offset`.
+    A given offset is used as is (``method`` "given"). ``construction`` is passed to
+    :func:`axxb_cli.core.motions.paired_motions` ("uniform": spread pairs).
+    """
+    if offset is None:
+        estimate = estimate_offset(a, b)
+        if refine:
+            estimate = refine_offset(a, b, estimate, max_dt)
+    else:
+        estimate = OffsetEstimate(
+            offset=float(offset),
+            correlation=float("nan"),
+            second_correlation=float("nan"),
+            overlap=float("nan"),
+            grid_step=float("nan"),
+            half_window=float("nan"),
+            method="given",
+        )
+    gap = max_dt if max_dt is not None else default_max_dt(a, b)
+    sets = paired_motions(a, shift_stream(b, estimate.offset), gap, construction)
+    result = solve(sets.A, sets.B, method)
+    return AlignedSolution(estimate, result, sets)

@@ -21,6 +21,7 @@ step adds a warning to ``PoseStream.warnings``.
 
 Memory: messages are decoded one at a time and only 8 float64 per pose are kept
 (:class:`axxb_cli.io.tf.RowBuffer`), so memory grows with the poses kept, not the file.
+For ``frames`` every TF edge's samples are kept (8 float64 each) until the chain is known.
 
 Damaged files: anything the libraries raise while opening or reading (truncation,
 flipped bytes, bad indexes, bad compression) becomes an :class:`AxxbError` "file X is
@@ -333,7 +334,7 @@ def read_log_stream(
             buffer = _read_tf(reader, p, fmt, tf_topics, time_source)
             stream = buffer.lookup(*parent_child)
             return stream.replace(topic=topic)
-        chosen = topic if topic is not None else _choose_topic(p, reader, topics)
+        chosen = topic if topic is not None else _choose_topic(p, topics)
         if chosen not in topics:
             raise AxxbError(
                 f"{p}: topic {chosen!r} not found; topics in the file: "
@@ -480,7 +481,7 @@ def _is_static_topic(name: str) -> bool:
     return name.rstrip("/").endswith("tf_static")
 
 
-def _choose_topic(path: Path, reader: Any, topics: dict[str, str]) -> str:
+def _choose_topic(path: Path, topics: dict[str, str]) -> str:
     candidates = [name for name, mt in sorted(topics.items()) if mt in POSE_MSGTYPES]
     if len(candidates) == 1:
         return candidates[0]

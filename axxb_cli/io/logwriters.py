@@ -294,7 +294,7 @@ def _pose_fields(poses: np.ndarray) -> np.ndarray:
     return out
 
 
-def _make_message(
+def make_pose_message(
     typestore: Any,
     msgtype: str,
     ros1: bool,
@@ -373,7 +373,7 @@ def encode_pose_payloads(
     n = int(sec.shape[0])
     template = serialize(
         typestore,
-        _make_message(
+        make_pose_message(
             typestore,
             msgtype,
             ros1,
@@ -469,7 +469,7 @@ def _build_tf_messages(
     result: list[RawTopic] = []
 
     def transform_msg(parent: str, child: str, sec: int, nsec: int, f: np.ndarray) -> Any:
-        return _make_message(
+        return make_pose_message(
             typestore,
             "geometry_msgs/msg/TransformStamped",
             ros1,

@@ -1,0 +1,324 @@
+"""Bootstrap uncertainty of X for the batch methods.
+
+The batch methods need no correspondence, so the two motion sets can be resampled
+*independently* (``scheme="independent"``, the textbook bootstrap of two independent
+samples): each replicate draws n_a motions from {A_i} and n_b from {B_j} with
+replacement and solves again. The spread of the replicates' X about the estimate is
+reported as rotation (deg) and translation standard deviations and percentiles.
+
+``scheme="blocks"`` resamples *time* instead: the common support is cut into blocks of
+``block`` seconds, blocks are drawn with replacement and every motion gets its block's
+multiplicity, in both sets alike. Motions of a real recording are strongly correlated in
+time (100 Hz samples of one smooth trajectory), so the independent scheme treats far
+more samples as independent than there are; the block scheme keeps that correlation and
+resamples whole stretches of the recording, as a new recording would.
+
+Both are seeded (``seed``) and vectorised: replicates are multiplicity weights on the
+original motions, the means (Eq. 14a for ``batch``, M^1 of Eqs. 31-34 for ``batch1``)
+and covariances (Eq. 14b) of all replicates are computed as batched array operations
+(in chunks to bound memory), and only the small key-equation solve of Eqs. (19)-(21),
+(20b) runs per replicate. Other methods (``batch2``, ``kronecker``) resample index sets
+and call :func:`axxb_cli.core.solvers.solve` per replicate (or ``solve_many`` when the
+solvers module provides it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from axxb_cli.core import se3
+from axxb_cli.core.solvers import solve, solve_key_equations
+from axxb_cli.errors import AxxbError
+
+SCHEMES = ("independent", "blocks")
+DEFAULT_RESAMPLES = 200
+#: Replicates x motions per chunk of the batched mean / covariance computation.
+CHUNK_ELEMENTS = 400_000
+#: Step norm at which the replicates' Eq. (14a) iteration stops (radians / length units).
+MEAN_TOLERANCE = 1e-8
+MEAN_MAX_ITERATIONS = 50
+#: Default number of blocks of the time-block scheme (block = support / this).
+DEFAULT_BLOCKS = 20
+PERCENTILES = (50.0, 90.0, 95.0, 99.0)
+
+
+@dataclass
+class Uncertainty:
+    """Spread of bootstrap replicates of X about the estimate.
+
+    Attributes:
+        method, scheme, n_resamples, seed: how it was computed.
+        rotation_std_deg: RMS of the replicates' rotation deviation angle from X.
+        rotation_axis_std_deg: (3,) standard deviation of the rotation deviation
+            (log of R_X^T R_rep, in X's frame) per axis.
+        translation_std: RMS of the replicates' translation deviation norm |t_rep - t_X|.
+        translation_axis_std: (3,) standard deviation of t_rep - t_X per axis.
+        rotation_percentiles_deg / translation_percentiles: percentiles (PERCENTILES) of
+            the deviation angle / norm.
+        failed: replicates the solver refused (degenerate resamples); excluded.
+        samples: (n_ok, 4, 4) replicate X's.
+    """
+
+    method: str
+    scheme: str
+    n_resamples: int
+    seed: int | None
+    rotation_std_deg: float
+    rotation_axis_std_deg: np.ndarray
+    translation_std: float
+    translation_axis_std: np.ndarray
+    rotation_percentiles_deg: dict[float, float]
+    translation_percentiles: dict[float, float]
+    failed: int
+    samples: np.ndarray
+    block_s: float | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    def covers(self, rotation_error_deg: float, translation_error: float, level: float = 95.0) -> bool:
+        """True when both errors are within the ``level`` percentiles of the spread."""
+        return bool(
+            rotation_error_deg <= self.rotation_percentiles_deg[level]
+            and translation_error <= self.translation_percentiles[level]
+        )
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain-Python summary for YAML / JSON output (the ``uncertainty`` key)."""
+        return {
+            "method": self.method,
+            "scheme": self.scheme,
+            "resamples": self.n_resamples,
+            "seed": self.seed,
+            "block_s": self.block_s,
+            "failed": self.failed,
+            "rotation_std_deg": self.rotation_std_deg,
+            "rotation_axis_std_deg": [float(v) for v in self.rotation_axis_std_deg],
+            "translation_std": self.translation_std,
+            "translation_axis_std": [float(v) for v in self.translation_axis_std],
+            "rotation_percentiles_deg": {
+                f"p{p:g}": float(v) for p, v in self.rotation_percentiles_deg.items()
+            },
+            "translation_percentiles": {
+                f"p{p:g}": float(v) for p, v in self.translation_percentiles.items()
+            },
+            "warnings": list(self.warnings),
+        }
+
+
+# ----------------------------------------------------------------- replicate weights
+
+
+def independent_weights(n: int, n_resamples: int, rng: np.random.Generator) -> np.ndarray:
+    """(N, n) multiplicities of n draws with replacement, per replicate."""
+    return rng.multinomial(n, np.full(n, 1.0 / n), size=n_resamples).astype(np.float64)
+
+
+def block_weights(
+    t_a: np.ndarray,
+    t_b: np.ndarray,
+    n_resamples: int,
+    rng: np.random.Generator,
+    block: float | None = None,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """(N, n_a), (N, n_b) multiplicities from resampled time blocks shared by both sets."""
+    start = min(float(t_a.min()), float(t_b.min()))
+    end = max(float(t_a.max()), float(t_b.max()))
+    span = max(end - start, 1e-12)
+    length = float(block) if block is not None else span / DEFAULT_BLOCKS
+    n_blocks = max(int(np.ceil(span / length)), 1)
+    counts = rng.multinomial(n_blocks, np.full(n_blocks, 1.0 / n_blocks), size=n_resamples)
+    index_a = np.clip(((t_a - start) / length).astype(np.int64), 0, n_blocks - 1)
+    index_b = np.clip(((t_b - start) / length).astype(np.int64), 0, n_blocks - 1)
+    return counts[:, index_a].astype(np.float64), counts[:, index_b].astype(np.float64), length
+
+
+# ------------------------------------------------------------ batched weighted statistics
+
+
+def _first_order_means(motions: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Weighted M^1 (Eqs. 31-34) for each row of ``weights``: (N, 4, 4)."""
+    total = weights.sum(axis=1)[:, None]
+    raw = (weights @ motions.reshape(-1, 16) / total).reshape(-1, 4, 4)
+    return se3.make_transform(se3.project_to_so3(raw[:, :3, :3]), raw[:, :3, 3])
+
+
+def _log_about(means: np.ndarray, motions: np.ndarray) -> np.ndarray:
+    """log^v(M_r^-1 A_i) for all replicates r and motions i: (N, n, 6)."""
+    return se3.log(se3.inverse(means)[:, None] @ motions[None])
+
+
+def weighted_statistics(
+    motions: np.ndarray, weights: np.ndarray, method: str, start: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted means and Eq. (14b) covariances for each replicate (row of ``weights``).
+
+    ``method`` "batch": the weighted Eq. (14a) mean, iterated from ``start`` (default
+    the weighted M^1); "batch1": the weighted M^1. Returns (N, 4, 4), (N, 6, 6).
+    """
+    n_rep, n = weights.shape
+    chunk = max(1, CHUNK_ELEMENTS // max(n, 1))
+    means = np.empty((n_rep, 4, 4))
+    covs = np.empty((n_rep, 6, 6))
+    for lo in range(0, n_rep, chunk):
+        w = weights[lo : lo + chunk]
+        total = w.sum(axis=1)
+        if start is None or method == "batch1":
+            M = _first_order_means(motions, w)
+        else:
+            M = np.broadcast_to(start, (w.shape[0], 4, 4)).copy()
+        xi = _log_about(M, motions)
+        if method == "batch":
+            for _ in range(MEAN_MAX_ITERATIONS):
+                step = np.einsum("rn,rni->ri", w, xi) / total[:, None]
+                M = M @ se3.exp(step)
+                xi = _log_about(M, motions)
+                if np.abs(step).max() < MEAN_TOLERANCE:
+                    break
+        means[lo : lo + chunk] = M
+        covs[lo : lo + chunk] = np.einsum("rn,rni,rnj->rij", w, xi, xi) / total[:, None, None]
+    return means, covs
+
+
+# ------------------------------------------------------------------------- bootstrap
+
+
+def _summary(
+    X: np.ndarray, samples: np.ndarray
+) -> tuple[float, np.ndarray, float, np.ndarray, dict[float, float], dict[float, float]]:
+    rot_dev = se3.so3_log(X[:3, :3].T @ samples[:, :3, :3])  # (n, 3) in X's frame
+    angle = np.degrees(np.linalg.norm(rot_dev, axis=1))
+    trans_dev = samples[:, :3, 3] - X[:3, 3]
+    dist = np.linalg.norm(trans_dev, axis=1)
+    return (
+        float(np.sqrt(np.mean(angle**2))),
+        np.degrees(rot_dev.std(axis=0)),
+        float(np.sqrt(np.mean(dist**2))),
+        trans_dev.std(axis=0),
+        {p: float(np.percentile(angle, p)) for p in PERCENTILES},
+        {p: float(np.percentile(dist, p)) for p in PERCENTILES},
+    )
+
+
+def _replicates_by_solve(
+    A: np.ndarray, B: np.ndarray, wa: np.ndarray, wb: np.ndarray, method: str
+) -> tuple[list[np.ndarray], int]:
+    """Slow path: expand multiplicities to index sets and solve each replicate."""
+    from axxb_cli.core import solvers
+
+    index_a = [np.repeat(np.arange(A.shape[0]), w.astype(np.int64)) for w in wa]
+    index_b = [np.repeat(np.arange(B.shape[0]), w.astype(np.int64)) for w in wb]
+    solve_many = getattr(solvers, "solve_many", None)
+    same_sizes = len({len(i) for i in index_a}) == 1 and len({len(i) for i in index_b}) == 1
+    if solve_many is not None and same_sizes:
+        try:
+            results = solve_many(
+                np.stack([A[i] for i in index_a]), np.stack([B[i] for i in index_b]), method
+            )
+            return [r.X for r in results], 0
+        except AxxbError:
+            pass
+    out: list[np.ndarray] = []
+    failed = 0
+    for ia, ib in zip(index_a, index_b, strict=True):
+        try:
+            out.append(solve(A[ia], B[ib], method).X)
+        except AxxbError:
+            failed += 1
+    return out, failed
+
+
+def bootstrap(
+    A: np.ndarray,
+    B: np.ndarray,
+    X: np.ndarray,
+    method: str = "batch",
+    n_resamples: int = DEFAULT_RESAMPLES,
+    seed: int | None = 0,
+    scheme: str = "independent",
+    t_a: np.ndarray | None = None,
+    t_b: np.ndarray | None = None,
+    block: float | None = None,
+) -> Uncertainty:
+    """Bootstrap spread of X (the estimate from the full sets) for ``method``.
+
+    ``scheme="blocks"`` needs the motions' times ``t_a``, ``t_b`` (MotionSets.t_a/t_b);
+    kronecker pairs are resampled as pairs (its A and B share the weights).
+    Raises AxxbError for an unknown scheme, missing times or fewer than 2 resamples.
+    """
+    if scheme not in SCHEMES:
+        raise AxxbError(f"unknown bootstrap scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")
+    if n_resamples < 2:
+        raise AxxbError(f"--bootstrap {n_resamples}: at least 2 resamples are needed")
+    A = np.asarray(A, dtype=np.float64)
+    B = np.asarray(B, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    length = None
+    if scheme == "blocks":
+        if t_a is None or t_b is None:
+            raise AxxbError(
+                "the time-block bootstrap needs the motions' times; build the motions from "
+                "pose streams or use --bootstrap-scheme independent"
+            )
+        wa, wb, length = block_weights(np.asarray(t_a), np.asarray(t_b), n_resamples, rng, block)
+    elif method == "kronecker":
+        wa = independent_weights(A.shape[0], n_resamples, rng)
+        wb = wa
+    else:
+        wa = independent_weights(A.shape[0], n_resamples, rng)
+        wb = independent_weights(B.shape[0], n_resamples, rng)
+    samples: list[np.ndarray] = []
+    failed = 0
+    # replicates that lost (almost) all motions cannot be solved
+    usable = (np.count_nonzero(wa, axis=1) >= 3) & (np.count_nonzero(wb, axis=1) >= 3)
+    failed += int((~usable).sum())
+    wa, wb = wa[usable], wb[usable]
+    if method in ("batch", "batch1"):
+        start_a = start_b = None
+        if method == "batch":
+            from axxb_cli.core.means import batch_mean
+
+            start_a, start_b = batch_mean(A).mean, batch_mean(B).mean
+        means_a, covs_a = weighted_statistics(A, wa, method, start_a)
+        means_b, covs_b = weighted_statistics(B, wb, method, start_b)
+        for r in range(wa.shape[0]):
+            try:
+                samples.append(solve_key_equations(means_a[r], covs_a[r], means_b[r], covs_b[r])[0])
+            except AxxbError:
+                failed += 1
+    else:
+        got, bad = _replicates_by_solve(A, B, wa, wb, method)
+        samples.extend(got)
+        failed += bad
+    if len(samples) < 2:
+        raise AxxbError(
+            f"the bootstrap failed: only {len(samples)} of {n_resamples} resamples could be "
+            "solved; the motions barely determine X"
+        )
+    stack = np.stack(samples)
+    rot_std, rot_axis, tr_std, tr_axis, rot_pct, tr_pct = _summary(np.asarray(X), stack)
+    warnings = []
+    if failed:
+        warnings.append(f"{failed} of {n_resamples} bootstrap resamples could not be solved")
+    if rot_pct[99.0] > 90.0:
+        warnings.append(
+            "some bootstrap resamples flip X by more than 90 deg: the Eq. (21) sign choice "
+            "or the eigenvectors are unstable; X is poorly determined"
+        )
+    return Uncertainty(
+        method=method,
+        scheme=scheme,
+        n_resamples=n_resamples,
+        seed=seed,
+        rotation_std_deg=rot_std,
+        rotation_axis_std_deg=rot_axis,
+        translation_std=tr_std,
+        translation_axis_std=tr_axis,
+        rotation_percentiles_deg=rot_pct,
+        translation_percentiles=tr_pct,
+        failed=failed,
+        samples=stack,
+        block_s=length,
+        warnings=warnings,
+    )
