@@ -194,26 +194,35 @@ READERS: dict[str, Callable[[Path], tuple[np.ndarray, np.ndarray]]] = {
 }
 
 
+def _peak_rss_mb() -> float:
+    """This process's peak resident set (VmHWM), in MiB.
+
+    Not ``ru_maxrss``: on Linux that also counts the parent's memory at fork/exec time.
+    """
+    with open("/proc/self/status") as handle:
+        for line in handle:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
 def _worker(approach: str, path: Path, out: Path | None) -> None:
     """Child process: one read, its wall time and the process's peak RSS, as JSON."""
-    import rosbags.highlevel  # noqa: F401
-    import scipy.spatial.transform  # noqa: F401  (imports are not part of the measurement)
+    import rosbags.highlevel  # noqa: F401  (imports are not part of the measurement)
+    import scipy.spatial.transform  # noqa: F401
 
     import axxb_cli.io.bulk  # noqa: F401
 
-    imports_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    imports_mb = _peak_rss_mb()
     started = time.perf_counter()
     t, poses = READERS[approach](path)
     seconds = time.perf_counter() - started
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    peak_mb = _peak_rss_mb()
     if out is not None:
         np.save(out / f"{approach}_t.npy", t)
         np.save(out / f"{approach}_poses.npy", poses)
-    print(
-        json.dumps(
-            {"seconds": seconds, "n": int(t.size), "peak_mb": peak_mb, "imports_mb": imports_mb}
-        )
-    )
+    result = {"seconds": seconds, "n": int(t.size), "peak_mb": peak_mb, "imports_mb": imports_mb}
+    print(json.dumps(result))
 
 
 def _measure(approach: str, path: Path, out: Path | None) -> dict[str, float]:
@@ -256,7 +265,7 @@ def run(n: int, repeat: int, formats: list[str]) -> str:
     lines = [
         f"Ingest of {n} geometry_msgs/PoseStamped, warm page cache; {machine()}.",
         "ours = axxb_cli.io.bulk.read_topic_fast; obvious = rosbags AnyReader + deserialize "
-        "per message, then arrays; each run in a fresh process, peak = its max RSS "
+        "per message, then arrays; each run in a fresh process, peak = its peak RSS (VmHWM) "
         f"(imports alone: see 'base'); ours: median of {repeat} runs.",
         "",
         "| format | file MB | ours s | ours M msg/s | ours peak MB | obvious s "

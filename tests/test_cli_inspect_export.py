@@ -172,3 +172,31 @@ def test_export_to_stdout_with_window_and_invert(tf_log) -> None:
     np.testing.assert_allclose(values[:, 1:4], expected[:, :3, 3], rtol=0, atol=1e-14)
     R = Rotation.from_quat(values[:, 4:]).as_matrix()
     np.testing.assert_allclose(R, expected[:, :3, :3], rtol=0, atol=1e-14)
+
+
+def test_log_and_csv_with_its_own_columns(tf_log, tmp_path: Path) -> None:
+    """--columns / --quat-order apply to the CSV input only when the other input is a log."""
+    path, X, _, _ = tf_log
+    invoke("export", path, "--topic", "/camera/pose", "-o", tmp_path / "camera.csv")
+    rows = [line.split(",") for line in (tmp_path / "camera.csv").read_text().splitlines()[1:]]
+    scalar_first = ["stamp;qw;qx;qy;qz;px;py;pz"] + [
+        ";".join([r[0], r[7], r[4], r[5], r[6], r[1], r[2], r[3]]) for r in rows
+    ]
+    (tmp_path / "camera_wxyz.csv").write_text("\n".join(scalar_first).replace(";", ",") + "\n")
+    data = json.loads(
+        invoke(
+            "solve",
+            path,
+            tmp_path / "camera_wxyz.csv",
+            "--a-frames",
+            "base:tool0",
+            "--columns",
+            "stamp,px,py,pz,qw,qx,qy,qz",
+            "--quat-order",
+            "wxyz",
+            "--format",
+            "json",
+        )
+    )
+    assert rotation_error(np.array(data["X"]), X) <= 1e-12
+    assert translation_error(np.array(data["X"]), X) <= 1e-12

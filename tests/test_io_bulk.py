@@ -23,7 +23,7 @@ from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from rosbags.typesys import Stores, get_typestore
 from scipy.spatial.transform import Rotation
 
-from axxb_cli.io.bulk import read_topic_fast, stamp_seconds
+from axxb_cli.io.bulk import read_topic_bulk, read_topic_fast, stamp_seconds
 
 ROS1 = get_typestore(Stores.ROS1_NOETIC)
 ROS2 = get_typestore(Stores.ROS2_HUMBLE)
@@ -39,17 +39,23 @@ FRAMES = ["", "w", "map", "odom", "world", "base_link", "camera_color_optical_fr
 N = 120
 
 
-def make_message(typestore: object, msgtype: str, i: int, rng: np.random.Generator) -> object:
+def make_message(
+    typestore: object,
+    msgtype: str,
+    i: int,
+    rng: np.random.Generator,
+    frames: list[str] = FRAMES,
+) -> object:
     """One message of ``msgtype`` with random pose, varied frame ids, random stamp."""
     types = typestore.types
     stamp = types["builtin_interfaces/msg/Time"](
         sec=int(rng.integers(0, 2**31 - 1)), nanosec=int(rng.integers(0, 10**9))
     )
-    header_fields = {"stamp": stamp, "frame_id": FRAMES[i % len(FRAMES)]}
+    header_fields = {"stamp": stamp, "frame_id": frames[i % len(frames)]}
     if typestore is ROS1:
         header_fields["seq"] = i * 31 + 7
     header = types["std_msgs/msg/Header"](**header_fields)
-    child = FRAMES[(3 * i + 1) % len(FRAMES)]
+    child = frames[(3 * i + 1) % len(frames)]
     xyz = rng.normal(size=3) * 10.0
     quat = Rotation.random(random_state=int(rng.integers(2**31))).as_quat()
     point = types["geometry_msgs/msg/Point"](*map(float, xyz))
@@ -88,7 +94,9 @@ def string_message(typestore: object, i: int) -> object:
     return typestore.types["std_msgs/msg/String"](data="x" * (i % 9))
 
 
-def write_ros1(path: Path, msgtype: str, compression: str | None = None) -> Path:
+def write_ros1(
+    path: Path, msgtype: str, compression: str | None = None, frames: list[str] = FRAMES
+) -> Path:
     rng = np.random.default_rng(1)
     writer = Ros1Writer(path)
     if compression:
@@ -98,7 +106,7 @@ def write_ros1(path: Path, msgtype: str, compression: str | None = None) -> Path
         pose = writer.add_connection("/pose", msgtype, typestore=ROS1)
         chatter = writer.add_connection("/chatter", "std_msgs/msg/String", typestore=ROS1)
         for i, t in enumerate(log_times(N, rng)):
-            msg = make_message(ROS1, msgtype, i, rng)
+            msg = make_message(ROS1, msgtype, i, rng, frames)
             writer.write(pose, t, ROS1.serialize_ros1(msg, msgtype))
             if i % 3 == 0:
                 writer.write(
@@ -110,14 +118,14 @@ def write_ros1(path: Path, msgtype: str, compression: str | None = None) -> Path
 
 
 def cdr_payloads(
-    msgtype: str, mixed_endian: bool, in_order: bool = False
+    msgtype: str, mixed_endian: bool, in_order: bool = False, frames: list[str] = FRAMES
 ) -> list[tuple[int, bytes]]:
     """(log time, CDR payload) pairs; every third one big-endian when ``mixed_endian``."""
     rng = np.random.default_rng(2)
     out = []
     times = log_times(N, rng)
     for i, t in enumerate(sorted(times) if in_order else times):
-        msg = make_message(ROS2, msgtype, i, rng)
+        msg = make_message(ROS2, msgtype, i, rng, frames)
         little = not (mixed_endian and i % 3 == 1)
         out.append((t, bytes(ROS2.serialize_cdr(msg, msgtype, little_endian=little))))
     return out
@@ -129,6 +137,7 @@ def write_ros2(
     storage: StoragePlugin,
     mixed_endian: bool = True,
     compression: CompressionMode | None = None,
+    frames: list[str] = FRAMES,
 ) -> Path:
     writer = Ros2Writer(path, version=9, storage_plugin=storage)
     if compression is not None:
@@ -136,7 +145,7 @@ def write_ros2(
     with writer:
         pose = writer.add_connection("/pose", msgtype, typestore=ROS2)
         chatter = writer.add_connection("/chatter", "std_msgs/msg/String", typestore=ROS2)
-        for i, (t, data) in enumerate(cdr_payloads(msgtype, mixed_endian)):
+        for i, (t, data) in enumerate(cdr_payloads(msgtype, mixed_endian, frames=frames)):
             writer.write(pose, t, data)
             if i % 3 == 0:
                 string = ROS2.serialize_cdr(string_message(ROS2, i), "std_msgs/msg/String")
@@ -173,9 +182,13 @@ def write_mcap(
     return path
 
 
-def reference(path: Path, topic: str, time_source: str) -> tuple[np.ndarray, np.ndarray, str]:
+def distinct(names: list[str]) -> list[str]:
+    return list(dict.fromkeys(names))
+
+
+def reference(path: Path, topic: str, time_source: str) -> dict[str, object]:
     """rosbags' own reading: AnyReader, deserialize each message, then arrays."""
-    t, values, frames = [], [], []
+    t, values, frames, children = [], [], [], []
     with AnyReader([path], default_typestore=ROS2) as reader:
         connections = [c for c in reader.connections if c.topic == topic]
         for connection, log_ns, raw in reader.messages(connections=connections):
@@ -192,22 +205,37 @@ def reference(path: Path, topic: str, time_source: str) -> tuple[np.ndarray, np.
             xyz = [position.x, position.y, position.z]
             values.append([*xyz, orientation.x, orientation.y, orientation.z, orientation.w])
             frames.append(msg.header.frame_id)
-    return np.array(t), np.array(values), frames[0]
+            if hasattr(msg, "child_frame_id"):
+                children.append(msg.child_frame_id)
+    return {
+        "t": np.array(t),
+        "values": np.array(values),
+        "frame_ids": distinct(frames),
+        "child_frame_ids": distinct(children),
+    }
 
 
-def assert_matches_rosbags(path: Path, msgtype: str, topic: str = "/pose") -> None:
+def assert_matches_rosbags(path: Path, msgtype: str, topic: str = "/pose", n: int = N) -> None:
+    """t, poses and frame ids equal rosbags' per-message decode, for both time sources."""
     for time_source in ("header", "log"):
         result = read_topic_fast(path, topic, msgtype, time_source)
         assert result is not None, f"bulk path declined {path.name} ({msgtype})"
+        full = read_topic_bulk(path, topic, msgtype, time_source)
+        assert full is not None
         t, poses, frame_id = result
-        t_ref, values, frame_ref = reference(path, topic, time_source)
-        assert t.shape == (N,) and poses.shape == (N, 4, 4)
-        np.testing.assert_array_equal(t, t_ref)
+        expected = reference(path, topic, time_source)
+        values = expected["values"]
+        assert t.shape == (n,) and poses.shape == (n, 4, 4)
+        np.testing.assert_array_equal(t, expected["t"])
         np.testing.assert_array_equal(poses[:, :3, 3], values[:, :3])
         rotations = np.stack([Rotation.from_quat(q).as_matrix() for q in values[:, 3:]])
         np.testing.assert_allclose(poses[:, :3, :3], rotations, rtol=0, atol=1e-15)
-        np.testing.assert_array_equal(poses[:, 3], np.tile([0.0, 0.0, 0.0, 1.0], (N, 1)))
-        assert frame_id == frame_ref
+        np.testing.assert_array_equal(poses[:, 3], np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)))
+        assert frame_id == expected["frame_ids"][0]
+        assert full.frame_ids == expected["frame_ids"]
+        assert full.child_frame_ids == expected["child_frame_ids"]
+        np.testing.assert_array_equal(full.t, t)
+        np.testing.assert_array_equal(full.poses, poses)
 
 
 # Every type uncompressed; the compressions with PoseStamped.
@@ -306,7 +334,7 @@ def test_none_for_mcap_without_index_or_chunks(tmp_path: Path) -> None:
     no_stats = write_mcap(tmp_path / "c.mcap", POSE, use_statistics=False, **plain)
     for path in (no_index, no_chunks, no_stats):
         assert read_topic_fast(path, "/pose", POSE) is None
-        assert len(reference(path, "/pose", "header")[0]) == N  # rosbags still reads them
+        assert len(reference(path, "/pose", "header")["t"]) == N  # rosbags still reads them
 
 
 def test_none_for_xcdr2_and_non_unit_quaternions(tmp_path: Path) -> None:
@@ -378,3 +406,55 @@ def test_small_windows_batches_and_blocks(tmp_path: Path, monkeypatch: pytest.Mo
     monkeypatch.setattr(bulk, "_BLOCK", 16)
     for path in paths:
         assert_matches_rosbags(path, POSE)
+
+
+@pytest.mark.parametrize("msgtype", [POSE, "geometry_msgs/msg/TransformStamped"])
+def test_sqlite_uniform_payloads_and_mixed_batches(
+    tmp_path: Path, msgtype: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """One frame id (equal payload sizes: the one-blob-per-batch path), and batches that
+    mix both paths (a few payloads of another size)."""
+    from axxb_cli.io import bulk
+
+    uniform = write_ros2(tmp_path / "u", msgtype, StoragePlugin.SQLITE3, frames=["world"])
+    assert_matches_rosbags(uniform, msgtype)
+    mostly = ["world"] * 40 + ["map"]
+    mixed = write_ros2(tmp_path / "m", msgtype, StoragePlugin.SQLITE3, frames=mostly)
+    monkeypatch.setattr(bulk, "_SQLITE_BATCH", 16)
+    assert_matches_rosbags(mixed, msgtype)
+    assert_matches_rosbags(uniform, msgtype)
+
+
+def test_none_when_metadata_count_is_wrong(tmp_path: Path) -> None:
+    path = write_ros2(tmp_path / "bag", POSE, StoragePlugin.SQLITE3, frames=["world"])
+    metadata = path / "metadata.yaml"
+    text = metadata.read_text()
+    assert f"message_count: {N}" in text
+    assert read_topic_fast(path, "/pose", POSE) is not None
+    for wrong in (N - 1, N + 1):
+        metadata.write_text(text.replace(f"message_count: {N}", f"message_count: {wrong}"))
+        assert read_topic_fast(path, "/pose", POSE) is None
+
+
+@pytest.mark.parametrize("storage", [StoragePlugin.SQLITE3, StoragePlugin.MCAP])
+def test_ros2_bag_split_into_two_files(tmp_path: Path, storage: StoragePlugin) -> None:
+    """A bag whose metadata.yaml lists two storage files (as `ros2 bag record` splits)."""
+    import yaml
+
+    suffix = ".db3" if storage == StoragePlugin.SQLITE3 else ".mcap"
+    payloads = cdr_payloads(POSE, mixed_endian=True, in_order=True)
+    halves = [payloads[: N // 2], payloads[N // 2 :]]
+    for k, half in enumerate(halves):
+        with Ros2Writer(tmp_path / f"part{k}", version=9, storage_plugin=storage) as writer:
+            connection = writer.add_connection("/pose", POSE, typestore=ROS2)
+            for t, data in half:
+                writer.write(connection, t, data)
+    bag = tmp_path / "part0"
+    (tmp_path / "part1" / f"part1{suffix}").rename(bag / f"part1{suffix}")
+    metadata = yaml.safe_load((bag / "metadata.yaml").read_text())
+    info = metadata["rosbag2_bagfile_information"]
+    info["relative_file_paths"].append(f"part1{suffix}")
+    info["message_count"] = N
+    info["topics_with_message_count"][0]["message_count"] = N
+    (bag / "metadata.yaml").write_text(yaml.safe_dump(metadata))
+    assert_matches_rosbags(bag, POSE)

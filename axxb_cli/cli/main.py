@@ -11,6 +11,7 @@ and rosbags are imported inside the commands, so ``axxb --help`` stays fast.
 
 from __future__ import annotations
 
+import os
 import sys
 import traceback
 from collections.abc import Sequence
@@ -31,6 +32,14 @@ EXIT_INTERRUPTED = 130
 
 def _one_line(text: str) -> str:
     return " ".join(str(text).split())
+
+
+def _silence_stdout() -> None:
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
 
 
 class AxxbGroup(click.Group):
@@ -76,7 +85,10 @@ class AxxbGroup(click.Group):
             click.echo(f"axxb: error: {_one_line(str(err))}", err=True)
             code = EXIT_DATA_ERROR
         except BrokenPipeError:
-            code = EXIT_DATA_ERROR  # stdout closed early (e.g. `| head`): nothing to report
+            # stdout closed early (e.g. `| head`): nothing to report; keep the interpreter
+            # from complaining again when it flushes stdout at exit.
+            _silence_stdout()
+            code = EXIT_DATA_ERROR
         except Exception as err:
             if self.debug:
                 traceback.print_exc()

@@ -39,13 +39,18 @@ class Streams:
 def read_streams(a_path: str, b_path: str, options: StreamOptions) -> Streams:
     """Read, shift, invert and window the two streams."""
     from axxb_cli.core.motions import invert_stream
-    from axxb_cli.io.reader import read_stream
+    from axxb_cli.io.reader import detect_format, read_stream
 
+    # --columns / --quat-order describe the CSV input(s); a log given for the other stream
+    # does not take them (when neither file is CSV, the reader says they do not apply).
+    csv_options = options.columns is not None or options.quat_order is not None
+    is_csv = [detect_format(p) == "csv" if csv_options else True for p in (a_path, b_path)]
     streams = []
-    for label, path, topic, frames in (
-        ("A", a_path, options.a_topic, options.a_frames),
-        ("B", b_path, options.b_topic, options.b_frames),
+    for label, path, topic, frames, csv_file in (
+        ("A", a_path, options.a_topic, options.a_frames, is_csv[0]),
+        ("B", b_path, options.b_topic, options.b_frames, is_csv[1]),
     ):
+        pass_csv_options = csv_file or not any(is_csv)
         if topic and frames:
             raise AxxbError(
                 f"{path}: give either --{label.lower()}-topic or --{label.lower()}-frames, not both"
@@ -56,8 +61,8 @@ def read_streams(a_path: str, b_path: str, options: StreamOptions) -> Streams:
                 topic=topic,
                 frames=frames,
                 time_source=options.time_source,
-                columns=options.columns,
-                quat_order=options.quat_order,
+                columns=options.columns if pass_csv_options else None,
+                quat_order=options.quat_order if pass_csv_options else None,
                 kind=options.kind,
             )
         except AxxbError as err:

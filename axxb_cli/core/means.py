@@ -132,21 +132,53 @@ def _inverse_jacobian_coefficients(theta: np.ndarray) -> tuple[np.ndarray, np.nd
     return alpha_1, alpha_2
 
 
+@dataclass
+class _NewtonPieces:
+    """ad(xi_i), its square and fourth power and the J_l^-1 coefficients, for one stack."""
+
+    ad: np.ndarray  # (S, n, 6, 6)
+    ad2: np.ndarray
+    ad4: np.ndarray
+    alpha_1: np.ndarray  # (S, n)
+    alpha_2: np.ndarray
+
+    def mean_jacobian(self, mean_twist: np.ndarray) -> np.ndarray:
+        """(S, 6, 6): 1/n sum_i J_l^-1(xi_i), ``mean_twist`` = 1/n sum_i xi_i."""
+        S, n = self.alpha_1.shape
+        weighted = (self.alpha_1[:, None, :] / n) @ self.ad2.reshape(S, n, 36)
+        weighted += (self.alpha_2[:, None, :] / n) @ self.ad4.reshape(S, n, 36)
+        mean_ad = (mean_twist @ _AD_MAP).reshape(S, 6, 6)
+        return np.eye(6) - 0.5 * mean_ad + weighted.reshape(S, 6, 6)
+
+    def apply(self, delta: np.ndarray) -> np.ndarray:
+        """(S, n, 6): J_l^-1(xi_i) delta_s for every sample."""
+        d = np.broadcast_to(delta[:, None, :, None], (*self.alpha_1.shape, 6, 1))
+        out = (self.alpha_1[..., None] * (self.ad2 @ d)[..., 0]) - 0.5 * (self.ad @ d)[..., 0]
+        out += self.alpha_2[..., None] * (self.ad4 @ d)[..., 0]
+        out += delta[:, None, :]
+        return out
+
+
+def _newton_pieces(twists: np.ndarray, angles: np.ndarray) -> _NewtonPieces:
+    S, n = twists.shape[:2]
+    ad = (twists.reshape(-1, 6) @ _AD_MAP).reshape(S, n, 6, 6)
+    ad2 = ad @ ad
+    alpha_1, alpha_2 = _inverse_jacobian_coefficients(angles.reshape(-1))
+    return _NewtonPieces(ad, ad2, ad2 @ ad2, alpha_1.reshape(S, n), alpha_2.reshape(S, n))
+
+
 def mean_inverse_left_jacobian(twists: np.ndarray, angles: np.ndarray) -> np.ndarray:
     """(S, 6, 6): 1/n sum_i J_l^-1(xi_si), the Jacobian of Eq. (14a)'s left side.
 
     For M <- M exp(delta): log(exp(-delta) exp(xi)) = xi - J_l^-1(xi) delta + O(delta^2),
     so mean_i log(M^-1 A_i) changes by -H delta with H this matrix.
     """
-    S, n = twists.shape[:2]
-    ad = (twists.reshape(-1, 6) @ _AD_MAP).reshape(-1, 6, 6)
-    ad2 = ad @ ad
-    ad4 = ad2 @ ad2
-    alpha_1, alpha_2 = _inverse_jacobian_coefficients(angles.reshape(-1))
-    weighted = (alpha_1.reshape(S, 1, n) / n) @ ad2.reshape(S, n, 36)
-    weighted += (alpha_2.reshape(S, 1, n) / n) @ ad4.reshape(S, n, 36)
-    mean_ad = (twists.mean(axis=1) @ _AD_MAP).reshape(S, 6, 6)
-    return np.eye(6) - 0.5 * mean_ad + weighted.reshape(S, 6, 6)
+    return _newton_pieces(twists, angles).mean_jacobian(twists.mean(axis=1))
+
+
+#: Newton steps shorter than this are applied without re-evaluating the logarithms: the
+#: twists are updated by their linearisation, exact to O(|delta|^2) ~ 1e-17 (below round-off).
+LINEARISED_FINAL_STEP = 1e-8
 
 
 def batch_mean_stack(
@@ -159,18 +191,23 @@ def batch_mean_stack(
 
     Newton's method on F(M) = 1/n sum_i log^v(M^-1 A_i) = 0 with the update
     M <- M exp(delta), H delta = F(M), H = 1/n sum_i J_l^-1(xi_i)
-    (:func:`mean_inverse_left_jacobian`); the fixed-point iteration
-    M <- M exp(F(M)) of the paper is the same update with H replaced by I. Newton
-    converges quadratically (3-4 evaluations of F from M^1 instead of 12-20); when a
-    Newton step does not reduce |F| the set falls back to fixed-point steps from then on.
+    (:func:`mean_inverse_left_jacobian`); the paper's fixed-point iteration
+    M <- M exp(F(M)) is the same update with H replaced by I. Newton converges
+    quadratically: 3 evaluations of F from M^1 instead of 12-20. A final step shorter
+    than :data:`LINEARISED_FINAL_STEP` is applied with the twists updated by
+    xi_i <- xi_i - J_l^-1(xi_i) delta instead of new logarithms (the error, O(|delta|^2),
+    is below round-off). When a Newton step does not reduce |F| (far from the root),
+    the set continues with the fixed-point iteration from the previous M.
+
     It starts from M^1 (Eqs. 31-34) unless ``initial`` (S, 4, 4) is given: M^1 is
     equivariant under conjugation, so for B_j = X^-1 A_i X both sets converge to
     corresponding means (Eq. 17); starting from a data element instead lets scrambled sets
     converge to non-corresponding roots.
 
-    A set stops when |F| falls below ``tolerance`` or stops decreasing (round-off floor);
-    ``converged`` is |F| < 1e-10, ``iterations`` counts evaluations of F, ``residual`` is
-    the last |F| (the fixed-point step), and ``twists`` are the xi_i at the returned mean.
+    A set stops when |F| falls below ``tolerance`` or stops decreasing (round-off floor).
+    ``residual`` is |F| of the returned twists, ``converged`` means residual < 1e-10,
+    ``iterations`` counts evaluations of F, and ``twists`` are the xi_i at the returned
+    mean (what Eq. 14b needs).
     """
     poses = np.asarray(poses, dtype=np.float64)
     S = poses.shape[0]
@@ -183,21 +220,45 @@ def batch_mean_stack(
     stalled = np.zeros(S, dtype=np.int64)
     fixed_point = np.zeros(S, dtype=bool)
     active = residual >= tolerance
-    while active.any():
+    while True:
         idx = np.flatnonzero(active & (iterations < max_iterations))
         if idx.size == 0:
             break
-        F_act = F[idx]
+        every = idx.size == S
+        F_act = F if every else F[idx]
         step = F_act.copy()
         newton = ~fixed_point[idx]
-        if newton.any():
-            H = mean_inverse_left_jacobian(twists[idx[newton]], angles[idx[newton]])
+        pieces = None
+        if newton.all():
+            pieces = _newton_pieces(
+                twists if every else twists[idx], angles if every else angles[idx]
+            )
+            try:
+                step = np.linalg.solve(pieces.mean_jacobian(F_act), F_act[:, :, None])[:, :, 0]
+            except np.linalg.LinAlgError:
+                fixed_point[idx] = True
+                pieces = None
+        elif newton.any():
+            sub = idx[newton]
+            H = mean_inverse_left_jacobian(twists[sub], angles[sub])
             try:
                 step[newton] = np.linalg.solve(H, F_act[newton][:, :, None])[:, :, 0]
             except np.linalg.LinAlgError:
-                fixed_point[idx[newton]] = True
-        M_new = M[idx] @ se3.exp(step)
-        tw_new, ang_new = relative_twists(poses[idx], M_new)
+                fixed_point[sub] = True
+        M_new = (M if every else M[idx]) @ se3.exp_polynomial(step)
+        step_norm = np.sqrt(np.einsum("si,si->s", step, step))
+        short = (step_norm < LINEARISED_FINAL_STEP) & (pieces is not None)
+        if short.all():
+            # Final Newton step for every set here: linearised twists, no new logarithms.
+            twists_new = (twists if every else twists[idx]) - pieces.apply(step)
+            F_new = twists_new.mean(axis=1)
+            M[idx] = M_new
+            twists[idx] = twists_new
+            F[idx] = F_new
+            residual[idx] = np.sqrt(np.einsum("si,si->s", F_new, F_new))
+            active[idx] = False
+            continue
+        tw_new, ang_new = relative_twists(poses if every else poses[idx], M_new)
         F_new = tw_new.mean(axis=1)
         res_new = np.sqrt(np.einsum("si,si->s", F_new, F_new))
         iterations[idx] += 1
@@ -205,14 +266,16 @@ def batch_mean_stack(
         # floor): discard it and continue with fixed-point steps from the previous M.
         rejected = newton & ~fixed_point[idx] & (res_new >= residual[idx])
         fixed_point[idx[rejected]] = True
-        keep = ~rejected
-        kept = idx[keep]
-        M[kept] = M_new[keep]
-        twists[kept] = tw_new[keep]
-        angles[kept] = ang_new[keep]
-        F[kept] = F_new[keep]
-        residual[kept] = res_new[keep]
-        for s, r in zip(kept.tolist(), res_new[keep].tolist(), strict=True):
+        if rejected.any():
+            keep = ~rejected
+            idx, M_new, tw_new, ang_new = idx[keep], M_new[keep], tw_new[keep], ang_new[keep]
+            F_new, res_new = F_new[keep], res_new[keep]
+        M[idx] = M_new
+        twists[idx] = tw_new
+        angles[idx] = ang_new
+        F[idx] = F_new
+        residual[idx] = res_new
+        for s, r in zip(idx.tolist(), res_new.tolist(), strict=True):
             if r < tolerance:
                 active[s] = False
             elif r < best[s] * 0.999:
@@ -325,9 +388,7 @@ def second_order_mean_stack(
     S, n = poses.shape[:2]
     mean_matrix = poses.mean(axis=1)
     if initial is None:
-        M = se3.make_transform(
-            se3.project_to_so3(mean_matrix[:, :3, :3]), mean_matrix[:, :3, 3]
-        )
+        M = se3.make_transform(se3.project_to_so3(mean_matrix[:, :3, :3]), mean_matrix[:, :3, 3])
     else:
         M = np.array(initial, dtype=np.float64)
     scale = np.maximum(1.0, np.sqrt(np.einsum("sij,sij->s", mean_matrix, mean_matrix)))

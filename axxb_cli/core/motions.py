@@ -352,3 +352,19 @@ def paired_motions(
         "n_b": len(B),
     }
     return MotionSets(A, B, info, t_a=t[j], t_b=t[j])
+
+
+def split_halves(
+    a: PoseStream, b: PoseStream
+) -> tuple[tuple[PoseStream, PoseStream], tuple[PoseStream, PoseStream], float]:
+    """Both streams cut at the middle of their common window, for a stability check.
+
+    Returns ((a_first, b_first), (a_second, b_second), t_middle). Run the same pipeline
+    on each half and compare the two X's: their difference shows how well the recording
+    determines X, without any ground truth.
+    """
+    start, end = common_window(a, b)
+    middle = 0.5 * (start + end)
+    first = (a.window(None, middle), b.window(None, middle))
+    second = (a.window(middle, None), b.window(middle, None))
+    return first, second, middle

@@ -13,7 +13,7 @@ Two complementary tests, both vectorised:
 * :func:`mahalanobis_trim` (on a motion set, no time needed): a robust mean and
   covariance in the Lie algebra (a concentration-step / MCD-style estimator on
   xi_i = log^v(M^-1 A_i), Eq. 14b's coordinates), then rejection of the motions whose
-  robust Mahalanobis distance exceeds the chi-square(6) quantile ``quantile``. The distance
+  robust Mahalanobis distance exceeds ``factor`` times the median distance. The distance
   is invariant under the conjugation B = X^-1 A X (xi_B = Ad(X^-1) xi_A and
   Sigma_B = Ad(X^-1) Sigma_A Ad^T(X^-1)), so applying the same cut to both sets keeps
   their distributions conjugate, as the key equations (17)-(18) need.
@@ -25,19 +25,19 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
-from scipy.stats import chi2
 
 from axxb_cli.core import se3
 from axxb_cli.core.means import batch_mean
+from axxb_cli.core.motions import MotionSets
 from axxb_cli.core.stream import PoseStream
 
 #: Default rejection threshold of :func:`temporal_outliers`, in multiples of the median
 #: neighbour deviation (rotation and translation separately).
-TEMPORAL_THRESHOLD = 8.0
+TEMPORAL_THRESHOLD = 12.0
 #: Neighbours farther apart than this many median sample periods do not predict a pose.
 NEIGHBOUR_GAP_FACTOR = 3.0
-#: Default chi-square quantile of :func:`mahalanobis_trim`.
-TRIM_QUANTILE = 0.999
+#: Default cut of :func:`mahalanobis_trim`, in multiples of the median robust distance.
+TRIM_FACTOR = 12.0
 #: Fraction of motions the concentration steps start from (MCD's h / n).
 MCD_FRACTION = 0.75
 
@@ -112,7 +112,7 @@ def temporal_outliers(
     scale_rot = max(float(np.median(rot[usable])), 1e-12)
     scale_trans = max(float(np.median(trans[usable])), 1e-12)
     iterations = 0
-    for iterations in range(1, max_iterations + 1):
+    for iterations in range(1, max_iterations + 1):  # noqa: B007 (reported below)
         idx = np.flatnonzero(keep)
         tk, pk = t[idx], poses[idx]
         rot, trans, usable = neighbour_deviation(tk, pk, max_gap)
@@ -160,6 +160,7 @@ class RobustStatistics:
 
     mean: np.ndarray
     covariance: np.ndarray
+    distance: np.ndarray
     rejection: Rejection
 
 
@@ -169,51 +170,79 @@ def _mahalanobis_sq(xi: np.ndarray, cov: np.ndarray) -> np.ndarray:
     return np.einsum("ni,ni->n", xi, sol)
 
 
+def _lie_coordinates(motions: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    return se3.log(se3.inverse(mean) @ motions)
+
+
 def mahalanobis_trim(
     motions: np.ndarray,
-    quantile: float = TRIM_QUANTILE,
+    factor: float = TRIM_FACTOR,
     fraction: float = MCD_FRACTION,
     steps: int = 10,
 ) -> RobustStatistics:
-    """Robust mean / covariance in the Lie algebra and rejection by Mahalanobis distance.
+    """Robust mean / covariance in the Lie algebra and rejection of gross outliers.
 
-    1. mean of Eq. (14a) of all motions, xi_i = log^v(M^-1 A_i);
-    2. concentration steps: keep the ``fraction`` of motions with the smallest distance,
-       recompute mean (Eq. 14a) and covariance (Eq. 14b) on them, repeat;
-    3. the covariance is rescaled to consistency (median distance = chi2_6 median) and
-       the motions with distance^2 > chi2_6(quantile) are rejected; the final mean and
-       covariance are those of the kept motions.
+    1. the Eq. (14a) mean of all motions, xi_i = log^v(M^-1 A_i);
+    2. concentration steps (as in the MCD estimator): keep the ``fraction`` of motions
+       with the smallest Mahalanobis distance, recompute the mean (Eq. 14a) and the
+       covariance (Eq. 14b) on them, repeat until the subset is stable;
+    3. reject the motions whose robust distance exceeds ``factor`` times the median
+       distance; mean and covariance are then recomputed on the kept motions.
+
+    The cut is relative to the median, not a chi-square quantile: a recorded trajectory
+    is far from Gaussian (on the ETH recordings legitimate motions reach 8 times the
+    median distance), so a Gaussian quantile would trim its tails -- differently in A and
+    B once noise is added, which biases X. Only gross errors are cut.
     """
     motions = np.asarray(motions, dtype=np.float64)
     n = motions.shape[0]
     dof = 6
-    cut = float(chi2.ppf(quantile, dof))
+    mean = batch_mean(motions).mean
     if n < 4 * dof:
-        mean = batch_mean(motions).mean
-        xi = se3.log(se3.inverse(mean) @ motions)
+        xi = _lie_coordinates(motions, mean)
+        keep = np.ones(n, dtype=bool)
         return RobustStatistics(
-            mean, xi.T @ xi / n, Rejection(np.ones(n, bool), "mahalanobis", quantile)
+            mean, xi.T @ xi / n, np.zeros(n), Rejection(keep, "mahalanobis", factor)
         )
     h = max(int(np.ceil(fraction * n)), dof + 1)
     subset = np.ones(n, dtype=bool)
-    mean = batch_mean(motions).mean
-    for _ in range(steps):
-        xi = se3.log(se3.inverse(mean) @ motions)
+    iterations = 0
+    for iterations in range(1, steps + 1):  # noqa: B007 (reported below)
+        xi = _lie_coordinates(motions, mean)
         sub = xi[subset]
-        cov = sub.T @ sub / sub.shape[0]
-        d2 = _mahalanobis_sq(xi, cov)
+        d2 = _mahalanobis_sq(xi, sub.T @ sub / sub.shape[0])
         new_subset = np.zeros(n, dtype=bool)
         new_subset[np.argsort(d2)[:h]] = True
         mean = batch_mean(motions[new_subset], initial=mean).mean
         if np.array_equal(new_subset, subset):
             break
         subset = new_subset
-    xi = se3.log(se3.inverse(mean) @ motions)
+    xi = _lie_coordinates(motions, mean)
     sub = xi[subset]
-    cov = sub.T @ sub / sub.shape[0]
-    d2 = _mahalanobis_sq(xi, cov)
-    d2 *= chi2.ppf(0.5, dof) / max(float(np.median(d2)), 1e-300)
-    keep = d2 <= cut
+    distance = np.sqrt(_mahalanobis_sq(xi, sub.T @ sub / sub.shape[0]))
+    keep = distance <= factor * float(np.median(distance))
     mean = batch_mean(motions[keep], initial=mean).mean
-    xi = se3.log(se3.inverse(mean) @ motions[keep])
-    return RobustStatistics(mean, xi.T @ xi / xi.shape[0], Rejection(keep, "mahalanobis", quantile))
+    xi = _lie_coordinates(motions[keep], mean)
+    rejection = Rejection(keep, "mahalanobis", factor, iterations)
+    return RobustStatistics(mean, xi.T @ xi / xi.shape[0], distance, rejection)
+
+
+def trim_motion_sets(sets: MotionSets, factor: float = TRIM_FACTOR) -> MotionSets:
+    """Both motion sets without their gross outliers (:func:`mahalanobis_trim`).
+
+    The result's ``info["rejected"]`` gives the counts per set.
+    """
+    out = []
+    records = {}
+    for label, motions, times in (("a", sets.A, sets.t_a), ("b", sets.B, sets.t_b)):
+        keep = mahalanobis_trim(motions, factor).rejection.keep
+        out.append((motions[keep], None if times is None else times[keep]))
+        records[label] = int((~keep).sum())
+    info = {**sets.info, "rejected": records, "n_a": len(out[0][0]), "n_b": len(out[1][0])}
+    warnings = list(sets.warnings)
+    if records["a"] or records["b"]:
+        warnings.append(
+            f"{records['a']} A and {records['b']} B motion(s) rejected as gross outliers "
+            f"(robust Mahalanobis distance > {factor:g} x the median)"
+        )
+    return MotionSets(out[0][0], out[1][0], info, warnings, t_a=out[0][1], t_b=out[1][1])

@@ -67,14 +67,24 @@ def vee(Xi: np.ndarray) -> np.ndarray:
 
 
 def _exp_coefficients(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """a = sin t / t, b = (1 - cos t) / t^2, c = (t - sin t) / t^3, stable at t -> 0."""
+    """a = sin t / t, b = (1 - cos t) / t^2, c = (t - sin t) / t^3, stable at t -> 0.
+
+    Closed forms above t = 1e-2, Taylor series below (evaluated only where needed).
+    """
+    shape = np.shape(theta)
+    theta = np.asarray(theta, dtype=np.float64).reshape(-1)
+    t = np.maximum(theta, _SMALL_ANGLE)
+    sin_t = np.sin(t)
+    a = sin_t / t
+    b = 2.0 * np.sin(0.5 * t) ** 2 / (t * t)
+    c = (t - sin_t) / t**3
     small = theta < _SMALL_ANGLE
-    t = np.where(small, 1.0, theta)
-    t2 = theta * theta
-    a = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, np.sin(t) / t)
-    b = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, 2.0 * np.sin(0.5 * t) ** 2 / (t * t))
-    c = np.where(small, 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0, (t - np.sin(t)) / t**3)
-    return a, b, c
+    if small.any():
+        t2 = theta[small] ** 2
+        a[small] = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
+        b[small] = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
+        c[small] = 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0
+    return a.reshape(shape), b.reshape(shape), c.reshape(shape)
 
 
 def so3_exp(omega: np.ndarray) -> np.ndarray:
@@ -177,6 +187,27 @@ def exp(xi: np.ndarray) -> np.ndarray:
     V = eye + b[..., None, None] * W + c[..., None, None] * W2
     out[..., :3, 3] = np.einsum("...ij,...j->...i", V, v)
     out[..., 3, 3] = 1.0
+    return out
+
+
+# hat (4x4) as a linear map on twists: hat(xi) == (xi @ _HAT4_MAP).reshape(4, 4), finite xi.
+_HAT4_MAP = np.zeros((6, 16))
+_HAT4_MAP[:3, [0, 1, 2, 4, 5, 6, 8, 9, 10]] = _HAT_MAP
+_HAT4_MAP[[3, 4, 5], [3, 7, 11]] = 1.0
+
+
+def exp_polynomial(xi: np.ndarray) -> np.ndarray:
+    """The same map as :func:`exp` for twists (N, 6), as I + X + b X^2 + c X^3, X = hat(xi).
+
+    (With W^3 = -theta^2 W this is Rodrigues' formula and V v.) Fewer array operations
+    than :func:`exp`, for small batches inside iterations; agrees with it to round-off.
+    """
+    X = (xi @ _HAT4_MAP).reshape(-1, 4, 4)
+    X2 = X @ X
+    omega = xi[:, :3]
+    _, b, c = _exp_coefficients(np.sqrt(np.einsum("ij,ij->i", omega, omega)))
+    out = X + b[:, None, None] * X2 + c[:, None, None] * (X2 @ X)
+    out += np.eye(4)
     return out
 
 

@@ -36,7 +36,7 @@ from scipy.signal import correlate, correlation_lags
 
 from axxb_cli.core import se3
 from axxb_cli.core.interpolate import interpolate_poses
-from axxb_cli.core.motions import MotionSets, paired_motions, pair_by_time, spread_pair_indices
+from axxb_cli.core.motions import MotionSets, pair_by_time, paired_motions, spread_pair_indices
 from axxb_cli.core.solvers import Result, solve
 from axxb_cli.core.stream import PoseStream
 from axxb_cli.errors import AxxbError

@@ -77,7 +77,9 @@ class Uncertainty:
     block_s: float | None = None
     warnings: list[str] = field(default_factory=list)
 
-    def covers(self, rotation_error_deg: float, translation_error: float, level: float = 95.0) -> bool:
+    def covers(
+        self, rotation_error_deg: float, translation_error: float, level: float = 95.0
+    ) -> bool:
         """True when both errors are within the ``level`` percentiles of the spread."""
         return bool(
             rotation_error_deg <= self.rotation_percentiles_deg[level]
