@@ -1,11 +1,11 @@
-"""``python -m benchmarks [NAME ...] [--list]``: run every ``bench_*.py`` module's ``main()``.
+"""``python -m benchmarks [NAME ...] [--list] [-- ARGS]``: run ``bench_*.py`` ``main()``s.
 
 Modules are discovered in this package (``bench_ingest``, ``bench_solvers``, ...); NAME
-may be given with or without the ``bench_`` prefix. Each ``main()`` is called with no
-arguments (``sys.argv`` holds only the module name while it runs, so a module's own
-argument parser sees its defaults) and prints its own table; a ``str`` it returns is
-printed too. A failing benchmark is reported and the others still run; the exit status
-is 1 if any failed.
+may be given with or without the ``bench_`` prefix (default: all). Each ``main()`` is
+called with no arguments while ``sys.argv`` is ``[module, *ARGS]`` (so a module's own
+argument parser sees its defaults, or ARGS, e.g. ``-- --n 10000`` for a quick run) and
+prints its own table; a ``str`` it returns is printed too. A failing benchmark is
+reported and the others still run; the exit status is 1 if any failed.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ def discover() -> list[str]:
     )
 
 
-def run_one(name: str) -> bool:
+def run_one(name: str, passed: list[str]) -> bool:
     """Import ``benchmarks.<name>`` and call its ``main()``; True on success."""
     print(f"\n## {name}\n", flush=True)
     saved_argv = sys.argv
@@ -40,7 +40,7 @@ def run_one(name: str) -> bool:
         if main is None:
             print(f"(skipped: {name} has no main())")
             return True
-        sys.argv = [f"benchmarks.{name}"]
+        sys.argv = [f"benchmarks.{name}", *passed]
         result = main()
         if isinstance(result, str):
             print(result)
@@ -59,6 +59,11 @@ def run_one(name: str) -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    passed: list[str] = []
+    if "--" in argv:
+        cut = argv.index("--")
+        argv, passed = argv[:cut], argv[cut + 1 :]
     available = discover()
     parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__)
     parser.add_argument("names", nargs="*", help=f"benchmarks to run (default: all of {available})")
@@ -73,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         if module not in available:
             parser.error(f"no benchmark {name!r}; available: {', '.join(available)}")
         chosen.append(module)
-    failed = [name for name in chosen if not run_one(name)]
+    failed = [name for name in chosen if not run_one(name, passed)]
     if failed:
         print(f"\nfailed: {', '.join(failed)}", file=sys.stderr)
         return 1

@@ -458,3 +458,34 @@ def test_ros2_bag_split_into_two_files(tmp_path: Path, storage: StoragePlugin) -
     info["topics_with_message_count"][0]["message_count"] = N
     (bag / "metadata.yaml").write_text(yaml.safe_dump(metadata))
     assert_matches_rosbags(bag, POSE)
+
+
+def test_chunk_crc_checked_like_rosbags(tmp_path: Path) -> None:
+    """A flipped bit inside a pose value of a chunk with a CRC: rosbags raises, we decline."""
+    path = write_mcap(tmp_path / "log.mcap", POSE, CompressionType.NONE, mixed_endian=False)
+    data = bytearray(path.read_bytes())
+    first = bytes(cdr_payloads(POSE, mixed_endian=False)[0][1])
+    at = bytes(data).index(first) + len(first) - 56 + 5  # inside position.x
+    data[at] ^= 0x10
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    assert read_topic_fast(path, "/pose", POSE) is not None
+    assert read_topic_fast(damaged, "/pose", POSE) is None
+    with pytest.raises(Exception, match=r"(?i)checksum|crc"):
+        reference(damaged, "/pose", "header")
+
+
+def test_none_for_unindexed_ros1_bag(tmp_path: Path) -> None:
+    """A bag whose writer never wrote the index (index_pos 0): rosbags refuses it too."""
+    path = tmp_path / "unindexed.bag"
+    writer = Ros1Writer(path)
+    writer.open()
+    connection = writer.add_connection("/pose", POSE, typestore=ROS1)
+    rng = np.random.default_rng(6)
+    for i, t in enumerate(log_times(10, rng)):
+        writer.write(connection, t, ROS1.serialize_ros1(make_message(ROS1, POSE, i, rng), POSE))
+    writer.write_chunk(writer.chunks[-1])
+    writer.abort()
+    assert read_topic_fast(path, "/pose", POSE) is None
+    with pytest.raises(Exception, match=r"(?i)index"):
+        reference(path, "/pose", "header")

@@ -81,8 +81,9 @@ def test_missing_file_as_b_through_the_console_script(
         text=True,
         timeout=60,
     )
-    assert_clean_error(1, done.returncode, done.stderr, str(missing), "no such file",
-                       stdout=done.stdout)
+    assert_clean_error(
+        1, done.returncode, done.stderr, str(missing), "no such file", stdout=done.stdout
+    )
     guard.assert_untouched()
 
 
@@ -129,8 +130,9 @@ def test_unreadable_file(tmp_path: Path, good: Path, guard: OutputGuard) -> None
         timeout=60,
     )
     locked.chmod(0o600)
-    assert_clean_error(1, done.returncode, done.stderr, str(locked), "permission denied",
-                       stdout=done.stdout)
+    assert_clean_error(
+        1, done.returncode, done.stderr, str(locked), "permission denied", stdout=done.stdout
+    )
     guard.assert_untouched()
 
 
@@ -262,9 +264,7 @@ def test_4x4_row_that_is_a_reflection(tmp_path: Path, good: Path, guard: OutputG
     solve_bad(bad, good, guard, "line 3", "det -1")
 
 
-def test_timestamps_going_backwards_are_sorted_with_a_warning(
-    tmp_path: Path, good: Path
-) -> None:
+def test_timestamps_going_backwards_are_sorted_with_a_warning(tmp_path: Path, good: Path) -> None:
     """Documented rule (docs/troubleshooting.md, csvfile.py): sort stably, warn, go on."""
     data = pose_rows(40, seed=2)
     shuffled = data.copy()
@@ -326,3 +326,51 @@ def test_missing_argument_is_a_usage_error_in_the_console_script(good: Path) -> 
         [str(CONSOLE_SCRIPT), "solve", str(good)], capture_output=True, text=True, timeout=60
     )
     assert_clean_error(2, done.returncode, done.stderr, "Missing argument", stdout=done.stdout)
+
+
+def _limited_memory() -> None:
+    """preexec_fn: at most 2 GiB of address space, so a runaway read fails fast."""
+    import resource
+
+    resource.setrlimit(resource.RLIMIT_AS, (2 << 30, 2 << 30))
+
+
+@pytest.mark.parametrize("special", ["fifo", "/dev/zero", "/dev/urandom"])
+def test_pipe_or_device_instead_of_a_file(
+    tmp_path: Path, good: Path, guard: OutputGuard, special: str
+) -> None:
+    """A FIFO nobody writes to would block forever, /dev/zero never ends: both refused.
+
+    Run in a subprocess with a time and memory bound, so a regression fails, not hangs.
+    """
+    if special == "fifo":
+        path = tmp_path / "hand.csv"
+        os.mkfifo(path)
+    else:
+        path = Path(special)
+        if not path.exists():
+            pytest.skip(f"{special} does not exist here")
+    done = subprocess.run(
+        [str(CONSOLE_SCRIPT), "solve", str(path), str(good), "-o", str(guard.path)],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        preexec_fn=_limited_memory,
+    )
+    assert_clean_error(
+        1, done.returncode, done.stderr, str(path), "not a regular file", stdout=done.stdout
+    )
+    guard.assert_untouched()
+
+
+def test_broken_symbolic_link(tmp_path: Path, good: Path, guard: OutputGuard) -> None:
+    link = tmp_path / "hand.csv"
+    link.symlink_to(tmp_path / "moved_away.csv")
+    solve_bad(link, good, guard, "broken symbolic link", "moved_away.csv")
+
+
+def test_old_bag_version_given_as_csv(tmp_path: Path, good: Path, guard: OutputGuard) -> None:
+    """A ROS 1 bag of format 1.2 (not read by rosbags) named .csv: not parsed as text."""
+    old = tmp_path / "old.csv"
+    old.write_bytes(b"#ROSBAG V1.2\n" + b"op=\x03" * 20)
+    solve_bad(old, good, guard, "starts like a ROS 1 bag", "unsupported version")

@@ -61,8 +61,9 @@ def damaged_copy(good: Path, tmp_path: Path, data: bytes, stem: str) -> Path:
 
 
 def _solve_pose_topic(path: Path, guard: OutputGuard):
-    return run_cli("solve", path, path, "--a-topic", "/pose", "--b-frames", "world:tool",
-                   "-o", guard.path)
+    return run_cli(
+        "solve", path, path, "--a-topic", "/pose", "--b-frames", "world:tool", "-o", guard.path
+    )
 
 
 # --------------------------------------------------------------------------- damage
@@ -140,14 +141,25 @@ def test_truncated_log_through_the_console_script(
     data = good.read_bytes()
     bad = damaged_copy(good, tmp_path, data[: len(data) // 3], "cut")
     done = subprocess.run(
-        [str(CONSOLE_SCRIPT), "solve", str(bad), str(bad), "--a-topic", "/pose",
-         "--b-frames", "world:tool", "-o", str(guard.path)],
+        [
+            str(CONSOLE_SCRIPT),
+            "solve",
+            str(bad),
+            str(bad),
+            "--a-topic",
+            "/pose",
+            "--b-frames",
+            "world:tool",
+            "-o",
+            str(guard.path),
+        ],
         capture_output=True,
         text=True,
         timeout=60,
     )
-    assert_clean_error(1, done.returncode, done.stderr, str(bad), "damaged",
-                       LOG_LABELS[fmt], stdout=done.stdout)
+    assert_clean_error(
+        1, done.returncode, done.stderr, str(bad), "damaged", LOG_LABELS[fmt], stdout=done.stdout
+    )
     guard.assert_untouched()
 
 
@@ -168,11 +180,17 @@ def test_topic_that_does_not_exist_lists_the_topics(
     logs: dict[str, Path], guard: OutputGuard, fmt: str
 ) -> None:
     log = logs[fmt]
-    result = run_cli("solve", log, log, "--a-topic", "/hand", "--b-topic", "/pose",
-                     "-o", guard.path)
+    result = run_cli(
+        "solve", log, log, "--a-topic", "/hand", "--b-topic", "/pose", "-o", guard.path
+    )
     assert_cli_error(
-        result, 1, str(log), "'/hand' not found",
-        "/pose (geometry_msgs/msg/PoseStamped)", "/tf (tf2_msgs/msg/TFMessage)", "/tf_static",
+        result,
+        1,
+        str(log),
+        "'/hand' not found",
+        "/pose (geometry_msgs/msg/PoseStamped)",
+        "/tf (tf2_msgs/msg/TFMessage)",
+        "/tf_static",
     )
     guard.assert_untouched()
 
@@ -183,11 +201,19 @@ def test_unsupported_message_type_names_the_supported_ones(
 ) -> None:
     log = tmp_path / log_name(fmt, "chatter")
     write_string_topic_log(log, fmt)
-    result = run_cli("solve", log, log, "--a-topic", "/chatter", "--b-topic", "/pose",
-                     "-o", guard.path)
+    result = run_cli(
+        "solve", log, log, "--a-topic", "/chatter", "--b-topic", "/pose", "-o", guard.path
+    )
     assert_cli_error(
-        result, 1, str(log), "/chatter", "std_msgs/msg/String", "not supported",
-        "geometry_msgs/msg/PoseStamped", "nav_msgs/msg/Odometry", "tf2_msgs/msg/TFMessage",
+        result,
+        1,
+        str(log),
+        "/chatter",
+        "std_msgs/msg/String",
+        "not supported",
+        "geometry_msgs/msg/PoseStamped",
+        "nav_msgs/msg/Odometry",
+        "tf2_msgs/msg/TFMessage",
     )
     guard.assert_untouched()
 
@@ -209,7 +235,8 @@ def test_several_pose_topics_and_no_choice_lists_candidates(
     from axxb_cli.io.logwriters import write_log
 
     log = write_log(
-        tmp_path / "two.mcap", {"/hand": random_stream(20, 1), "/eye": random_stream(20, 2)},
+        tmp_path / "two.mcap",
+        {"/hand": random_stream(20, 1), "/eye": random_stream(20, 2)},
         "mcap",
     )
     result = run_cli("solve", log, log, "--b-topic", "/eye", "-o", guard.path)
@@ -225,8 +252,9 @@ def test_tf_frames_not_connected_lists_the_frames(
     logs: dict[str, Path], guard: OutputGuard, fmt: str
 ) -> None:
     log = logs[fmt]
-    result = run_cli("solve", log, log, "--a-frames", "world:robot", "--b-topic", "/pose",
-                     "-o", guard.path)
+    result = run_cli(
+        "solve", log, log, "--a-frames", "world:robot", "--b-topic", "/pose", "-o", guard.path
+    )
     message = assert_cli_error(result, 1, str(log), "'world'", "'robot'", "not connected")
     for frame in ("base", "camera", "link", "odom", "robot", "tool", "world"):
         assert frame in message.split("not connected", 1)[1], (frame, message)
@@ -237,16 +265,18 @@ def test_tf_frame_that_does_not_exist_lists_the_frames(
     logs: dict[str, Path], guard: OutputGuard
 ) -> None:
     log = logs["bag"]
-    result = run_cli("solve", log, log, "--a-frames", "world:gripper", "--b-topic", "/pose",
-                     "-o", guard.path)
+    result = run_cli(
+        "solve", log, log, "--a-frames", "world:gripper", "--b-topic", "/pose", "-o", guard.path
+    )
     assert_cli_error(result, 1, str(log), "'gripper' does not exist", "tool", "world")
     guard.assert_untouched()
 
 
 def test_malformed_frames_option(logs: dict[str, Path], guard: OutputGuard) -> None:
     log = logs["mcap"]
-    result = run_cli("solve", log, log, "--a-frames", "world", "--b-topic", "/pose",
-                     "-o", guard.path)
+    result = run_cli(
+        "solve", log, log, "--a-frames", "world", "--b-topic", "/pose", "-o", guard.path
+    )
     assert_cli_error(result, 1, str(log), "PARENT:CHILD")
     guard.assert_untouched()
 
@@ -257,8 +287,7 @@ def test_frames_on_a_log_without_tf(tmp_path: Path, guard: OutputGuard) -> None:
     from axxb_cli.io.logwriters import write_log
 
     log = write_log(tmp_path / "pose_only.bag", {"/pose": random_stream(20)}, "bag")
-    result = run_cli("solve", log, log, "--a-frames", "a:b", "--b-topic", "/pose",
-                     "-o", guard.path)
+    result = run_cli("solve", log, log, "--a-frames", "a:b", "--b-topic", "/pose", "-o", guard.path)
     assert_cli_error(result, 1, str(log), "no /tf or /tf_static topic", "/pose")
     guard.assert_untouched()
 
@@ -278,8 +307,18 @@ def test_empty_time_window(
     logs: dict[str, Path], guard: OutputGuard, window: list[str], needle: str
 ) -> None:
     log = logs["ros2"]
-    result = run_cli("solve", log, log, "--a-frames", "world:tool", "--b-topic", "/pose",
-                     *window, "-o", guard.path)
+    result = run_cli(
+        "solve",
+        log,
+        log,
+        "--a-frames",
+        "world:tool",
+        "--b-topic",
+        "/pose",
+        *window,
+        "-o",
+        guard.path,
+    )
     message = assert_cli_error(result, 1, str(log), needle, "the stream covers")
     assert "None" not in message, message  # an open bound is not printed as 'None'
     guard.assert_untouched()
@@ -287,7 +326,20 @@ def test_empty_time_window(
 
 def test_end_before_start(logs: dict[str, Path], guard: OutputGuard) -> None:
     log = logs["mcap"]
-    result = run_cli("solve", log, log, "--a-topic", "/pose", "--b-topic", "/pose",
-                     "--start", "1001", "--end", "1000", "-o", guard.path)
+    result = run_cli(
+        "solve",
+        log,
+        log,
+        "--a-topic",
+        "/pose",
+        "--b-topic",
+        "/pose",
+        "--start",
+        "1001",
+        "--end",
+        "1000",
+        "-o",
+        guard.path,
+    )
     assert_cli_error(result, 1, "--end 1000 is before --start 1001")
     guard.assert_untouched()

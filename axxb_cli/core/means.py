@@ -179,6 +179,7 @@ def mean_inverse_left_jacobian(twists: np.ndarray, angles: np.ndarray) -> np.nda
 #: Newton steps shorter than this are applied without re-evaluating the logarithms: the
 #: twists are updated by their linearisation, exact to O(|delta|^2) ~ 1e-17 (below round-off).
 LINEARISED_FINAL_STEP = 1e-8
+_LINEARISED_SQ = LINEARISED_FINAL_STEP**2
 
 
 def batch_mean_stack(
@@ -224,57 +225,55 @@ def batch_mean_stack(
         idx = np.flatnonzero(active & (iterations < max_iterations))
         if idx.size == 0:
             break
-        every = idx.size == S
-        F_act = F if every else F[idx]
-        step = F_act.copy()
-        newton = ~fixed_point[idx]
+        full = idx.size == S
+        sel = slice(None) if full else idx
+        F_act = F[sel]
+        newton = ~fixed_point[sel]
         pieces = None
         if newton.all():
-            pieces = _newton_pieces(
-                twists if every else twists[idx], angles if every else angles[idx]
-            )
-            try:
-                step = np.linalg.solve(pieces.mean_jacobian(F_act), F_act[:, :, None])[:, :, 0]
-            except np.linalg.LinAlgError:
-                fixed_point[idx] = True
-                pieces = None
-        elif newton.any():
-            sub = idx[newton]
-            H = mean_inverse_left_jacobian(twists[sub], angles[sub])
-            try:
-                step[newton] = np.linalg.solve(H, F_act[newton][:, :, None])[:, :, 0]
-            except np.linalg.LinAlgError:
-                fixed_point[sub] = True
-        M_new = (M if every else M[idx]) @ se3.exp_polynomial(step)
-        step_norm = np.sqrt(np.einsum("si,si->s", step, step))
-        short = (step_norm < LINEARISED_FINAL_STEP) & (pieces is not None)
-        if short.all():
-            # Final Newton step for every set here: linearised twists, no new logarithms.
-            twists_new = (twists if every else twists[idx]) - pieces.apply(step)
+            pieces = _newton_pieces(twists[sel], angles[sel])
+            step = se3.stack_solve(pieces.mean_jacobian(F_act), F_act[:, :, None])[:, :, 0]
+        else:
+            step = F_act.copy()
+            if newton.any():
+                sub = idx[newton]
+                H = mean_inverse_left_jacobian(twists[sub], angles[sub])
+                step[newton] = se3.stack_solve(H, F_act[newton][:, :, None])[:, :, 0]
+        singular = ~np.isfinite(step).all(axis=1)
+        if singular.any():  # H singular: fixed-point steps for those sets
+            step[singular] = F_act[singular]
+            fixed_point[idx[singular]] = True
+            newton &= ~singular
+            pieces = None
+        M_new = M[sel] @ se3.exp_polynomial(step)
+        if pieces is not None and (np.einsum("si,si->s", step, step) < _LINEARISED_SQ).all():
+            # Final Newton step of every set here: linearised twists, no new logarithms.
+            twists_new = twists[sel] - pieces.apply(step)
             F_new = twists_new.mean(axis=1)
-            M[idx] = M_new
-            twists[idx] = twists_new
-            F[idx] = F_new
-            residual[idx] = np.sqrt(np.einsum("si,si->s", F_new, F_new))
-            active[idx] = False
+            M[sel], twists[sel], F[sel] = M_new, twists_new, F_new
+            residual[sel] = np.sqrt(np.einsum("si,si->s", F_new, F_new))
+            active[sel] = False
             continue
-        tw_new, ang_new = relative_twists(poses if every else poses[idx], M_new)
+        tw_new, ang_new = relative_twists(poses[sel], M_new)
         F_new = tw_new.mean(axis=1)
         res_new = np.sqrt(np.einsum("si,si->s", F_new, F_new))
-        iterations[idx] += 1
+        iterations[sel] += 1
         # A Newton step that does not reduce |F| (far from the root, or at the round-off
         # floor): discard it and continue with fixed-point steps from the previous M.
-        rejected = newton & ~fixed_point[idx] & (res_new >= residual[idx])
-        fixed_point[idx[rejected]] = True
+        rejected = newton & (res_new >= residual[sel])
         if rejected.any():
+            fixed_point[idx[rejected]] = True
             keep = ~rejected
             idx, M_new, tw_new, ang_new = idx[keep], M_new[keep], tw_new[keep], ang_new[keep]
             F_new, res_new = F_new[keep], res_new[keep]
-        M[idx] = M_new
-        twists[idx] = tw_new
-        angles[idx] = ang_new
-        F[idx] = F_new
-        residual[idx] = res_new
+            sel = idx
+        M[sel], twists[sel], angles[sel], F[sel], residual[sel] = (
+            M_new,
+            tw_new,
+            ang_new,
+            F_new,
+            res_new,
+        )
         for s, r in zip(idx.tolist(), res_new.tolist(), strict=True):
             if r < tolerance:
                 active[s] = False
@@ -352,24 +351,24 @@ def second_order_jacobian(M: np.ndarray, poses: np.ndarray) -> np.ndarray:
 # bottom row of M equal to (0, 0, 0, 1), and the bottom row of Eq. (39) then vanishes.
 _TOP_ROWS = np.array([4 * col + row for col in range(4) for row in range(3)])
 
-
-def _vec(Y: np.ndarray) -> np.ndarray:
-    """Column-major vec of stacked 4x4 matrices: (S, 4, 4) -> (S, 16)."""
-    return np.swapaxes(Y, -1, -2).reshape(Y.shape[0], 16)
+# kron(P, I_4) for P (3, 3) as a linear map of P's row-major entries: (9,) -> (12, 12).
+_KRON_I4_MAP = np.zeros((9, 144))
+for _i in range(3):
+    for _d in range(3):
+        for _l in range(4):
+            _KRON_I4_MAP[3 * _i + _d, 12 * (4 * _i + _l) + 4 * _d + _l] = 1.0
 
 
 def second_order_sums(poses: np.ndarray) -> np.ndarray:
-    """T_s = sum_i A_si^T kron A_si (S, 16, 16): vec(sum_i A_i Y A_i) = T vec(Y) (col-major).
+    """K_s[4i+j, 4k+l] = sum_i A_si[i, j] A_si[k, l] (S, 16, 16), one GEMM per set.
 
-    Eq. (39)'s quadratic term and its Jacobian are linear in M^-1 through T:
-    sum_i A_i M^-1 A_i = unvec(T vec(M^-1)) and
-    sum_i (M^-1 A_i)^T kron A_i = T (M^-T kron I), so each Newton step costs O(1) in n.
+    Eq. (39)'s quadratic term and its Jacobian are linear in M^-1 through K
+    (row-major vec): (sum_i A_i Y A_i)[i, l] = sum_jk K[4i+j, 4k+l] Y[j, k], so after
+    forming K each Newton step costs O(1) in n.
     """
     S, n = poses.shape[:2]
     flat = poses.reshape(S, n, 16)
-    # K[4c+a, 4b+d] = sum_i A_i[c, a] A_i[b, d]; T[4a+b, 4c+d] = K[4c+a, 4b+d].
-    K = np.swapaxes(flat, 1, 2) @ flat
-    return K.reshape(S, 4, 4, 4, 4).transpose(0, 2, 3, 1, 4).reshape(S, 16, 16)
+    return np.swapaxes(flat, 1, 2) @ flat
 
 
 def second_order_mean_stack(
@@ -380,9 +379,13 @@ def second_order_mean_stack(
 ) -> StackMeans:
     """M^2 for S sets at once, ``poses`` (S, n, 4, 4); see :func:`second_order_mean`.
 
-    Each set follows exactly the iteration of :func:`second_order_mean`; the sums over
-    the samples are formed once (:func:`second_order_sums`), after which an iteration
-    works on 16 x 16 matrices only.
+    Each set follows exactly the iteration of :func:`second_order_mean` (same updates,
+    stopping rules and best-iterate bookkeeping). The sums over the samples are formed
+    once (:func:`second_order_sums`); with row-major vec and Omega's top three rows as
+    the 12 unknowns, F(M) = 2 mean(A) - 1/(2n) Q vec(M^-1) - 3/2 M with
+    Q[(i,l), (j,k)] = K[(i,j), (k,l)], and the restricted Jacobian
+    J[(i,l), (d,c)] = 1/(2n) sum_m M^-1[c, m] K[(i,d), (m,l)] - 3/2 M[i, d] delta_lc
+    (the transpose of :func:`second_order_jacobian`'s column-major form).
     """
     poses = np.asarray(poses, dtype=np.float64)
     S, n = poses.shape[:2]
@@ -392,65 +395,65 @@ def second_order_mean_stack(
     else:
         M = np.array(initial, dtype=np.float64)
     scale = np.maximum(1.0, np.sqrt(np.einsum("sij,sij->s", mean_matrix, mean_matrix)))
-    T = second_order_sums(poses) / (2.0 * n)
-    T_top = T[:, _TOP_ROWS]  # rows of the top three rows of Eq. (39)
-    T_top4 = T_top.reshape(S, 12, 4, 4)  # [r, a, d] = T_top[r, 4a + d]
-    eye4 = np.eye(4)
+    threshold = tolerance * scale
+    K5 = (second_order_sums(poses) / (2.0 * n)).reshape(S, 4, 4, 4, 4)  # [i, j, k, l]
+    Q = K5.transpose(0, 1, 4, 2, 3).reshape(S, 16, 16)  # [(i, l), (j, k)]
+    K_top = np.ascontiguousarray(K5[:, :3, :3])  # [i, d, m, l] for i, d < 3
+    twice_mean = 2.0 * mean_matrix
 
-    def residual_of(M_s: np.ndarray, T_s: np.ndarray, mean_s: np.ndarray):
-        M_inv = np.linalg.inv(M_s)
-        quad = np.swapaxes((T_s @ _vec(M_inv)[:, :, None]).reshape(-1, 4, 4), -1, -2)
-        F = 2.0 * mean_s - quad - 1.5 * M_s
+    def residual_of(M_s: np.ndarray, sel: slice | np.ndarray):
+        M_inv = se3.stack_inv(M_s)
+        F = twice_mean[sel] - (Q[sel] @ M_inv.reshape(-1, 16, 1)).reshape(-1, 4, 4)
+        F -= 1.5 * M_s
         return F, M_inv, np.sqrt(np.einsum("sij,sij->s", F, F))
 
-    F, M_inv, res_norm = residual_of(M, T, mean_matrix)
+    everything = slice(None)
+    F, M_inv, res_norm = residual_of(M, everything)
     best_norm = res_norm.copy()
     best_M = M.copy()
     iterations = np.zeros(S, dtype=np.int64)
     active = np.ones(S, dtype=bool)
     for iteration in range(1, max_iterations + 1):
-        done = active & (res_norm <= tolerance * scale)
+        done = active & (res_norm <= threshold)
         iterations[done] = iteration - 1
         active &= ~done
         idx = np.flatnonzero(active)
         if idx.size == 0:
             break
-        iterations[idx] = iteration
-        # J restricted to the top rows: T (M^-T kron I) - 3/2 (I kron M), columns of Omega's
-        # top three rows; column 3c + d of Omega[d, c] <- sum_a T[r, 4a + d] M^-1[c, a].
-        J = np.einsum("srad,sca->srcd", T_top4[idx], M_inv[idx])[:, :, :, :3].reshape(-1, 12, 12)
-        J -= 1.5 * np.einsum("ac,sbd->sabcd", eye4, M[idx, :3, :3]).reshape(-1, 12, 12)
-        b = -np.swapaxes(F[idx, :3, :], -1, -2).reshape(-1, 12)
-        try:
-            omega_top = np.linalg.solve(J, b[:, :, None])[:, :, 0]
-        except np.linalg.LinAlgError:
-            omega_top = np.full((idx.size, 12), np.nan)
-            for j, s in enumerate(idx.tolist()):
-                try:
-                    omega_top[j] = np.linalg.solve(J[j], b[j])
-                except np.linalg.LinAlgError:
-                    active[s] = False  # singular Jacobian: stop this set
-        Omega = np.zeros((idx.size, 4, 4))
-        Omega[:, :3, :] = np.swapaxes(omega_top.reshape(-1, 4, 3), -1, -2)
-        M_new = M[idx] @ (eye4 + Omega)
-        usable = (
-            active[idx]
-            & np.isfinite(M_new).all(axis=(1, 2))
-            & (np.abs(np.linalg.det(np.nan_to_num(M_new))) >= 1e-12)
-        )
-        active[idx[~usable]] = False
-        if not usable.any():
-            continue
-        ok = idx[usable]
-        M[ok] = M_new[usable]
-        F_ok, M_inv_ok, norm_ok = residual_of(M[ok], T[ok], mean_matrix[ok])
-        F[ok], M_inv[ok], res_norm[ok] = F_ok, M_inv_ok, norm_ok
-        finite = np.isfinite(norm_ok)
-        active[ok[~finite]] = False
-        better = finite & (norm_ok < best_norm[ok])
-        best_norm[ok[better]] = norm_ok[better]
-        best_M[ok[better]] = M[ok[better]]
-    converged = best_norm <= tolerance * scale
+        sel = everything if idx.size == S else idx
+        iterations[sel] = iteration
+        M_act = M[sel]
+        # [i, d, c, l] = sum_m M^-1[c, m] K[i, d, m, l]  ->  J[(i, l), (d, c)]
+        J = (M_inv[sel][:, None, None] @ K_top[sel]).transpose(0, 1, 4, 2, 3).reshape(-1, 12, 12)
+        J -= 1.5 * (M_act[:, :3, :3].reshape(-1, 9) @ _KRON_I4_MAP).reshape(-1, 12, 12)
+        b = -F[sel][:, :3, :].reshape(-1, 12, 1)
+        omega_top = se3.stack_solve(J, b)  # NaN for a singular J: the set stops below
+        # M (I + Omega) = M + M[:, :3] Omega[:3, :]; Omega[d, c] = omega[4d + c].
+        M_new = M_act + M_act[:, :, :3] @ omega_top.reshape(-1, 3, 4)
+        usable = np.isfinite(M_new).all(axis=(1, 2))
+        usable[usable] = np.abs(se3.stack_det(M_new[usable])) >= 1e-12
+        usable &= active[idx]
+        if not usable.all():
+            active[idx[~usable]] = False
+            if not usable.any():
+                continue
+            idx, M_new = idx[usable], M_new[usable]
+            sel = idx
+        M[sel] = M_new
+        F_new, M_inv_new, norm_new = residual_of(M_new, sel)
+        F[sel], M_inv[sel], res_norm[sel] = F_new, M_inv_new, norm_new
+        finite = np.isfinite(norm_new)
+        if not finite.all():
+            active[idx[~finite]] = False
+        better = finite & (norm_new < best_norm[sel])
+        if better.all():
+            best_norm[sel] = norm_new
+            best_M[sel] = M_new
+        elif better.any():
+            chosen = idx[better]
+            best_norm[chosen] = norm_new[better]
+            best_M[chosen] = M_new[better]
+    converged = best_norm <= threshold
     projected = se3.make_transform(se3.project_to_so3(best_M[:, :3, :3]), best_M[:, :3, 3])
     return StackMeans(projected, iterations, converged, best_norm / scale)
 

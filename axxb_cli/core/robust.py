@@ -2,14 +2,13 @@
 
 Two complementary tests, both vectorised:
 
-* :func:`temporal_outliers` (on a pose stream): a pose is compared with the slerp /
-  linear interpolation of its two neighbours at its own stamp. Real trackers (target
-  detection, motion capture) produce isolated gross errors -- a flipped or mismatched
-  detection -- that are obvious against their neighbours but may lie inside the range of
-  the motion, where no distribution-level test can see them. A pose is rejected when its
-  rotation or translation deviation exceeds ``threshold`` times the stream's median
-  deviation; rejection is iterated (only local maxima each round, so one spike does not
-  condemn its neighbours).
+* :func:`temporal_outliers` (on a pose stream): a pose is compared with predictions
+  from its neighbours (slerp / linear interpolation and extrapolation) at its own stamp.
+  Real trackers (target detection, motion capture) produce isolated gross errors -- a
+  flipped or mismatched detection -- that are obvious against their neighbours but may
+  lie inside the range of the motion, where no distribution-level test can see them. A
+  pose is rejected when its smallest deviation exceeds ``threshold`` times the stream's
+  median (rotation and translation separately).
 * :func:`mahalanobis_trim` (on a motion set, no time needed): a robust mean and
   covariance in the Lie algebra (a concentration-step / MCD-style estimator on
   xi_i = log^v(M^-1 A_i), Eq. 14b's coordinates), then rejection of the motions whose
@@ -64,79 +63,99 @@ class Rejection:
         }
 
 
-def neighbour_deviation(
-    t: np.ndarray, poses: np.ndarray, max_gap: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Rotation (rad) and translation deviation of each pose from its neighbours' interpolation.
+#: The predictors of a pose from its neighbours: (offset, offset) of the two samples the
+#: pose is interpolated (or extrapolated) from, and the standard deviation of white pose
+#: noise in the deviation relative to that of (-1, +1) (sqrt((1 + a^2 + b^2) / 1.5)).
+PREDICTORS = (
+    ((-1, 1), 1.0),
+    ((-2, 1), float(np.sqrt((1 + 1 / 9 + 4 / 9) / 1.5))),
+    ((-1, 2), float(np.sqrt((1 + 4 / 9 + 1 / 9) / 1.5))),
+    ((1, 2), 2.0),
+    ((-1, -2), 2.0),
+)
 
-    Returns (rot, trans, usable); ``usable`` is False for the first and last pose and
-    where a neighbour is more than ``max_gap`` seconds away.
-    """
+
+def _predictor_deviation(
+    t: np.ndarray, poses: np.ndarray, offsets: tuple[int, int], max_gap: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rotation / translation deviation of each pose from the slerp / linear prediction
+    through the samples at ``offsets``; valid where the span has no gap."""
     n = t.shape[0]
     rot = np.zeros(n)
     trans = np.zeros(n)
-    usable = np.zeros(n, dtype=bool)
-    if n < 3:
-        return rot, trans, usable
-    span = t[2:] - t[:-2]
-    alpha = (t[1:-1] - t[:-2]) / span
-    r_prev = Rotation.from_matrix(poses[:-2, :3, :3])
-    r_next = Rotation.from_matrix(poses[2:, :3, :3])
-    predicted = r_prev * Rotation.from_rotvec(alpha[:, None] * (r_prev.inv() * r_next).as_rotvec())
-    rot[1:-1] = (predicted.inv() * Rotation.from_matrix(poses[1:-1, :3, :3])).magnitude()
-    t_pred = (1.0 - alpha)[:, None] * poses[:-2, :3, 3] + alpha[:, None] * poses[2:, :3, 3]
-    trans[1:-1] = np.linalg.norm(poses[1:-1, :3, 3] - t_pred, axis=1)
-    usable[1:-1] = (t[1:-1] - t[:-2] <= max_gap) & (t[2:] - t[1:-1] <= max_gap)
-    return rot, trans, usable
+    lo_off, hi_off = offsets
+    first = max(0, -min(offsets))
+    last = n - max(0, max(offsets))
+    valid = np.zeros(n, dtype=bool)
+    if last - first < 1:
+        return rot, trans, valid
+    i = np.arange(first, last)
+    lo, hi = i + lo_off, i + hi_off
+    span_lo, span_hi = np.minimum(i, np.minimum(lo, hi)), np.maximum(i, np.maximum(lo, hi))
+    gaps = np.concatenate([[0], np.cumsum(np.diff(t) > max_gap)])
+    valid[i] = gaps[span_hi] == gaps[span_lo]
+    alpha = (t[i] - t[lo]) / (t[hi] - t[lo])
+    r_lo = Rotation.from_matrix(poses[lo, :3, :3])
+    r_hi = Rotation.from_matrix(poses[hi, :3, :3])
+    predicted = r_lo * Rotation.from_rotvec(alpha[:, None] * (r_lo.inv() * r_hi).as_rotvec())
+    rot[i] = (predicted.inv() * Rotation.from_matrix(poses[i, :3, :3])).magnitude()
+    t_pred = (1.0 - alpha)[:, None] * poses[lo, :3, 3] + alpha[:, None] * poses[hi, :3, 3]
+    trans[i] = np.linalg.norm(poses[i, :3, 3] - t_pred, axis=1)
+    return rot, trans, valid
 
 
-def temporal_outliers(
-    stream: PoseStream, threshold: float = TEMPORAL_THRESHOLD, max_iterations: int = 20
-) -> Rejection:
+def neighbour_deviation(
+    t: np.ndarray, poses: np.ndarray, max_gap: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each pose's smallest noise-normalised deviation over the :data:`PREDICTORS`.
+
+    Returns (rot, trans, judged): rotation (rad) and translation deviations, scaled to
+    the (-1, +1) predictor's noise level, of the predictor with the smallest deviation
+    (rotation and translation each minimised on their own), and whether any predictor
+    was available. An isolated gross error deviates from every predictor; a good pose
+    next to one keeps a predictor that avoids it.
+    """
+    n = t.shape[0]
+    rot = np.full(n, np.inf)
+    trans = np.full(n, np.inf)
+    judged = np.zeros(n, dtype=bool)
+    for offsets, factor in PREDICTORS:
+        r, tr, valid = _predictor_deviation(t, poses, offsets, max_gap)
+        rot = np.where(valid, np.minimum(rot, r / factor), rot)
+        trans = np.where(valid, np.minimum(trans, tr / factor), trans)
+        judged |= valid
+    rot[~judged] = 0.0
+    trans[~judged] = 0.0
+    return rot, trans, judged
+
+
+def temporal_outliers(stream: PoseStream, threshold: float = TEMPORAL_THRESHOLD) -> Rejection:
     """Isolated gross errors in a pose stream (see the module docstring).
 
-    The median deviations are computed once, on all usable poses, and fixed: the scale
-    then does not shrink as outliers go. Poses without two close neighbours (stream ends,
-    gap edges) are judged against the single closest neighbour with twice the threshold.
+    Each pose is predicted from its neighbours in five ways (:data:`PREDICTORS`: slerp /
+    linear interpolation between (-1, +1), (-2, +1), (-1, +2), extrapolation from
+    (+1, +2) and (-1, -2), never across a gap longer than NEIGHBOUR_GAP_FACTOR median
+    periods); its score is the smallest noise-normalised deviation, relative to the
+    stream's median score, rotation and translation separately. A pose is rejected when
+    either score exceeds ``threshold``. One vectorised pass, no iteration: isolated
+    errors and pairs of consecutive errors are caught, their good neighbours are not,
+    and a stream end cannot be eaten away pose by pose. A pose alone between two gaps
+    cannot be judged and is kept.
     """
     t, poses = stream.t, stream.poses
     n = t.shape[0]
     keep = np.ones(n, dtype=bool)
     if n < 5:
         return Rejection(keep, "temporal", threshold)
-    period = float(np.median(np.diff(t)))
-    max_gap = NEIGHBOUR_GAP_FACTOR * period
-    rot, trans, usable = neighbour_deviation(t, poses, max_gap)
-    if usable.sum() < 5:
+    max_gap = NEIGHBOUR_GAP_FACTOR * float(np.median(np.diff(t)))
+    rot, trans, judged = neighbour_deviation(t, poses, max_gap)
+    if judged.sum() < 5:
         return Rejection(keep, "temporal", threshold)
-    scale_rot = max(float(np.median(rot[usable])), 1e-12)
-    scale_trans = max(float(np.median(trans[usable])), 1e-12)
-    iterations = 0
-    for iterations in range(1, max_iterations + 1):  # noqa: B007 (reported below)
-        idx = np.flatnonzero(keep)
-        tk, pk = t[idx], poses[idx]
-        rot, trans, usable = neighbour_deviation(tk, pk, max_gap)
-        score = np.maximum(rot / scale_rot, trans / scale_trans)
-        # one-sided check where two neighbours are not available
-        d_prev = np.full(idx.shape[0], np.inf)
-        d_next = np.full(idx.shape[0], np.inf)
-        d_prev[1:] = tk[1:] - tk[:-1]
-        d_next[:-1] = tk[1:] - tk[:-1]
-        one_sided = ~usable & (np.minimum(d_prev, d_next) <= max_gap)
-        if one_sided.any():
-            j = np.flatnonzero(one_sided)
-            nb = np.where(d_prev[j] <= d_next[j], j - 1, j + 1)
-            rel = se3.inverse(pk[nb]) @ pk[j]
-            r1 = se3.rotation_angle(rel[:, :3, :3])
-            t1 = np.linalg.norm(pk[j, :3, 3] - pk[nb, :3, 3], axis=1)
-            score[j] = 0.5 * np.maximum(r1 / scale_rot, t1 / scale_trans)
-        padded = np.concatenate([[-np.inf], score, [-np.inf]])
-        local_max = (score >= padded[:-2]) & (score >= padded[2:])
-        flagged = (score > threshold) & local_max
-        if not flagged.any():
-            break
-        keep[idx[flagged]] = False
-    return Rejection(keep, "temporal", threshold, iterations)
+    scale_rot = max(float(np.median(rot[judged])), 1e-12)
+    scale_trans = max(float(np.median(trans[judged])), 1e-12)
+    score = np.maximum(rot / scale_rot, trans / scale_trans)
+    keep = ~(judged & (score > threshold))
+    return Rejection(keep, "temporal", threshold, 1)
 
 
 def reject_temporal_outliers(

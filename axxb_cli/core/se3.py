@@ -12,7 +12,67 @@ from __future__ import annotations
 
 import numpy as np
 
+try:  # the LAPACK gufuncs behind numpy.linalg, called without its per-call wrapper
+    from numpy.linalg import _umath_linalg as _lapack
+except ImportError:  # pragma: no cover - other numpy layouts
+    _lapack = None
+
 _SMALL_ANGLE = 1e-2
+
+
+# Small-matrix linear algebra on stacks. numpy.linalg's wrappers cost a few microseconds
+# per call in argument checking, which dominates for 3x3 .. 12x12 matrices; these call the
+# same LAPACK gufuncs directly (identical results). Singular input gives NaN/inf instead
+# of LinAlgError: callers check the result.
+
+
+def stack_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solutions of a x = b for stacks a (..., m, m), b (..., m, k); NaN where singular."""
+    if _lapack is None:  # pragma: no cover
+        try:
+            return np.linalg.solve(a, b)
+        except np.linalg.LinAlgError:
+            return np.full(np.broadcast_shapes(a.shape[:-2], b.shape[:-2]) + b.shape[-2:], np.nan)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        return _lapack.solve(a, b, signature="dd->d")
+
+
+def stack_inv(a: np.ndarray) -> np.ndarray:
+    """Inverses of a stack of square matrices; NaN/inf where singular."""
+    if _lapack is None:  # pragma: no cover
+        try:
+            return np.linalg.inv(a)
+        except np.linalg.LinAlgError:
+            return np.full(a.shape, np.nan)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        return _lapack.inv(a, signature="d->d")
+
+
+def stack_det(a: np.ndarray) -> np.ndarray:
+    """Determinants of a stack of square matrices (same as numpy.linalg.det)."""
+    if _lapack is None:  # pragma: no cover
+        return np.linalg.det(a)
+    return _lapack.det(a, signature="d->d")
+
+
+def stack_eigh(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ascending eigenvalues and eigenvectors of symmetric matrices (numpy.linalg.eigh)."""
+    if _lapack is None:  # pragma: no cover
+        return np.linalg.eigh(a)
+    return _lapack.eigh_lo(a, signature="d->dd")
+
+
+def stack_eigvalsh(a: np.ndarray) -> np.ndarray:
+    """Ascending eigenvalues of symmetric matrices (numpy.linalg.eigvalsh)."""
+    if _lapack is None:  # pragma: no cover
+        return np.linalg.eigvalsh(a)
+    return _lapack.eigvalsh_lo(a, signature="d->d")
+
+
+def _svd(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    if _lapack is None:  # pragma: no cover
+        return np.linalg.svd(a)
+    return _lapack.svd_f(a, signature="d->ddd")
 
 
 def so3_hat(omega: np.ndarray) -> np.ndarray:
@@ -129,35 +189,42 @@ _NEAR_PI_COS = -0.9
 
 
 def _rotation_log_flat(
-    flat: np.ndarray, parts: np.ndarray, sym_map: np.ndarray, diagonal: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Rotation vectors (N, 3) and angles (N,) from flattened matrices ``flat`` (N, 9|16).
+    flat: np.ndarray,
+    parts: np.ndarray,
+    sym_map: np.ndarray,
+    diagonal: np.ndarray,
+    omega: np.ndarray,
+) -> np.ndarray:
+    """Rotation vectors into ``omega`` (N, 3) and angles (N,) from flattened matrices.
 
-    ``parts`` is ``flat @ _LOG_MAP_*``. With s = vee(R - R^T) / 2 = sin(theta) n and
-    cos(theta) = (tr R - 1) / 2, theta = atan2(|s|, cos theta) is accurate to machine
-    precision over all of [0, pi] (both arguments are), and omega = theta / sin(theta) s;
-    the ratio needs no series, as atan2 keeps full relative accuracy when s -> 0. Near pi
-    s loses its relative accuracy, so there (cos theta < -0.9) the axis comes from the
-    symmetric part, (R + R^T) / 2 - cos(theta) I = (1 - cos theta) n n^T: its column with
-    the largest diagonal entry, normalised, signed so that n . s >= 0.
+    ``flat`` (N, 9|16) holds the matrices, ``parts`` is ``flat @ _LOG_MAP_*``. With
+    s = vee(R - R^T) / 2 = sin(theta) n and cos(theta) = (tr R - 1) / 2,
+    theta = atan2(|s|, cos theta) is accurate to machine precision over all of [0, pi]
+    (both arguments are), and omega = theta / sin(theta) s; the ratio needs no series, as
+    atan2 keeps full relative accuracy when s -> 0. Near pi s loses its relative
+    accuracy, so there (cos theta < -0.9) the axis comes from the symmetric part,
+    (R + R^T) / 2 - cos(theta) I = (1 - cos theta) n n^T: its column with the largest
+    diagonal entry, normalised, signed so that n . s >= 0.
     """
     s = parts[:, :3]
     cos_theta = parts[:, 3] - 0.5
     sin_theta = np.sqrt(np.einsum("ij,ij->i", s, s))
     theta = np.arctan2(sin_theta, cos_theta)
-    omega = s * (theta / np.maximum(sin_theta, 1e-300))[:, None]
-    near_pi = np.flatnonzero(cos_theta < _NEAR_PI_COS)
-    if near_pi.size:
+    np.multiply(s, (theta / np.maximum(sin_theta, 1e-300))[:, None], out=omega)
+    if cos_theta.size and cos_theta.min() < _NEAR_PI_COS:
+        near_pi = np.flatnonzero(cos_theta < _NEAR_PI_COS)
         rows = flat[near_pi]
         columns = (rows @ sym_map).reshape(-1, 3, 3)
         k = np.argmax(rows[:, diagonal], axis=1)
         index = np.arange(near_pi.size)
         column = columns[index, k]
         column[index, k] -= cos_theta[near_pi]
-        axis = column / np.sqrt(np.einsum("ij,ij->i", column, column))[:, None]
-        sign = np.where(np.einsum("ij,ij->i", axis, s[near_pi]) < 0.0, -1.0, 1.0)
-        omega[near_pi] = axis * (sign * theta[near_pi])[:, None]
-    return omega, theta
+        scale = np.copysign(
+            theta[near_pi] / np.sqrt(np.einsum("ij,ij->i", column, column)),
+            np.einsum("ij,ij->i", column, s[near_pi]),
+        )
+        omega[near_pi] = column * scale[:, None]
+    return theta
 
 
 def so3_log(R: np.ndarray) -> np.ndarray:
@@ -169,7 +236,8 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     R = np.asarray(R, dtype=np.float64)
     lead = R.shape[:-2]
     flat = R.reshape(-1, 9)
-    omega, _ = _rotation_log_flat(flat, flat @ _LOG_MAP_3, _SYM_MAP_3, _DIAG_3)
+    omega = np.empty((flat.shape[0], 3))
+    _rotation_log_flat(flat, flat @ _LOG_MAP_3, _SYM_MAP_3, _DIAG_3, omega)
     return omega.reshape(*lead, 3)
 
 
@@ -199,14 +267,23 @@ _HAT4_MAP[[3, 4, 5], [3, 7, 11]] = 1.0
 def exp_polynomial(xi: np.ndarray) -> np.ndarray:
     """The same map as :func:`exp` for twists (N, 6), as I + X + b X^2 + c X^3, X = hat(xi).
 
-    (With W^3 = -theta^2 W this is Rodrigues' formula and V v.) Fewer array operations
-    than :func:`exp`, for small batches inside iterations; agrees with it to round-off.
+    (With W^3 = -theta^2 W this is Rodrigues' formula and V v.) b = (1 - cos t) / t^2 and
+    c = (t - sin t) / t^3 are evaluated at t = max(theta, 1e-5) without a series: the
+    cancellation in c costs a relative 6 eps / t^2, but c X^3 is O(t^2 |X|), so every term
+    is accurate to eps |xi|; below 1e-5 the coefficients' variation is below 1e-11 of
+    terms that are themselves below 1e-10. Fewer array operations than :func:`exp`, for
+    small batches inside iterations; agrees with it to round-off.
     """
     X = (xi @ _HAT4_MAP).reshape(-1, 4, 4)
     X2 = X @ X
     omega = xi[:, :3]
-    _, b, c = _exp_coefficients(np.sqrt(np.einsum("ij,ij->i", omega, omega)))
-    out = X + b[:, None, None] * X2 + c[:, None, None] * (X2 @ X)
+    t = np.maximum(np.sqrt(np.einsum("ij,ij->i", omega, omega)), 1e-5)
+    half_sin = np.sin(0.5 * t)
+    t2 = t * t
+    b = 2.0 * half_sin * half_sin / t2
+    c = (t - np.sin(t)) / (t2 * t)
+    out = X + b[:, None, None] * X2
+    out += c[:, None, None] * (X2 @ X)
     out += np.eye(4)
     return out
 
@@ -216,8 +293,8 @@ def _inverse_left_jacobian_coefficient(theta: np.ndarray) -> np.ndarray:
     t = np.maximum(theta, _SMALL_ANGLE)
     half = 0.5 * t
     d = (1.0 - half / np.tan(half)) / (t * t)
-    small = np.flatnonzero(theta < _SMALL_ANGLE)
-    if small.size:
+    if theta.size and theta.min() < _SMALL_ANGLE:
+        small = np.flatnonzero(theta < _SMALL_ANGLE)
         t2 = theta[small] ** 2
         d[small] = 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0
     return d
@@ -229,15 +306,16 @@ def log_with_angle(g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     lead = g.shape[:-2]
     flat = g.reshape(-1, 16)
     parts = flat @ _LOG_MAP_4
-    omega, theta = _rotation_log_flat(flat, parts, _SYM_MAP_4, _DIAG_4)
-    t = parts[:, 4:]
-    d = _inverse_left_jacobian_coefficient(theta)
-    W = (omega @ _HAT_MAP).reshape(-1, 3, 3)
-    Wt = (W @ t[:, :, None])[:, :, 0]
-    WWt = (W @ Wt[:, :, None])[:, :, 0]
     out = np.empty((flat.shape[0], 6))
-    out[:, :3] = omega
-    out[:, 3:] = t - 0.5 * Wt + d[:, None] * WWt
+    omega = out[:, :3]
+    theta = _rotation_log_flat(flat, parts, _SYM_MAP_4, _DIAG_4, omega)
+    t = parts[:, 4:]
+    # v = V^-1 t = t - W t / 2 + d W^2 t = t + W (d W t - t / 2)
+    W = (omega @ _HAT_MAP).reshape(-1, 3, 3)
+    u = np.einsum("nij,nj->ni", W, t)
+    u *= _inverse_left_jacobian_coefficient(theta)[:, None]
+    u -= 0.5 * t
+    np.add(t, np.einsum("nij,nj->ni", W, u), out=out[:, 3:])
     return out.reshape(*lead, 6), theta.reshape(lead)
 
 
@@ -283,9 +361,8 @@ def project_to_so3(M: np.ndarray) -> np.ndarray:
     ``det R = +1`` even when ``det M < 0``.
     """
     M = np.asarray(M, dtype=np.float64)
-    U, _, Vt = np.linalg.svd(M)
-    det = np.linalg.det(U @ Vt)
-    U = U.copy()
+    U, _, Vt = _svd(M)
+    det = stack_det(U @ Vt)
     U[..., :, 2] *= det[..., None]
     return U @ Vt
 

@@ -7,12 +7,17 @@ through the eigen-decompositions of Eqs. (19)-(21) and the translation of Eq. (2
 They differ only in the mean: Eq. (14a), M^1 (Eqs. 31-34) or M^2 (Eqs. 39-43).
 
 Kronecker (Andreff et al., the paper's ref. [10]) uses the pairs (A_i, B_i) as given.
+
+Every solver runs on *stacks* of problems, arrays (k, n, 4, 4), with no Python loop over
+motions and, except for assembling the k Results, none over problems either: A and B
+(and the k problems of :func:`solve_many`) share each numpy call. :func:`solve` is the
+k = 1 case of :func:`solve_many`.
 """
 
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -21,10 +26,12 @@ import numpy as np
 from axxb_cli.core import se3
 from axxb_cli.core.means import (
     MeanResult,
-    batch_mean,
-    covariance,
+    StackMeans,
+    batch_mean_stack,
+    covariance_from_twists,
     first_order_mean,
-    second_order_mean,
+    relative_twists,
+    second_order_mean_stack,
 )
 from axxb_cli.errors import AxxbError
 
@@ -77,16 +84,52 @@ class Result:
 
 @dataclass(frozen=True)
 class SolverSpec:
-    """One entry of the solver registry."""
+    """One entry of the solver registry.
+
+    ``function(A, B)`` solves one problem; ``many(A_sets, B_sets)``, when given, solves a
+    stack of k problems (arrays (k, n_a, 4, 4), (k, n_b, 4, 4)) and returns k Results
+    equal to ``function``'s (see :func:`solve_many`). A new method needs only ``function``.
+    """
 
     name: str
     function: Callable[..., Result]
     min_motions: int
     needs_correspondence: bool
     summary: str
+    many: Callable[[np.ndarray, np.ndarray], list[Result]] | None = None
 
 
 # --------------------------------------------------------------------------- validation
+
+
+def _rigid_defects(
+    arr: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """|R^T R - I|_F, det R, bottom-row deviation and the flag of each matrix (..., 4, 4)."""
+    R = arr[..., :3, :3]
+    gram = np.swapaxes(R, -1, -2) @ R - np.eye(3)
+    ortho = np.sqrt(np.einsum("...ij,...ij->...", gram, gram))
+    det = se3.stack_det(R)
+    bottom = np.abs(arr[..., 3, :] - _BOTTOM_ROW).max(axis=-1)
+    bad = (ortho > RIGID_TOLERANCE) | (det <= 0) | (bottom > RIGID_TOLERANCE)
+    return ortho, det, bottom, bad
+
+
+_BOTTOM_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def _all_rigid(arr: np.ndarray) -> bool:
+    """True when every matrix of ``arr`` (..., 4, 4) passes :func:`validate_motions`."""
+    if not np.isfinite(arr).all():
+        return False
+    R = arr[..., :3, :3]
+    gram = np.swapaxes(R, -1, -2) @ R
+    gram -= np.eye(3)
+    return bool(
+        np.einsum("...ij,...ij->...", gram, gram).max() <= RIGID_TOLERANCE**2
+        and se3.stack_det(R).min() > 0
+        and np.abs(arr[..., 3, :] - _BOTTOM_ROW).max() <= RIGID_TOLERANCE
+    )
 
 
 def validate_motions(motions: np.ndarray, label: str) -> np.ndarray:
@@ -94,15 +137,11 @@ def validate_motions(motions: np.ndarray, label: str) -> np.ndarray:
     arr = np.asarray(motions, dtype=np.float64)
     if arr.ndim != 3 or arr.shape[1:] != (4, 4):
         raise AxxbError(f"{label}: expected an array of shape (n, 4, 4), got {arr.shape}")
-    finite = np.isfinite(arr).all(axis=(1, 2))
-    if not finite.all():
+    if not np.isfinite(arr).all():
+        finite = np.isfinite(arr).all(axis=(1, 2))
         i = int(np.argmin(finite))
         raise AxxbError(f"{label}[{i}] contains NaN or infinite values")
-    R = arr[:, :3, :3]
-    ortho = np.linalg.norm(np.swapaxes(R, 1, 2) @ R - np.eye(3), axis=(1, 2))
-    det = np.linalg.det(R)
-    bottom = np.abs(arr[:, 3, :] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1)
-    bad = (ortho > RIGID_TOLERANCE) | (det <= 0) | (bottom > RIGID_TOLERANCE)
+    ortho, det, bottom, bad = _rigid_defects(arr)
     if bad.any():
         i = int(np.argmax(bad))
         raise AxxbError(
@@ -113,10 +152,22 @@ def validate_motions(motions: np.ndarray, label: str) -> np.ndarray:
     return arr
 
 
+def _validate_stack(arr: np.ndarray, labels: Sequence[str]) -> None:
+    """Validate S motion sets at once, ``arr`` (S, n, 4, 4); errors name ``labels[s]``.
+
+    One pass over all sets; only when something is wrong are the sets re-checked one by
+    one (in order), so that the error is the one :func:`validate_motions` would raise.
+    """
+    if arr.size and _all_rigid(arr):
+        return
+    for s, label in enumerate(labels):
+        validate_motions(arr[s], label)
+
+
 def _check_count(motions: np.ndarray, label: str, spec: SolverSpec) -> None:
-    if motions.shape[0] < spec.min_motions:
+    if motions.shape[-3] < spec.min_motions:
         raise AxxbError(
-            f"{label}: {motions.shape[0]} motions, but {spec.name} needs at least "
+            f"{label}: {motions.shape[-3]} motions, but {spec.name} needs at least "
             f"{spec.min_motions}; record more motions"
         )
 
@@ -133,9 +184,33 @@ def relative_eigengap(eigenvalues: np.ndarray) -> float:
     return float(np.min(np.diff(lam)) / top)
 
 
+def _relative_eigengaps(lam: np.ndarray) -> np.ndarray:
+    """:func:`relative_eigengap` of each row of ascending eigenvalues (k, 3)."""
+    top = lam[:, 2]
+    gaps = np.minimum(lam[:, 1] - lam[:, 0], top - lam[:, 1])
+    positive = top > 0
+    if positive.all():
+        return gaps / top
+    return np.where(positive, gaps / np.where(positive, top, 1.0), 0.0)
+
+
 def spectrum_mismatch(lambda_a: np.ndarray, lambda_b: np.ndarray) -> float:
     """||lambda_A - lambda_B|| / ||lambda_A||: zero under AX = XB (Eq. 18 is a conjugation)."""
     return float(np.linalg.norm(lambda_a - lambda_b) / max(np.linalg.norm(lambda_a), 1e-300))
+
+
+def _spectrum_mismatches(lam_a: np.ndarray, lam_b: np.ndarray) -> np.ndarray:
+    diff = lam_a - lam_b
+    norm_a = np.sqrt(np.einsum("ki,ki->k", lam_a, lam_a))
+    return np.sqrt(np.einsum("ki,ki->k", diff, diff)) / np.maximum(norm_a, 1e-300)
+
+
+#: The sign choices D = diag(s) of Eq. (21), in the order of itertools.product, split by
+#: det D: R = Q_A D Q_B^T has det R = det(Q_A) det(D) det(Q_B), so the four candidates
+#: with det R = +1 are the rows of _SIGNS_POS (det Q_A det Q_B = +1) or _SIGNS_NEG.
+_SIGNS = np.array(list(itertools.product((1.0, -1.0), repeat=3)))
+_SIGNS_POS = _SIGNS[np.prod(_SIGNS, axis=1) > 0]
+_SIGNS_NEG = _SIGNS[np.prod(_SIGNS, axis=1) < 0]
 
 
 def _rotation_candidates(cov_a: np.ndarray, cov_b: np.ndarray) -> tuple[list[np.ndarray], dict]:
@@ -167,6 +242,42 @@ def translation_from_covariances(R: np.ndarray, cov_a: np.ndarray, cov_b: np.nda
     return R @ u
 
 
+def _translations_from_covariances(
+    R: np.ndarray, cov_a: np.ndarray, cov_b: np.ndarray
+) -> np.ndarray:
+    """:func:`translation_from_covariances` for stacks: R (k, c, 3, 3), covs (k, 6, 6).
+
+    The least-squares problem min_u |S hat(u) - C|_F has the normal equations
+    (tr(S^2) I - S^2) u = vee(S C - (S C)^T) (S symmetric), a 3 x 3 system per candidate.
+    """
+    R_t = np.swapaxes(R, -1, -2)
+    S = R_t @ (cov_a[:, None, :3, :3] @ R)
+    C = cov_b[:, None, :3, 3:] - R_t @ (cov_a[:, None, :3, 3:] @ R)
+    S2 = S @ S
+    normal = np.einsum("...ij,...ij->...", S, S)[..., None, None] * np.eye(3) - S2
+    rhs = (S @ C).reshape(*S.shape[:-2], 9) @ _TWICE_VEE_MAP
+    u = se3.stack_solve(normal, rhs[..., None])
+    return (R @ u)[..., 0]
+
+
+# vee(Y - Y^T) of a row-major flattened 3x3 Y.
+_TWICE_VEE_MAP = np.zeros((9, 3))
+for _k, (_i, _j) in enumerate(((2, 1), (0, 2), (1, 0))):
+    _TWICE_VEE_MAP[3 * _i + _j, _k] = 1.0
+    _TWICE_VEE_MAP[3 * _j + _i, _k] = -1.0
+
+
+def _inverse_adjoints(X: np.ndarray) -> np.ndarray:
+    """Ad(X^-1) (k, 6, 6) of Eq. (16): [[R^T, 0], [hat(-R^T t) R^T, R^T]]."""
+    R_t = np.swapaxes(X[:, :3, :3], -1, -2)
+    p = -(R_t @ X[:, :3, 3:])[..., 0]
+    out = np.zeros((X.shape[0], 6, 6))
+    out[:, :3, :3] = R_t
+    out[:, 3:, 3:] = R_t
+    out[:, 3:, :3] = (p @ se3._HAT_MAP).reshape(-1, 3, 3) @ R_t
+    return out
+
+
 def _eq17_residuals(X: np.ndarray, mean_a: np.ndarray, mean_b: np.ndarray) -> tuple[float, float]:
     """Rotation (rad) and translation residuals of M_A X = X M_B (Eq. 17)."""
     lhs = mean_a @ X
@@ -174,6 +285,160 @@ def _eq17_residuals(X: np.ndarray, mean_a: np.ndarray, mean_b: np.ndarray) -> tu
     rot = float(se3.rotation_angle(lhs[:3, :3] @ rhs[:3, :3].T))
     trans = float(np.linalg.norm(lhs[:3, 3] - rhs[:3, 3]))
     return rot, trans
+
+
+@dataclass
+class _KeySolution:
+    """Stacked output of :func:`_solve_key_equations_stack` for k problems."""
+
+    X: np.ndarray  # (k, 4, 4)
+    metrics: list[dict[str, float]]
+    warnings: list[list[str]]
+    errors: list[str | None]  # a refusal message per problem, or None
+
+
+def _solve_key_equations_stack(
+    mean_a: np.ndarray, cov_a: np.ndarray, mean_b: np.ndarray, cov_b: np.ndarray
+) -> _KeySolution:
+    """:func:`solve_key_equations` for k problems at once (arrays with a leading k).
+
+    Problems that must be refused get an error message instead of raising, so that one
+    degenerate problem does not stop the others; their X is meaningless.
+    """
+    k = mean_a.shape[0]
+    lam, Q = se3.stack_eigh(np.concatenate([cov_a[:, :3, :3], cov_b[:, :3, :3]]))
+    lam_a, lam_b, Q_a, Q_b = lam[:k], lam[k:], Q[:k], Q[k:]
+    gaps = _relative_eigengaps(lam)
+    gaps_a, gaps_b = gaps[:k], gaps[k:]
+    mismatches = _spectrum_mismatches(lam_a, lam_b)
+    det_q = se3.stack_det(Q)
+    signs = np.where((det_q[:k] * det_q[k:] > 0)[:, None, None], _SIGNS_POS, _SIGNS_NEG)
+    R = (Q_a[:, None] * signs[:, :, None, :]) @ np.swapaxes(Q_b, -1, -2)[:, None]
+    t = _translations_from_covariances(R, cov_a, cov_b)  # (k, 4, 3)
+    R_ma, R_mb = mean_a[:, None, :3, :3], mean_b[:, None, :3, :3]
+    rot_gap = R_ma @ R
+    rot_gap -= R @ R_mb
+    rot_costs = np.sqrt(np.einsum("kcij,kcij->kc", rot_gap, rot_gap))
+    # Eq. (17) translation: (M_A X - X M_B)[:3, 3] = R_MA t + t_MA - R t_MB - t.
+    trans_gap = (R_ma @ t[..., None] - R @ mean_b[:, None, :3, 3:])[..., 0]
+    trans_gap += mean_a[:, None, :3, 3]
+    trans_gap -= t
+    trans_costs = np.sqrt(np.einsum("kci,kci->kc", trans_gap, trans_gap))
+
+    chosen = np.zeros(k, dtype=np.int64)
+    ratios = np.zeros(k)
+    warnings: list[list[str]] = []
+    errors: list[str | None] = []
+    for p, (gap_a, gap_b, mismatch, rots, transs) in enumerate(
+        zip(
+            gaps_a.tolist(),
+            gaps_b.tolist(),
+            mismatches.tolist(),
+            rot_costs.tolist(),
+            trans_costs.tolist(),
+            strict=True,
+        )
+    ):
+        problem_warnings: list[str] = []
+        warnings.append(problem_warnings)
+        error = None
+        for label, gap in (("A", gap_a), ("B", gap_b)):
+            if gap < EIGENGAP_REFUSE:
+                error = (
+                    f"the rotations of the {label} motions span too few axes: the relative "
+                    f"eigen-gap of their rotation covariance is {gap:.2e} "
+                    f"(< {EIGENGAP_REFUSE:g}), so R_X is undefined (Eqs. 19-21); record "
+                    "motions that rotate about at least two different axes by different "
+                    "amounts"
+                )
+                break
+            if gap < EIGENGAP_WARN:
+                problem_warnings.append(
+                    f"X is poorly determined: two eigenvalues of the {label} rotation "
+                    f"covariance nearly coincide (relative eigen-gap {gap:.2e} < "
+                    f"{EIGENGAP_WARN:g}); rotate about the axes unequally"
+                )
+        errors.append(error)
+        if error is not None:
+            continue
+        if mismatch > SPECTRUM_MISMATCH_WARN:
+            problem_warnings.append(
+                f"the streams do not fit AX = XB well: the rotation covariance spectra of A "
+                f"and B differ by {mismatch:.0%} (Eq. 18 makes them equal; threshold "
+                f"{SPECTRUM_MISMATCH_WARN:.0%}); check the stream choice, "
+                "--invert-a/--invert-b, noise and outliers"
+            )
+        # Stable sort by the Eq. (17) rotation cost, ties broken by translation cost.
+        order = sorted(range(len(rots)), key=rots.__getitem__)
+        best_rot, second_rot = rots[order[0]], rots[order[1]]
+        candidate_ratio = best_rot / second_rot if second_rot > 0 else 1.0
+        pick = order[0]
+        if candidate_ratio > CANDIDATE_TIE_RATIO:
+            tied = [c for c in order if rots[c] <= best_rot / CANDIDATE_TIE_RATIO]
+            tied.sort(key=transs.__getitem__)
+            pick = tied[0]
+            first_t, second_t = transs[tied[0]], transs[tied[1]]
+            trans_ratio = first_t / second_t if second_t > 0 else 1.0
+            candidate_ratio = min(candidate_ratio, trans_ratio)
+            if trans_ratio > CANDIDATE_TIE_RATIO:
+                angle = float(np.degrees(se3.rotation_angle(R[p, tied[0]].T @ R[p, tied[1]])))
+                problem_warnings.append(
+                    "X is ambiguous: two sign choices in Eq. (21) satisfy Eq. (17) about "
+                    f"equally well (cost ratio {trans_ratio:.2f}) and differ by {angle:.0f} "
+                    "deg; the mean motions are too close to the identity or the data too "
+                    "noisy"
+                )
+        chosen[p] = pick
+        ratios[p] = candidate_ratio
+
+    rows = np.arange(k)
+    X = se3.make_transform(R[rows, chosen], t[rows, chosen])
+    lhs = mean_a @ X
+    rhs = X @ mean_b
+    rot_res = se3.rotation_angle(lhs[:, :3, :3] @ np.swapaxes(rhs[:, :3, :3], -1, -2))
+    trans_diff = lhs[:, :3, 3] - rhs[:, :3, 3]
+    trans_res = np.sqrt(np.einsum("ki,ki->k", trans_diff, trans_diff))
+    Ad = _inverse_adjoints(X)
+    cov_gap = Ad @ cov_a @ np.swapaxes(Ad, -1, -2)
+    cov_gap -= cov_b
+    cov_res = np.sqrt(
+        np.einsum("kij,kij->k", cov_gap, cov_gap)
+        / np.maximum(np.einsum("kij,kij->k", cov_b, cov_b), 1e-300)
+    )
+    metrics = []
+    for p, values in enumerate(
+        zip(
+            rot_res.tolist(),
+            trans_res.tolist(),
+            cov_res.tolist(),
+            gaps_a.tolist(),
+            gaps_b.tolist(),
+            mismatches.tolist(),
+            ratios.tolist(),
+            strict=True,
+        )
+    ):
+        metrics.append(dict(zip(_KEY_METRICS, values, strict=True)))
+        if errors[p] is None and values[0] > RESIDUAL_WARN_RAD:
+            warnings[p].append(
+                "the key equation M_A X = X M_B (Eq. 17) is not satisfied: its rotation "
+                f"residual is {np.degrees(values[0]):.1f} deg (threshold "
+                f"{np.degrees(RESIDUAL_WARN_RAD):.1f} deg); the two sets do not sample "
+                "conjugate distributions (too few or too different motions, wrong stream, "
+                "noise)"
+            )
+    return _KeySolution(X, metrics, warnings, errors)
+
+
+_KEY_METRICS = (
+    "rotation_residual_rad",
+    "translation_residual",
+    "covariance_residual",
+    "eigengap_a",
+    "eigengap_b",
+    "spectrum_mismatch",
+    "candidate_ratio",
+)
 
 
 def solve_key_equations(
@@ -191,83 +456,15 @@ def solve_key_equations(
     Raises AxxbError when a rotation covariance block has (nearly) coinciding eigenvalues,
     so that its eigenvectors, and hence R_X, are undefined.
     """
-    warnings: list[str] = []
-    candidates, spectra = _rotation_candidates(cov_a, cov_b)
-    gap_a = relative_eigengap(spectra["lambda_a"])
-    gap_b = relative_eigengap(spectra["lambda_b"])
-    for label, gap in (("A", gap_a), ("B", gap_b)):
-        if gap < EIGENGAP_REFUSE:
-            raise AxxbError(
-                f"the rotations of the {label} motions span too few axes: the relative "
-                f"eigen-gap of their rotation covariance is {gap:.2e} (< {EIGENGAP_REFUSE:g}), "
-                "so R_X is undefined (Eqs. 19-21); record motions that rotate about at "
-                "least two different axes by different amounts"
-            )
-        if gap < EIGENGAP_WARN:
-            warnings.append(
-                f"X is poorly determined: two eigenvalues of the {label} rotation covariance "
-                f"nearly coincide (relative eigen-gap {gap:.2e} < {EIGENGAP_WARN:g}); rotate "
-                "about the axes unequally"
-            )
-    lam_a, lam_b = spectra["lambda_a"], spectra["lambda_b"]
-    mismatch = spectrum_mismatch(lam_a, lam_b)
-    if mismatch > SPECTRUM_MISMATCH_WARN:
-        warnings.append(
-            f"the streams do not fit AX = XB well: the rotation covariance spectra of A and B "
-            f"differ by {mismatch:.0%} (Eq. 18 makes them equal; threshold "
-            f"{SPECTRUM_MISMATCH_WARN:.0%}); check the stream choice, --invert-a/--invert-b, "
-            "noise and outliers"
-        )
-
-    scored = []
-    R_ma, R_mb = mean_a[:3, :3], mean_b[:3, :3]
-    for R in candidates:
-        t = translation_from_covariances(R, cov_a, cov_b)
-        X = se3.make_transform(R, t)
-        rot_cost = float(np.linalg.norm(R_ma @ R - R @ R_mb))
-        _, trans_cost = _eq17_residuals(X, mean_a, mean_b)
-        scored.append((rot_cost, trans_cost, X))
-    scored.sort(key=lambda item: item[0])
-    best_rot, second_rot = scored[0][0], scored[1][0]
-    candidate_ratio = best_rot / second_rot if second_rot > 0 else 1.0
-    chosen = scored[0]
-    if candidate_ratio > CANDIDATE_TIE_RATIO:
-        tied = [s for s in scored if s[0] <= best_rot / CANDIDATE_TIE_RATIO]
-        tied.sort(key=lambda item: item[1])
-        chosen = tied[0]
-        trans_ratio = tied[0][1] / tied[1][1] if tied[1][1] > 0 else 1.0
-        candidate_ratio = min(candidate_ratio, trans_ratio)
-        if trans_ratio > CANDIDATE_TIE_RATIO:
-            angle = float(
-                np.degrees(se3.rotation_angle(tied[0][2][:3, :3].T @ tied[1][2][:3, :3]))
-            )
-            warnings.append(
-                "X is ambiguous: two sign choices in Eq. (21) satisfy Eq. (17) about equally "
-                f"well (cost ratio {trans_ratio:.2f}) and differ by {angle:.0f} deg; the mean "
-                "motions are too close to the identity or the data too noisy"
-            )
-    X = chosen[2]
-    rot_res, trans_res = _eq17_residuals(X, mean_a, mean_b)
-    if rot_res > RESIDUAL_WARN_RAD:
-        warnings.append(
-            f"the key equation M_A X = X M_B (Eq. 17) is not satisfied: its rotation residual "
-            f"is {np.degrees(rot_res):.1f} deg (threshold {np.degrees(RESIDUAL_WARN_RAD):.1f} "
-            "deg); the two sets do not sample conjugate distributions (too few or too "
-            "different motions, wrong stream, noise)"
-        )
-    Ad = se3.adjoint(se3.inverse(X))
-    cov_pred = Ad @ cov_a @ Ad.T
-    cov_res = float(np.linalg.norm(cov_pred - cov_b) / max(np.linalg.norm(cov_b), 1e-300))
-    metrics = {
-        "rotation_residual_rad": rot_res,
-        "translation_residual": trans_res,
-        "covariance_residual": cov_res,
-        "eigengap_a": gap_a,
-        "eigengap_b": gap_b,
-        "spectrum_mismatch": mismatch,
-        "candidate_ratio": float(candidate_ratio),
-    }
-    return X, metrics, warnings
+    solution = _solve_key_equations_stack(
+        np.asarray(mean_a, dtype=np.float64)[None],
+        np.asarray(cov_a, dtype=np.float64)[None],
+        np.asarray(mean_b, dtype=np.float64)[None],
+        np.asarray(cov_b, dtype=np.float64)[None],
+    )
+    if solution.errors[0] is not None:
+        raise AxxbError(solution.errors[0])
+    return solution.X[0], solution.metrics[0], solution.warnings[0]
 
 
 # --------------------------------------------------------------------------- solvers
@@ -281,46 +478,244 @@ def _convergence_entry(result: MeanResult) -> dict[str, Any]:
     }
 
 
-def _solve_with_means(
-    A: np.ndarray, B: np.ndarray, method: str, mean_a: MeanResult, mean_b: MeanResult
-) -> Result:
-    cov_a = covariance(A, mean_a.mean)
-    cov_b = covariance(B, mean_b.mean)
-    X, metrics, warnings = solve_key_equations(mean_a.mean, cov_a, mean_b.mean, cov_b)
-    return Result(
-        X=X,
-        method=method,
-        n_a=A.shape[0],
-        n_b=B.shape[0],
-        mean_a=mean_a.mean,
-        mean_b=mean_b.mean,
-        cov_a=cov_a,
-        cov_b=cov_b,
-        metrics=metrics,
-        convergence={"a": _convergence_entry(mean_a), "b": _convergence_entry(mean_b)},
-        warnings=warnings,
+def _stack_entry(means: StackMeans, index: int) -> dict[str, Any]:
+    return {
+        "iterations": int(means.iterations[index]),
+        "converged": bool(means.converged[index]),
+        "residual": float(means.residual[index]),
+    }
+
+
+def _raise_first(errors: Sequence[str | None], k: int) -> None:
+    for p, error in enumerate(errors):
+        if error is not None:
+            raise AxxbError(error if k == 1 else f"problem {p}: {error}")
+
+
+class _Sets:
+    """The A and B stacks of k problems, and (when n_a == n_b) both as one (2k, n) stack."""
+
+    def __init__(self, A: np.ndarray, B: np.ndarray) -> None:
+        self.A, self.B = A, B
+        self.k = A.shape[0]
+        self.joint = np.concatenate([A, B]) if A.shape == B.shape else None
+
+    def iterate(self, engine: Callable[[np.ndarray], StackMeans]) -> tuple[StackMeans, ...]:
+        """Run a stacked mean ``engine`` on A and B; returns (means_a, means_b)."""
+        if self.joint is not None:
+            both = engine(self.joint)
+            return _split(both, self.k)
+        return engine(self.A), engine(self.B)
+
+    def twists(self, mean_a: np.ndarray, mean_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """log^v(M^-1 A_i) for both sides at the given means (k, 4, 4)."""
+        if self.joint is not None:
+            both = relative_twists(self.joint, np.concatenate([mean_a, mean_b]))[0]
+            return both[: self.k], both[self.k :]
+        return relative_twists(self.A, mean_a)[0], relative_twists(self.B, mean_b)[0]
+
+
+def _split(means: StackMeans, k: int) -> tuple[StackMeans, StackMeans]:
+    def part(sl: slice) -> StackMeans:
+        twists = None if means.twists is None else means.twists[sl]
+        return StackMeans(
+            means.mean[sl], means.iterations[sl], means.converged[sl], means.residual[sl], twists
+        )
+
+    return part(slice(0, k)), part(slice(k, 2 * k))
+
+
+def _results(
+    method: str,
+    sets: _Sets,
+    mean_a: np.ndarray,
+    mean_b: np.ndarray,
+    twists_a: np.ndarray,
+    twists_b: np.ndarray,
+    convergence: Callable[[int], dict[str, Any]],
+) -> list[Result]:
+    cov_a, cov_b = covariance_from_twists(twists_a), covariance_from_twists(twists_b)
+    key = _solve_key_equations_stack(mean_a, cov_a, mean_b, cov_b)
+    _raise_first(key.errors, sets.k)
+    n_a, n_b = sets.A.shape[1], sets.B.shape[1]
+    return [
+        Result(
+            X=key.X[p],
+            method=method,
+            n_a=n_a,
+            n_b=n_b,
+            mean_a=mean_a[p],
+            mean_b=mean_b[p],
+            cov_a=cov_a[p],
+            cov_b=cov_b[p],
+            metrics=key.metrics[p],
+            convergence=convergence(p),
+            warnings=key.warnings[p],
+        )
+        for p in range(sets.k)
+    ]
+
+
+def _many_batch(A: np.ndarray, B: np.ndarray) -> list[Result]:
+    sets = _Sets(A, B)
+    means_a, means_b = sets.iterate(batch_mean_stack)
+    results = _results(
+        "batch",
+        sets,
+        means_a.mean,
+        means_b.mean,
+        means_a.twists,
+        means_b.twists,
+        lambda p: {"a": _stack_entry(means_a, p), "b": _stack_entry(means_b, p)},
     )
+    for p, result in enumerate(results):
+        for label, means in (("A", means_a), ("B", means_b)):
+            if not means.converged[p]:
+                result.warnings.append(
+                    f"batch: the Eq. (14a) mean of the {label} motions did not converge "
+                    f"(last step {means.residual[p]:.2e} after {means.iterations[p]} "
+                    "iterations); the motions may be too spread (rotations near 180 deg)"
+                )
+    return results
+
+
+def _many_batch1(A: np.ndarray, B: np.ndarray) -> list[Result]:
+    sets = _Sets(A, B)
+    mean_a, mean_b = first_order_mean(A), first_order_mean(B)
+    twists_a, twists_b = sets.twists(mean_a, mean_b)
+    done = _convergence_entry(MeanResult(np.eye(4)))
+    return _results(
+        "batch1",
+        sets,
+        mean_a,
+        mean_b,
+        twists_a,
+        twists_b,
+        lambda p: {"a": dict(done), "b": dict(done)},
+    )
+
+
+def _many_batch2(A: np.ndarray, B: np.ndarray) -> list[Result]:
+    sets = _Sets(A, B)
+    means_a, means_b = sets.iterate(second_order_mean_stack)
+    both = means_a.converged & means_b.converged
+    # Where either set's Eq. (39) iteration failed, both sets use M^1 (the batch1 result).
+    mean_a = np.where(both[:, None, None], means_a.mean, first_order_mean(A))
+    mean_b = np.where(both[:, None, None], means_b.mean, first_order_mean(B))
+    twists_a, twists_b = sets.twists(mean_a, mean_b)
+
+    def convergence(p: int) -> dict[str, Any]:
+        entry = {"a": _stack_entry(means_a, p), "b": _stack_entry(means_b, p)}
+        if not both[p]:
+            entry["fallback"] = "first_order_mean"
+        return entry
+
+    results = _results("batch2", sets, mean_a, mean_b, twists_a, twists_b, convergence)
+    for p in np.flatnonzero(~both).tolist():
+        failed = [
+            f"{label} (relative residual {m.residual[p]:.1e} after {m.iterations[p]} iterations)"
+            for label, m in (("A", means_a), ("B", means_b))
+            if not m.converged[p]
+        ]
+        results[p].warnings.append(
+            "batch2: Eq. (39) has no root near the first-order mean for "
+            + " and ".join(failed)
+            + "; both sets fell back to the first-order mean M^1 (the batch1 result)"
+        )
+    return results
+
+
+def _many_kronecker(A: np.ndarray, B: np.ndarray) -> list[Result]:
+    k, n = A.shape[:2]
+    if B.shape[1] != n:
+        raise AxxbError(
+            f"kronecker needs corresponding pairs, but there are {n} A and "
+            f"{B.shape[1]} B motions; pair the streams by time or use a batch method"
+        )
+    R_a, R_b = A[:, :, :3, :3], B[:, :, :3, :3]
+    # sum_i R_A kron R_B, entry [3i+k, 3j+l] = sum_n R_A[n, i, j] R_B[n, k, l]: one GEMM.
+    outer = np.swapaxes(R_a.reshape(k, n, 9), 1, 2) @ R_b.reshape(k, n, 9)
+    kron_sum = outer.reshape(k, 3, 3, 3, 3).transpose(0, 1, 3, 2, 4).reshape(k, 9, 9)
+    normal = 2.0 * n * np.eye(9) - kron_sum - np.swapaxes(kron_sum, 1, 2)
+    eigenvalues, eigenvectors = np.linalg.eigh(normal)
+    undetermined = eigenvalues[:, 1] <= 1e-10 * np.maximum(eigenvalues[:, -1], 1e-300)
+    _raise_first(
+        [
+            "kronecker: the rotation of X is undetermined: the motions rotate about a "
+            "single axis; record motions about at least two non-parallel axes"
+            if bad
+            else None
+            for bad in undetermined.tolist()
+        ],
+        k,
+    )
+    R_raw = eigenvectors[:, :, 0].reshape(k, 3, 3)
+    R_raw = R_raw * np.where(np.linalg.det(R_raw) < 0, -1.0, 1.0)[:, None, None]
+    R_x = se3.project_to_so3(R_raw)
+    C = R_a - np.eye(3)
+    rhs = (R_x[:, None] @ B[:, :, :3, 3:])[..., 0] - A[:, :, :3, 3]
+    C_flat = C.reshape(k, 3 * n, 3)
+    normal_t = np.swapaxes(C_flat, 1, 2) @ C_flat
+    lam_t = np.linalg.eigvalsh(normal_t)
+    _raise_first(
+        [
+            "kronecker: the translation of X is undetermined: the motions' rotation axes "
+            "are all parallel"
+            if bad
+            else None
+            for bad in (lam_t[:, 0] * 1e12 < lam_t[:, -1]).tolist()
+        ],
+        k,
+    )
+    t_x = np.linalg.solve(normal_t, np.swapaxes(C_flat, 1, 2) @ rhs.reshape(k, 3 * n, 1))[..., 0]
+    X = se3.make_transform(R_x, t_x)
+    # Residuals over the pairs, and spectral diagnostics from first-order statistics.
+    res_rot = se3.rotation_angle(R_a @ R_x[:, None] @ np.swapaxes(R_x[:, None] @ R_b, -1, -2))
+    res_t_vec = (C @ t_x[:, None, :, None])[..., 0] - rhs
+    res_t2 = np.einsum("kni,kni->kn", res_t_vec, res_t_vec)
+    sets = _Sets(A, B)
+    mean_a, mean_b = first_order_mean(A), first_order_mean(B)
+    cov_a, cov_b = (covariance_from_twists(tw) for tw in sets.twists(mean_a, mean_b))
+    lam = np.linalg.eigvalsh(np.concatenate([cov_a[:, :3, :3], cov_b[:, :3, :3]]))
+    lam_a, lam_b = lam[:k], lam[k:]
+    Ad = se3.adjoint(se3.inverse(X))
+    cov_gap = Ad @ cov_a @ np.swapaxes(Ad, -1, -2) - cov_b
+    cov_res = np.sqrt(np.einsum("kij,kij->k", cov_gap, cov_gap)) / np.maximum(
+        np.sqrt(np.einsum("kij,kij->k", cov_b, cov_b)), 1e-300
+    )
+    columns = (
+        np.sqrt(np.mean(res_rot**2, axis=1)),
+        np.sqrt(np.mean(res_t2, axis=1)),
+        cov_res,
+        _relative_eigengaps(lam_a),
+        _relative_eigengaps(lam_b),
+        _spectrum_mismatches(lam_a, lam_b),
+    )
+    names = _KEY_METRICS[:6]
+    return [
+        Result(
+            X=X[p],
+            method="kronecker",
+            n_a=n,
+            n_b=n,
+            mean_a=mean_a[p],
+            mean_b=mean_b[p],
+            cov_a=cov_a[p],
+            cov_b=cov_b[p],
+            metrics=dict(zip(names, values, strict=True)),
+        )
+        for p, values in enumerate(zip(*(c.tolist() for c in columns), strict=True))
+    ]
 
 
 def solve_batch(A: np.ndarray, B: np.ndarray) -> Result:
     """Batch: the mean of Eq. (14a), iterated to convergence from M^1, and Eqs. (17)-(21)."""
-    mean_a, mean_b = batch_mean(A), batch_mean(B)
-    result = _solve_with_means(A, B, "batch", mean_a, mean_b)
-    for label, mean in (("A", mean_a), ("B", mean_b)):
-        if not mean.converged:
-            result.warnings.append(
-                f"batch: the Eq. (14a) mean of the {label} motions did not converge "
-                f"(last step {mean.residual:.2e} after {mean.iterations} iterations); "
-                "the motions may be too spread (rotations near 180 deg)"
-            )
-    return result
+    return _many_batch(A[None], B[None])[0]
 
 
 def solve_batch1(A: np.ndarray, B: np.ndarray) -> Result:
     """Batch1: the first-order mean M^1 of Eqs. (31)-(34) and Eqs. (17)-(21)."""
-    return _solve_with_means(
-        A, B, "batch1", MeanResult(first_order_mean(A)), MeanResult(first_order_mean(B))
-    )
+    return _many_batch1(A[None], B[None])[0]
 
 
 def solve_batch2(A: np.ndarray, B: np.ndarray) -> Result:
@@ -330,28 +725,7 @@ def solve_batch2(A: np.ndarray, B: np.ndarray) -> Result:
     fails to converge, both sets fall back to M^1 (so A and B keep the same mean
     definition, as Eq. (17) requires) and a warning says so.
     """
-    mean_a, mean_b = second_order_mean(A), second_order_mean(B)
-    if mean_a.converged and mean_b.converged:
-        return _solve_with_means(A, B, "batch2", mean_a, mean_b)
-    failed = [
-        f"{label} (relative residual {m.residual:.1e} after {m.iterations} iterations)"
-        for label, m in (("A", mean_a), ("B", mean_b))
-        if not m.converged
-    ]
-    result = _solve_with_means(
-        A, B, "batch2", MeanResult(first_order_mean(A)), MeanResult(first_order_mean(B))
-    )
-    result.convergence = {
-        "a": _convergence_entry(mean_a),
-        "b": _convergence_entry(mean_b),
-        "fallback": "first_order_mean",
-    }
-    result.warnings.append(
-        "batch2: Eq. (39) has no root near the first-order mean for "
-        + " and ".join(failed)
-        + "; both sets fell back to the first-order mean M^1 (the batch1 result)"
-    )
-    return result
+    return _many_batch2(A[None], B[None])[0]
 
 
 def solve_kronecker(A: np.ndarray, B: np.ndarray) -> Result:
@@ -368,71 +742,33 @@ def solve_kronecker(A: np.ndarray, B: np.ndarray) -> Result:
             f"kronecker needs corresponding pairs, but there are {A.shape[0]} A and "
             f"{B.shape[0]} B motions; pair the streams by time or use a batch method"
         )
-    n = A.shape[0]
-    R_a, R_b = A[:, :3, :3], B[:, :3, :3]
-    kron_sum = np.einsum("nij,nkl->ikjl", R_a, R_b).reshape(9, 9)
-    normal = 2.0 * n * np.eye(9) - kron_sum - kron_sum.T
-    eigenvalues, eigenvectors = np.linalg.eigh(normal)
-    if eigenvalues[1] <= 1e-10 * max(eigenvalues[-1], 1e-300):
-        raise AxxbError(
-            "kronecker: the rotation of X is undetermined: the motions rotate about a "
-            "single axis; record motions about at least two non-parallel axes"
-        )
-    R_raw = eigenvectors[:, 0].reshape(3, 3)
-    if np.linalg.det(R_raw) < 0:
-        R_raw = -R_raw
-    R_x = se3.project_to_so3(R_raw)
-    C = R_a - np.eye(3)
-    rhs = np.einsum("ij,nj->ni", R_x, B[:, :3, 3]) - A[:, :3, 3]
-    normal_t = np.einsum("nji,njk->ik", C, C)
-    if np.linalg.cond(normal_t) > 1e12:
-        raise AxxbError(
-            "kronecker: the translation of X is undetermined: the motions' rotation axes "
-            "are all parallel"
-        )
-    t_x = np.linalg.solve(normal_t, np.einsum("nji,nj->i", C, rhs))
-    X = se3.make_transform(R_x, t_x)
-    # Residuals over the pairs, and spectral diagnostics from first-order statistics.
-    res_rot = se3.rotation_angle(R_a @ R_x @ np.swapaxes(R_x @ R_b, 1, 2))
-    res_t = np.linalg.norm(np.einsum("nij,j->ni", C, t_x) - rhs, axis=1)
-    mean_a, mean_b = first_order_mean(A), first_order_mean(B)
-    cov_a, cov_b = covariance(A, mean_a), covariance(B, mean_b)
-    lam_a, lam_b = np.linalg.eigvalsh(cov_a[:3, :3]), np.linalg.eigvalsh(cov_b[:3, :3])
-    Ad = se3.adjoint(se3.inverse(X))
-    metrics = {
-        "rotation_residual_rad": float(np.sqrt(np.mean(res_rot**2))),
-        "translation_residual": float(np.sqrt(np.mean(res_t**2))),
-        "covariance_residual": float(
-            np.linalg.norm(Ad @ cov_a @ Ad.T - cov_b) / max(np.linalg.norm(cov_b), 1e-300)
-        ),
-        "eigengap_a": relative_eigengap(lam_a),
-        "eigengap_b": relative_eigengap(lam_b),
-        "spectrum_mismatch": spectrum_mismatch(lam_a, lam_b),
-    }
-    return Result(
-        X=X,
-        method="kronecker",
-        n_a=n,
-        n_b=n,
-        mean_a=mean_a,
-        mean_b=mean_b,
-        cov_a=cov_a,
-        cov_b=cov_b,
-        metrics=metrics,
-    )
+    return _many_kronecker(A[None], B[None])[0]
 
 
 SOLVERS: dict[str, SolverSpec] = {
     spec.name: spec
     for spec in (
-        SolverSpec("batch", solve_batch, 3, False, "mean of Eq. (14a), converged"),
-        SolverSpec("batch1", solve_batch1, 3, False, "first-order mean, Eqs. (31)-(34)"),
-        SolverSpec("batch2", solve_batch2, 3, False, "second-order mean, Eqs. (39)-(43)"),
-        SolverSpec("kronecker", solve_kronecker, 2, True, "Kronecker product, needs pairs"),
+        SolverSpec("batch", solve_batch, 3, False, "mean of Eq. (14a), converged", _many_batch),
+        SolverSpec(
+            "batch1", solve_batch1, 3, False, "first-order mean, Eqs. (31)-(34)", _many_batch1
+        ),
+        SolverSpec(
+            "batch2", solve_batch2, 3, False, "second-order mean, Eqs. (39)-(43)", _many_batch2
+        ),
+        SolverSpec(
+            "kronecker", solve_kronecker, 2, True, "Kronecker product, needs pairs", _many_kronecker
+        ),
     )
 }
 
 DEFAULT_METHOD = "batch"
+
+
+def _spec(method: str) -> SolverSpec:
+    spec = SOLVERS.get(method)
+    if spec is None:
+        raise AxxbError(f"unknown method {method!r}; choose one of {', '.join(SOLVERS)}")
+    return spec
 
 
 def solve(A: np.ndarray, B: np.ndarray, method: str = DEFAULT_METHOD, **options: Any) -> Result:
@@ -442,11 +778,65 @@ def solve(A: np.ndarray, B: np.ndarray, method: str = DEFAULT_METHOD, **options:
     order of the motions; kronecker needs A[i] and B[i] to correspond.
     Raises AxxbError for unknown methods and unusable input.
     """
-    spec = SOLVERS.get(method)
-    if spec is None:
-        raise AxxbError(f"unknown method {method!r}; choose one of {', '.join(SOLVERS)}")
-    A = validate_motions(A, "A")
-    B = validate_motions(B, "B")
-    _check_count(A, "A", spec)
-    _check_count(B, "B", spec)
-    return spec.function(A, B, **options)
+    spec = _spec(method)
+    A_arr = np.asarray(A, dtype=np.float64)
+    B_arr = np.asarray(B, dtype=np.float64)
+    if A_arr.shape == B_arr.shape and A_arr.ndim == 3 and A_arr.shape[1:] == (4, 4):
+        _validate_stack(np.stack([A_arr, B_arr]), ("A", "B"))
+    else:
+        validate_motions(A_arr, "A")
+        validate_motions(B_arr, "B")
+    _check_count(A_arr, "A", spec)
+    _check_count(B_arr, "B", spec)
+    return spec.function(A_arr, B_arr, **options)
+
+
+def solve_many(
+    A_sets: np.ndarray | Sequence[np.ndarray],
+    B_sets: np.ndarray | Sequence[np.ndarray],
+    method: str = DEFAULT_METHOD,
+) -> list[Result]:
+    """Solve k problems AX = XB at once: ``A_sets`` (k, n_a, 4, 4), ``B_sets`` (k, n_b, 4, 4).
+
+    Contract:
+
+    * Returns a list of k :class:`Result`, the p-th equal to ``solve(A_sets[p],
+      B_sets[p], method)`` (the same numbers: every problem is computed independently of
+      the others stacked with it, by the same code; at most round-off differences where a
+      BLAS kernel blocks a stack differently, which the tests bound at 1e-12).
+    * Inputs are validated like :func:`solve`; problem sizes must be equal within each
+      side (n_a for every A set, n_b for every B set; the two may differ). Sequences of
+      arrays with differing sizes are accepted and solved one by one with :func:`solve`.
+    * If any problem is invalid or must be refused (e.g. a degenerate rotation spectrum),
+      AxxbError is raised for the first such problem, its message prefixed with
+      ``problem p:`` when k > 1; no partial results are returned. Callers that want to
+      skip bad problems can catch it and fall back to :func:`solve` per problem.
+    * Cost: one vectorised pass per side for all k problems (A and B share it when
+      n_a == n_b); use it for bootstrap replicates and parameter sweeps.
+    """
+    spec = _spec(method)
+    try:
+        A_arr = np.asarray(A_sets, dtype=np.float64)
+        B_arr = np.asarray(B_sets, dtype=np.float64)
+    except ValueError:  # ragged sequences
+        return [solve(a, b, method) for a, b in zip(A_sets, B_sets, strict=True)]
+    for label, arr in (("A_sets", A_arr), ("B_sets", B_arr)):
+        if arr.ndim != 4 or arr.shape[2:] != (4, 4):
+            raise AxxbError(f"{label}: expected an array of shape (k, n, 4, 4), got {arr.shape}")
+    k = A_arr.shape[0]
+    if B_arr.shape[0] != k:
+        raise AxxbError(f"solve_many: {k} A sets but {B_arr.shape[0]} B sets; pass one B per A")
+    if k == 0:
+        return []
+    labels_a = ["A" if k == 1 else f"problem {p}: A" for p in range(k)]
+    labels_b = ["B" if k == 1 else f"problem {p}: B" for p in range(k)]
+    if A_arr.shape == B_arr.shape:
+        _validate_stack(np.concatenate([A_arr, B_arr]), labels_a + labels_b)
+    else:
+        _validate_stack(A_arr, labels_a)
+        _validate_stack(B_arr, labels_b)
+    _check_count(A_arr, labels_a[0] if k == 1 else "A_sets", spec)
+    _check_count(B_arr, labels_b[0] if k == 1 else "B_sets", spec)
+    if spec.many is None:
+        return [spec.function(A_arr[p], B_arr[p]) for p in range(k)]
+    return spec.many(A_arr, B_arr)

@@ -33,6 +33,7 @@ import contextlib
 import mmap
 import sqlite3
 import struct
+import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,7 +46,7 @@ import numpy as np
 #: beyond it the caller's own path, with its warnings and errors, takes over.
 QUATERNION_NORM_TOLERANCE = 1e-6
 
-#: Bytes of contiguous file data decoded per memory-mapped window (pages of a window
+#: Bytes of uncompressed chunks decoded per memory-mapped window (pages of a window
 #: are released from the process after decoding, so resident memory does not grow with
 #: the file).
 _WINDOW_BYTES = 8 << 20
@@ -346,7 +347,7 @@ class _Decoder:
         self.destination = _destinations(plan.log_ns)
         self.t = np.empty(self.n)
         self.log_ns = np.empty(self.n, dtype=np.int64)
-        self.poses = np.empty((self.n, 4, 4))
+        self.poses = _allocate_populated((self.n, 4, 4))
         self.frames = np.empty(self.n, dtype=np.int32)
         self.children = np.empty(self.n, dtype=np.int32) if layout.child_frame else None
         self.frame_names, self.child_names = _Names(), _Names()
@@ -481,6 +482,22 @@ class _Decoder:
         )
 
 
+def _allocate_populated(shape: tuple[int, ...]) -> np.ndarray:
+    """An uninitialised float64 array whose pages the kernel maps in one go.
+
+    The output is written once, in full; faulting its pages in one by one on first write
+    costs more (and varies much more in a VM) than ``MAP_POPULATE``. Falls back to
+    ``np.empty`` where that is not available.
+    """
+    size = int(np.prod(shape)) * 8
+    populate = getattr(mmap, "MAP_POPULATE", 0)
+    if size >= 1 << 24 and populate and hasattr(mmap, "MAP_ANONYMOUS"):
+        with contextlib.suppress(OSError, ValueError, OverflowError):
+            memory = mmap.mmap(-1, size, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | populate)
+            return np.frombuffer(memory, dtype=np.float64).reshape(shape)
+    return np.empty(shape)
+
+
 def _check_layout(
     buffer: np.ndarray, lengths: np.ndarray, expected: np.ndarray, nul_positions: list
 ) -> None:
@@ -510,20 +527,18 @@ def _write_poses(poses: np.ndarray, where: slice | np.ndarray, values: np.ndarra
     m = values.shape[0]
     for begin in range(0, m, _BLOCK):
         end = min(begin + _BLOCK, m)
-        if isinstance(where, slice):
-            target: slice | np.ndarray = slice(where.start + begin, where.start + end)
-            out = poses[target]
-            out[:, :3, :3] = Rotation.from_quat(quaternions[begin:end]).as_matrix()
-            out[:, :3, 3] = values[begin:end, :3]
-            out[:, 3, :3] = 0.0
-            out[:, 3, 3] = 1.0
+        # In place when the destination is contiguous, else through a scattered block.
+        contiguous = isinstance(where, slice)
+        if contiguous:
+            out = poses[where.start + begin : where.start + end]
         else:
-            block = np.empty((end - begin, 4, 4))
-            block[:, :3, :3] = Rotation.from_quat(quaternions[begin:end]).as_matrix()
-            block[:, :3, 3] = values[begin:end, :3]
-            block[:, 3, :3] = 0.0
-            block[:, 3, 3] = 1.0
-            poses[where[begin:end]] = block
+            out = np.empty((end - begin, 4, 4))
+        out[:, :3, :3] = Rotation.from_quat(quaternions[begin:end]).as_matrix()
+        out[:, :3, 3] = values[begin:end, :3]
+        out[:, 3, :3] = 0.0
+        out[:, 3, 3] = 1.0
+        if not contiguous:
+            poses[where[begin:end]] = out
 
 
 # --------------------------------------------------------------------------------------
@@ -543,11 +558,15 @@ class _Chunk:
         offsets: (m,) record offsets: absolute in the file when ``load`` is None, else
             in the decompressed chunk.
         log_ns: (m,) log times from the index.
-        load: returns the decompressed chunk, or None for an uncompressed chunk.
+        span: the chunk's (possibly compressed) bytes in the file, [start, end).
+        crc: CRC-32 of the uncompressed records, 0 for none (MCAP; checked like rosbags).
+        load: returns the decompressed chunk (CRC checked), or None when uncompressed.
     """
 
     offsets: np.ndarray
     log_ns: np.ndarray
+    span: tuple[int, int]
+    crc: int = 0
     load: Callable[[], bytes] | None = None
 
 
@@ -558,8 +577,8 @@ def _map_file(path: Path) -> mmap.mmap:
 
 
 def _chunked_plan(mapped: mmap.mmap, chunks: list[_Chunk], records: _RecordReader) -> _Plan:
-    """A plan over chunks: consecutive uncompressed chunks are read through memory-mapped
-    windows, compressed ones are decompressed one at a time."""
+    """A plan over chunks: runs of uncompressed chunks are read in memory-mapped windows
+    of about ``_WINDOW_BYTES``, compressed ones are decompressed one at a time."""
     log_ns = _concatenate([c.log_ns for c in chunks]) if chunks else np.empty(0, np.int64)
     return _Plan(int(log_ns.size), log_ns, _chunk_segments(mapped, chunks, records))
 
@@ -568,54 +587,54 @@ def _concatenate(arrays: list[np.ndarray]) -> np.ndarray:
     return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
 
 
+def _check_crc(data: memoryview | bytes, crc: int) -> None:
+    if crc and zlib.crc32(data) != crc:
+        raise _Unsupported("chunk CRC mismatch")
+
+
 def _chunk_segments(
     mapped: mmap.mmap, chunks: list[_Chunk], records: _RecordReader
 ) -> Iterator[_Segment]:
+    """Segments in chunk order. After a window of the mapped file is decoded its pages
+    are released from the process (they stay in the page cache), so resident memory
+    stays bounded for any file size."""
+    file_bytes = np.frombuffer(mapped, dtype=np.uint8)
+    view = memoryview(mapped)
     first = 0
-    pending: list[_Chunk] = []
-    for chunk in [*chunks, None]:
-        if chunk is not None and chunk.load is None:
-            pending.append(chunk)
-            continue
-        if pending:
-            positions = _concatenate([c.offsets for c in pending])
-            times = _concatenate([c.log_ns for c in pending])
-            pending = []
-            for segment in _windows(mapped, positions, times, records):
-                segment.first = first
-                first += segment.starts.size
-                yield segment
-        if chunk is not None:
+    window: list[_Chunk] = []
+    for k, chunk in enumerate(chunks):
+        if chunk.load is None:
+            window.append(chunk)
+            following = chunks[k + 1] if k + 1 < len(chunks) else None
+            size = chunk.span[1] - window[0].span[0]
+            if following is not None and following.load is None and size < _WINDOW_BYTES:
+                continue
+            for part in window:
+                _check_crc(view[part.span[0] : part.span[1]], part.crc)
+            positions = _concatenate([c.offsets for c in window])
+            times = _concatenate([c.log_ns for c in window])
+            starts, lengths = records(file_bytes, positions, times)
+            yield _Segment(file_bytes, starts, lengths, times, first)
+            _release(mapped, window[0].span[0], chunk.span[1])
+            first += starts.size
+            window = []
+        else:
             buffer = np.frombuffer(chunk.load(), dtype=np.uint8)
             starts, lengths = records(buffer, chunk.offsets, chunk.log_ns)
             yield _Segment(buffer, starts, lengths, chunk.log_ns, first)
             first += starts.size
 
 
-def _windows(
-    mapped: mmap.mmap, positions: np.ndarray, log_ns: np.ndarray, records: _RecordReader
-) -> Iterator[_Segment]:
-    """Records of a mapped file (ascending ``positions``) in windows of ``_WINDOW_BYTES``.
-
-    After each window is decoded its pages are released from the process (they stay in
-    the page cache), so resident memory stays bounded for any file size.
-    """
-    file_bytes = np.frombuffer(mapped, dtype=np.uint8)
-    page = mmap.PAGESIZE
-    can_release = hasattr(mapped, "madvise") and hasattr(mmap, "MADV_DONTNEED")
-    begin, m = 0, positions.size
-    while begin < m:
-        window_start = int(positions[begin])
-        end = int(np.searchsorted(positions, window_start + _WINDOW_BYTES, side="left"))
-        end = max(end, begin + 1)
-        starts, lengths = records(file_bytes, positions[begin:end], log_ns[begin:end])
-        yield _Segment(file_bytes, starts, lengths, log_ns[begin:end])
-        if can_release:
-            first_page = window_start - window_start % page
-            window_end = min(int((starts + lengths).max()), len(mapped))
-            with contextlib.suppress(OSError, ValueError):
-                mapped.madvise(mmap.MADV_DONTNEED, first_page, window_end - first_page)
-        begin = end
+def _release(mapped: mmap.mmap, start: int, end: int) -> None:
+    """Drop the mapped pages of [start, end) from the process (they stay in the page
+    cache; reading them again maps them again)."""
+    if not (hasattr(mapped, "madvise") and hasattr(mmap, "MADV_DONTNEED")):
+        return
+    first_page = start - start % mmap.PAGESIZE
+    end = min(end, len(mapped))
+    if end > first_page:
+        with contextlib.suppress(OSError, ValueError):
+            mapped.madvise(mmap.MADV_DONTNEED, first_page, end - first_page)
 
 
 # --------------------------------------------------------------------------------------
@@ -738,8 +757,9 @@ def _ros1_chunk(
     size = _u32(fields["size"])  # uncompressed
     if np.any(offsets >= size) or (compression == "none" and size != data_len):
         raise _Unsupported("index offset outside its chunk")
+    span = (data_pos, data_pos + data_len)
     if compression == "none":
-        return _Chunk(data_pos + offsets, times)
+        return _Chunk(data_pos + offsets, times, span)
     if compression not in ("bz2", "lz4"):
         raise _Unsupported(f"chunk compression {compression!r}")
 
@@ -752,11 +772,12 @@ def _ros1_chunk(
 
             chunk = lz4.frame.decompress(raw)
         raw.release()
+        _release(mapped, *span)
         if len(chunk) != size:
             raise _Unsupported("decompressed chunk size")
         return chunk
 
-    return _Chunk(offsets, times, load)
+    return _Chunk(offsets, times, span, load=load)
 
 
 def _ros1_message_payloads(
@@ -1004,7 +1025,9 @@ def _mcap_chunk(mapped: mmap.mmap, chunk_index: Any, index: np.ndarray) -> _Chun
     op, _length = struct.unpack_from("<BQ", mapped, pos)
     if op != 0x06:
         raise _Unsupported("chunk index does not point at a chunk")
-    pos += 9 + 8 + 8 + 8 + 4
+    pos += 9 + 8 + 8 + 8
+    (crc,) = struct.unpack_from("<I", mapped, pos)
+    pos += 4
     (name_len,) = struct.unpack_from("<I", mapped, pos)
     compression = bytes(mapped[pos + 4 : pos + 4 + name_len]).decode()
     pos += 4 + name_len
@@ -1014,8 +1037,9 @@ def _mcap_chunk(mapped: mmap.mmap, chunk_index: Any, index: np.ndarray) -> _Chun
         raise _Unsupported("chunk disagrees with its index")
     if np.any(offsets >= chunk_index.uncompressed_size):
         raise _Unsupported("message index offset outside its chunk")
+    span = (records_at, records_at + records_len)
     if compression == "":
-        return _Chunk(records_at + offsets, times)
+        return _Chunk(records_at + offsets, times, span, crc)
     if compression not in ("zstd", "lz4"):
         raise _Unsupported(f"chunk compression {compression!r}")
     size = chunk_index.uncompressed_size
@@ -1031,11 +1055,13 @@ def _mcap_chunk(mapped: mmap.mmap, chunk_index: Any, index: np.ndarray) -> _Chun
 
             chunk = lz4.frame.decompress(raw)
         raw.release()
+        _release(mapped, *span)
         if len(chunk) != size:
             raise _Unsupported("decompressed chunk size")
+        _check_crc(chunk, crc)
         return chunk
 
-    return _Chunk(offsets, times, load)
+    return _Chunk(offsets, times, span, crc, load)
 
 
 def _mcap_message_index(mapped: mmap.mmap, pos: int, channel_id: int) -> np.ndarray:

@@ -46,7 +46,9 @@ Rotation checks (tolerances are module constants):
   of a 4x4 must be ``0 0 0 1`` within ``LAST_ROW_TOL`` (1e-6).
 
 Every problem with the file raises :class:`axxb_cli.errors.AxxbError` with one line naming the
-file and, where it applies, the 1-based line number (and column).
+file and, where it applies, the 1-based line number (and column). Only regular files are read:
+a FIFO, socket or device (``/dev/zero``) is refused before reading, as it could block or never
+end.
 """
 
 from __future__ import annotations
@@ -73,6 +75,12 @@ LAST_ROW_TOL = 1e-6
 
 QUAT_ORDERS = ("xyzw", "wxyz")
 KINDS = ("poses", "motions")
+
+#: Why a FIFO, socket or device is refused: reading it could block forever (a pipe nobody
+#: writes to) or never end (``/dev/zero``); the reader also needs to read the file twice.
+NOT_REGULAR_FILE = (
+    "is not a regular file (a pipe, socket or device); save the data to a file and give its path"
+)
 
 QUAT_LAYOUT_HELP = "8 (t x y z qx qy qz qw), 13 (t + row-major 3x4) or 17 (t + row-major 4x4)"
 
@@ -188,6 +196,8 @@ def _check_choice(value: str, choices: tuple[str, ...], what: str, name: str) ->
 def _read_file(path: Path, name: str) -> tuple[bytes, str]:
     """The file's bytes and text, checked to be non-empty UTF-8 text that is not a log."""
     try:
+        if path.exists() and not path.is_dir() and not path.is_file():
+            raise AxxbError(f"{name}: {NOT_REGULAR_FILE}")
         data = path.read_bytes()
     except FileNotFoundError:
         raise AxxbError(f"{name}: no such file; check the path") from None
@@ -206,8 +216,9 @@ def _read_file(path: Path, name: str) -> tuple[bytes, str]:
     for signature, what in LOG_SIGNATURES.items():
         if data.startswith(signature):
             raise AxxbError(
-                f"{name}: is {what}, not a CSV file; read it with axxb_cli.read_stream, "
-                "which detects logs"
+                f"{name}: starts like {what}, not a CSV file; if it is a log, its header is "
+                "damaged or of an unsupported version (axxb_cli.read_stream and `axxb solve` "
+                "read intact logs)"
             )
     control = _CONTROL_BYTES.search(data) if data.translate(None, _TEXT_BYTES) else None
     if control is not None:

@@ -2,6 +2,9 @@
 
 Detection, in order:
 
+0. A missing path, a broken symbolic link, and anything that is neither a directory nor a
+   regular file (a FIFO, socket or device such as ``/dev/zero``, which would block or never
+   end) are errors.
 1. A directory is a ROS 2 bag when it holds ``metadata.yaml`` or a ``.db3`` / ``.mcap`` storage
    file; any other directory is an error. A bag's ``metadata.yaml`` stands for its directory.
 2. A file's first bytes decide when they are a log signature: ``#ROSBAG V2.0`` (ROS 1 bag),
@@ -18,6 +21,7 @@ files does not import rosbags.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -55,7 +59,13 @@ def detect_format(path: str | Path) -> str:
         if source.name == "metadata.yaml" and source.is_file():
             return _detect_directory(source.parent, name)
         if not source.exists():
+            if source.is_symlink():
+                raise AxxbError(
+                    f"{name}: is a broken symbolic link (to {os.readlink(source)}); check the path"
+                )
             raise AxxbError(f"{name}: no such file or directory; check the path")
+        if not source.is_file():
+            raise AxxbError(f"{name}: {csvfile.NOT_REGULAR_FILE}")
         with source.open("rb") as handle:
             head = handle.read(len(SQLITE_MAGIC))
     except PermissionError:
