@@ -47,7 +47,7 @@ TRANSFORM = "geometry_msgs/msg/TransformStamped"
 def decoder(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
     """Run a test through the per-message rosbags path and through the bulk hook."""
     if request.param == "rosbags":
-        monkeypatch.setattr(bulk, "read_topic_fast", lambda *args: None)
+        monkeypatch.setattr(bulk, "read_topic_bulk", lambda *args: None)
     return str(request.param)
 
 
@@ -300,25 +300,29 @@ def test_bulk_answer_is_used_and_failures_fall_back(
     calls: list[tuple[object, ...]] = []
     marker = random_poses(3, 99)
 
-    def answer(*args: object) -> tuple[np.ndarray, np.ndarray, str]:
+    def answer(*args: object) -> bulk.BulkTopic:
         calls.append(args)
-        return np.array([3.0, 1.0, 2.0]), marker, "bulk_frame"
+        return bulk.BulkTopic(np.array([3.0, 1.0, 2.0]), marker, ["bulk_frame", "other"], [])
 
-    monkeypatch.setattr(bulk, "read_topic_fast", answer)
+    monkeypatch.setattr(bulk, "read_topic_bulk", answer)
     got = read_log_stream(path, "/p", time_source="log")
     assert calls == [(Path(path), "/p", "geometry_msgs/msg/PoseStamped", "log")]
     np.testing.assert_array_equal(got.t, [1.0, 2.0, 3.0])  # sorted like any other source
     np.testing.assert_array_equal(got.poses, marker[[1, 2, 0]])
     assert got.frame_id == "bulk_frame" and any("sorted" in w for w in got.warnings)
+    assert any("frame_id changes" in w for w in got.warnings)
 
     def broken(*args: object) -> None:
         raise RuntimeError("bulk bug")
 
-    for replacement in (broken, lambda *a: (np.zeros(2), np.zeros((3, 4, 4)), None)):
-        monkeypatch.setattr(bulk, "read_topic_fast", replacement)
+    for replacement in (
+        broken,
+        lambda *a: bulk.BulkTopic(np.zeros(2), np.zeros((3, 4, 4)), [], []),
+    ):
+        monkeypatch.setattr(bulk, "read_topic_bulk", replacement)
         got = read_log_stream(path, "/p")
         np.testing.assert_allclose(got.poses, stream.poses, rtol=0, atol=1e-12)
-    monkeypatch.setattr(bulk, "read_topic_fast", broken)
+    monkeypatch.setattr(bulk, "read_topic_bulk", broken)
     with pytest.raises(AxxbError, match="not found"):  # our own errors are not masked
         read_log_stream(path, "/missing")
 

@@ -62,6 +62,8 @@ def test_ctrl_c_during_a_long_compare(tmp_path: Path, existing: bool) -> None:
 
 def test_ctrl_c_during_a_long_read(tmp_path: Path) -> None:
     """SIGINT once the big CSV has been read into memory, while it is being parsed."""
+    if _rchar(os.getpid()) == 0:
+        pytest.skip("/proc/PID/io is not available to see when the read starts")
     block = pose_rows(1000, seed=3)
     small = write_rows(tmp_path / "block.csv", block, header=None).read_bytes()
     big = tmp_path / "big.csv"
@@ -85,8 +87,6 @@ def test_ctrl_c_during_a_long_read(tmp_path: Path) -> None:
             process.kill()
             pytest.fail("the reader never read the big file")
         time.sleep(0.002)
-    if _rchar(process.pid) == 0 and process.poll() is None:
-        pytest.skip("/proc/PID/io is not available to see when the read starts")
     assert process.poll() is None, "the read finished before it could be interrupted"
     process.send_signal(signal.SIGINT)
     _assert_interrupted(process, guard)

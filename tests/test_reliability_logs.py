@@ -343,3 +343,19 @@ def test_end_before_start(logs: dict[str, Path], guard: OutputGuard) -> None:
     )
     assert_cli_error(result, 1, "--end 1000 is before --start 1001")
     guard.assert_untouched()
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_inspect_and_export_on_a_truncated_log(
+    logs: dict[str, Path], tmp_path: Path, fmt: str
+) -> None:
+    """`axxb inspect` and `axxb export` report damage the same way as `solve`."""
+    good = logs[fmt]
+    data = storage_file(good).read_bytes()
+    bad = damaged_copy(good, tmp_path, data[: len(data) // 2], "half")
+    message = assert_cli_error(run_cli("inspect", bad), 1, str(bad))
+    assert "damaged" in message, message
+    guard = OutputGuard(tmp_path / "results", "pose.csv")
+    result = run_cli("export", bad, "--topic", "/pose", "-o", guard.path)
+    assert_cli_error(result, 1, str(bad), "damaged")
+    guard.assert_untouched()

@@ -512,8 +512,13 @@ def _read_pose_topic(
     connections = [c for c in reader.connections if c.topic == topic]
     warnings: list[str] = []
     if fast is not None:
-        t, poses, frame_id = fast
-        child_frame_id = None
+        t, poses, frame_ids_seen, child_ids_seen = fast
+        frame_id = frame_ids_seen[0] if frame_ids_seen else None
+        child_frame_id = child_ids_seen[0] if child_ids_seen else None
+        if len(frame_ids_seen) > 1:
+            warnings.append(
+                f"{where}: header.frame_id changes within the topic ({', '.join(frame_ids_seen)})"
+            )
     else:
         extract = _EXTRACTORS[msgtype]
         rows = RowBuffer(8)
@@ -562,24 +567,26 @@ def _read_pose_topic(
 
 def _try_bulk(
     path: Path, topic: str, msgtype: str, time_source: str
-) -> tuple[np.ndarray, np.ndarray, str | None] | None:
-    """The bulk decoder's answer when it is a well-formed one, else None (fall back)."""
+) -> tuple[np.ndarray, np.ndarray, list[str], list[str]] | None:
+    """The bulk decoder's answer (t, poses, frame ids, child frame ids) when well-formed.
+
+    None means: fall back to the per-message rosbags path (which names any bad message).
+    """
     try:
         from axxb_cli.io import bulk
 
-        got = bulk.read_topic_fast(path, topic, msgtype, time_source)
+        got = bulk.read_topic_bulk(path, topic, msgtype, time_source)
         if got is None:
             return None
-        t, poses, frame_id = got
-        t = np.asarray(t, dtype=np.float64).reshape(-1)
-        poses = np.asarray(poses, dtype=np.float64)
+        t = np.asarray(got.t, dtype=np.float64).reshape(-1)
+        poses = np.asarray(got.poses, dtype=np.float64)
         if t.shape[0] == 0 or poses.shape != (t.shape[0], 4, 4):
             return None
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(poses))):
             return None
         if not _are_rigid(poses):
-            return None  # let the per-message path name the bad message
-        return t, poses, (str(frame_id) if frame_id is not None else None)
+            return None
+        return t, poses, [str(f) for f in got.frame_ids], [str(c) for c in got.child_frame_ids]
     except Exception:
         return None
 
