@@ -26,7 +26,7 @@ target (often at the extreme poses), so its samples over-represent some stretche
 miss others, while the hand stream covers everything. Resampling both on uniform grids
 over the support they share makes both sets time-uniform samples of the same stretch of
 trajectory. Measured on the ETH PrimeSense recording (docs/real-data.md), the batch
-rotation moves from 2.1 deg to 0.15 deg from the time-aligned correspondence answer.
+rotation moves from 2.1 deg to 0.2 deg from the time-aligned correspondence answer.
 
 A single reference pose does *not* bias the batch methods: replacing every A_i by
 E A_i (a common noisy reference) gives the mean E M_A (Eq. 14a is left-equivariant) and

@@ -158,21 +158,19 @@ def so3_exp(omega: np.ndarray) -> np.ndarray:
 
 # Constant linear maps applied to row-major flattened matrices with one matmul each
 # (entries of 0 and +-1/2, so every output is an exactly rounded sum of entries).
-# _LOG_MAP_*: columns 0-2 give vee(R - R^T) / 2 = sin(theta) n, column 3 tr(R) / 2,
-# and for 4x4 input columns 4-6 the translation. _SYM_MAP_*: the three columns of
+# _LOG_MAP_*: columns 0-2 give vee(R - R^T) / 2 = sin(theta) n, column 3 tr(R) / 2.
+# _SYM_MAP_*: the three columns of
 # (R + R^T) / 2, column k in outputs 3k..3k+2.
 def _maps(width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     def at(i: int, j: int) -> int:
         return width * i + j
 
-    log_map = np.zeros((width * width, 7 if width == 4 else 4))
+    log_map = np.zeros((width * width, 4))
     for col, (i, j) in enumerate(((2, 1), (0, 2), (1, 0))):
         log_map[at(i, j), col] = 0.5
         log_map[at(j, i), col] = -0.5
     for k in range(3):
         log_map[at(k, k), 3] = 0.5
-        if width == 4:
-            log_map[at(k, 3), 4 + k] = 1.0
     sym_map = np.zeros((width * width, 9))
     for k in range(3):
         for i in range(3):
@@ -184,6 +182,9 @@ def _maps(width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 _LOG_MAP_3, _SYM_MAP_3, _DIAG_3 = _maps(3)
 _LOG_MAP_4, _SYM_MAP_4, _DIAG_4 = _maps(4)
+# The translation column of a flattened 4x4 (a contiguous (N, 3) result).
+_TRANSLATION_MAP = np.zeros((16, 3))
+_TRANSLATION_MAP[[3, 7, 11], [0, 1, 2]] = 1.0
 #: cos(theta) below which the rotation axis is taken from the symmetric part of R.
 _NEAR_PI_COS = -0.9
 
@@ -309,7 +310,7 @@ def log_with_angle(g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     out = np.empty((flat.shape[0], 6))
     omega = out[:, :3]
     theta = _rotation_log_flat(flat, parts, _SYM_MAP_4, _DIAG_4, omega)
-    t = parts[:, 4:]
+    t = flat @ _TRANSLATION_MAP
     # v = V^-1 t = t - W t / 2 + d W^2 t = t + W (d W t - t / 2)
     W = (omega @ _HAT_MAP).reshape(-1, 3, 3)
     u = np.einsum("nij,nj->ni", W, t)

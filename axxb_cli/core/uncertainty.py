@@ -6,12 +6,15 @@ samples): each replicate draws n_a motions from {A_i} and n_b from {B_j} with
 replacement and solves again. The spread of the replicates' X about the estimate is
 reported as rotation (deg) and translation standard deviations and percentiles.
 
-``scheme="blocks"`` resamples *time* instead: the common support is cut into blocks of
-``block`` seconds, blocks are drawn with replacement and every motion gets its block's
-multiplicity, in both sets alike. Motions of a real recording are strongly correlated in
-time (100 Hz samples of one smooth trajectory), so the independent scheme treats far
-more samples as independent than there are; the block scheme keeps that correlation and
-resamples whole stretches of the recording, as a new recording would.
+``scheme="blocks"`` (the default when the motions' times are known) resamples *time*:
+the common support is cut into blocks of ``block`` seconds (default: 20 blocks), blocks
+are drawn with replacement and every motion gets its block's multiplicity, in both sets
+alike. Motions of a real recording are strongly correlated in time (100 Hz samples of
+one smooth trajectory), and both sets sample the *same* trajectory; the independent
+scheme treats every sample as an independent draw and lets the two sets sample
+different trajectories, so on recordings its spread is about 30 times the actual error
+(docs/real-data.md). The block scheme resamples whole stretches of the recording, as a
+new recording would, and its p95 covers the actual error at about 4 times its size.
 
 Both are seeded (``seed``) and vectorised: replicates are multiplicity weights on the
 original motions, the means (Eq. 14a for ``batch``, M^1 of Eqs. 31-34 for ``batch1``)
@@ -218,9 +221,11 @@ def _replicates_by_solve(
             results = solve_many(
                 np.stack([A[i] for i in index_a]), np.stack([B[i] for i in index_b]), method
             )
-            return [r.X for r in results], 0
-        except AxxbError:
-            pass
+            if isinstance(results, np.ndarray):
+                return list(results), 0
+            return [getattr(r, "X", r) for r in results], 0
+        except (AxxbError, TypeError, ValueError):
+            pass  # fall back to one solve per replicate
     out: list[np.ndarray] = []
     failed = 0
     for ia, ib in zip(index_a, index_b, strict=True):
@@ -238,17 +243,21 @@ def bootstrap(
     method: str = "batch",
     n_resamples: int = DEFAULT_RESAMPLES,
     seed: int | None = 0,
-    scheme: str = "independent",
+    scheme: str | None = None,
     t_a: np.ndarray | None = None,
     t_b: np.ndarray | None = None,
     block: float | None = None,
 ) -> Uncertainty:
     """Bootstrap spread of X (the estimate from the full sets) for ``method``.
 
-    ``scheme="blocks"`` needs the motions' times ``t_a``, ``t_b`` (MotionSets.t_a/t_b);
-    kronecker pairs are resampled as pairs (its A and B share the weights).
+    ``scheme``: "blocks" (the default when the motions' times ``t_a``, ``t_b`` are given,
+    as MotionSets built from pose streams carry them) or "independent" (the default
+    without times, e.g. for motion files). Kronecker pairs are resampled as pairs (its A
+    and B share the weights).
     Raises AxxbError for an unknown scheme, missing times or fewer than 2 resamples.
     """
+    if scheme is None:
+        scheme = "blocks" if t_a is not None and t_b is not None else "independent"
     if scheme not in SCHEMES:
         raise AxxbError(f"unknown bootstrap scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")
     if n_resamples < 2:
