@@ -152,7 +152,7 @@ def test_log_formats_solve_to_the_papers_accuracy(tmp_path: Path, fmt: str) -> N
         "json",
     ]
     batch = json.loads(invoke("solve", log, log, *common))
-    assert batch["motions"]["construction"] == "reference"
+    assert batch["motions"]["construction"] == "uniform"
     assert batch["n_a"] == batch["n_b"] == 30  # the identity at the reference is dropped
     assert batch["errors"]["rotation_rad"] <= 1e-12
     assert batch["errors"]["translation_rel"] <= 1e-12

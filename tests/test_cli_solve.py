@@ -208,7 +208,7 @@ def test_pose_csv_streams_reference_motions_are_exact(tmp_path: Path) -> None:
     t = np.arange(40) * 0.1
     a = _pose_csv(tmp_path / "hand.csv", t, P)
     b = _pose_csv(tmp_path / "eye.csv", t, Q, header=False)
-    data = run("solve", a, b, "--format", "json")
+    data = run("solve", a, b, "--motions", "reference", "--format", "json")
     assert data["inputs"]["a"]["kind"] == "poses"
     assert data["motions"]["construction"] == "reference"
     assert data["n_a"] == data["n_b"] == 39  # the reference itself is not a motion
@@ -268,7 +268,19 @@ def test_kronecker_pairs_by_time_and_reports_pairs(tmp_path: Path) -> None:
 
     a = _pose_csv(tmp_path / "hand.csv", t_hand, hand(t_hand))
     b = _pose_csv(tmp_path / "eye.csv", t_eye, hand(t_eye) @ X)
-    data = run("solve", a, b, "-m", "kronecker", "--max-dt", "0.06", "--format", "json")
+    data = run(
+        "solve",
+        a,
+        b,
+        "-m",
+        "kronecker",
+        "--max-dt",
+        "0.06",
+        "--motions",
+        "reference",
+        "--format",
+        "json",
+    )
     gap = (t_eye > 4.0) & (t_eye < 5.0)
     assert data["motions"]["pairs_dropped"] == int(gap.sum()) == 5
     assert data["motions"]["pairs"] == 45

@@ -219,7 +219,7 @@ def test_common_support_excludes_gaps_of_either_stream() -> None:
     np.testing.assert_allclose(starts, [0.5, 11.5])
     np.testing.assert_allclose(ends, [2.5, 12.0])
     grid = motions.uniform_grid(starts, ends, 0.5)
-    np.testing.assert_allclose(grid, [0.75, 1.25, 1.75, 2.25, 11.75])
+    np.testing.assert_allclose(grid, [0.5, 1.0, 1.5, 2.0, 2.5, 11.5, 12.0])
 
 
 def test_common_support_error_names_both_streams() -> None:

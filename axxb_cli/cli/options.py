@@ -17,12 +17,12 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 TIME_SOURCES = ("header", "log")
 KINDS = ("poses", "motions")
-CONSTRUCTIONS = ("reference", "consecutive", "uniform")
+CONSTRUCTIONS = ("uniform", "reference", "consecutive")
 #: The CLI's default motion construction. ``reference`` keeps every recorded sample and is
 #: exact on simulated logs (whose poses are independent draws, not a trajectory);
 #: ``uniform`` (core.motions.DEFAULT_CONSTRUCTION) resamples both streams on uniform
 #: grids over their common support, for real streams with gaps and dropped frames.
-DEFAULT_CONSTRUCTION = "reference"
+DEFAULT_CONSTRUCTION = "uniform"
 QUAT_ORDERS = ("xyzw", "wxyz")
 DEFAULT_MAX_DT = 0.05
 

@@ -54,8 +54,8 @@ class StackMeans:
         iterations: (S,) int.
         converged: (S,) bool.
         residual: (S,) float.
-        twists: (S, n, 6) log^v(M^-1 A_i) at the returned means (Eq. 14b's summands),
-            or None when the method did not need them.
+        twists: (S, 6, n) log^v(M^-1 A_i) at the returned means (Eq. 14b's summands,
+            components as rows), or None when the method did not need them.
     """
 
     mean: np.ndarray
@@ -85,8 +85,12 @@ def first_order_mean(poses: np.ndarray) -> np.ndarray:
 
 
 def relative_twists(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """log^v(M_s^-1 A_si) (S, n, 6) and their rotation angles (S, n) for stacks of sets."""
-    return se3.log_with_angle(se3.inverse(means)[:, None] @ poses)
+    """log^v(M_s^-1 A_si) and their rotation angles for stacks of sets.
+
+    ``poses`` (S, n, 4, 4), ``means`` (S, 4, 4) -> twists (S, 6, n) (components as rows,
+    the layout every consumer here wants) and angles (S, n).
+    """
+    return se3.relative_twists_soa(poses, means)
 
 
 # ------------------------------------------------------------------ Eq. (14a), Newton
@@ -103,6 +107,22 @@ for _block_row, _block_col, _offset in ((0, 0, 0), (1, 1, 0), (1, 0, 3)):
         (2, 1, 0, 1.0),
     ):
         _AD_MAP[_offset + _k, 6 * (3 * _block_row + _row) + 3 * _block_col + _col] = _sign
+
+# ad(xi)^2 = sum_pq xi_p xi_q E_p E_q (E_p = ad(e_p)) = sum over the 21 pairs p <= q of
+# xi_p xi_q (E_p E_q + E_q E_p) (once for p = q): the quadratic and quartic terms of
+# J_l^-1 averaged over samples are contractions of the samples' weighted second and
+# fourth moments with these constants.
+_AD_BASIS = _AD_MAP.reshape(6, 6, 6)
+_PAIR_P, _PAIR_Q = np.triu_indices(6)
+_AD_SQUARE_BASIS = np.einsum("pij,qjk->pqik", _AD_BASIS, _AD_BASIS)
+_AD_SQUARE_BASIS = (
+    _AD_SQUARE_BASIS + np.swapaxes(_AD_SQUARE_BASIS, 0, 1) * (1.0 - np.eye(6))[:, :, None, None]
+)[_PAIR_P, _PAIR_Q]  # (21, 6, 6)
+_QUADRATIC_MAP = _AD_SQUARE_BASIS.reshape(21, 36)
+_QUARTIC_MAP = np.einsum("aij,bjk->abik", _AD_SQUARE_BASIS, _AD_SQUARE_BASIS).reshape(441, 36)
+_APPLY_SQUARE = np.swapaxes(_AD_SQUARE_BASIS, 0, 1).reshape(6, 126)  # [e, (a, j)]
+#: Samples per block in the moment sums (bounds the (S, 21, block) temporaries).
+MOMENT_BLOCK = 1 << 14
 
 
 def _inverse_jacobian_coefficients(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -134,46 +154,72 @@ def _inverse_jacobian_coefficients(theta: np.ndarray) -> tuple[np.ndarray, np.nd
 
 @dataclass
 class _NewtonPieces:
-    """ad(xi_i), its square and fourth power and the J_l^-1 coefficients, for one stack."""
+    """J_l^-1 coefficients of every sample of a stack, for the Newton step of Eq. (14a)."""
 
-    ad: np.ndarray  # (S, n, 6, 6)
-    ad2: np.ndarray
-    ad4: np.ndarray
+    twists: np.ndarray  # (S, 6, n)
     alpha_1: np.ndarray  # (S, n)
     alpha_2: np.ndarray
 
+    def _blocks(self):
+        n = self.twists.shape[2]
+        step = max(1, MOMENT_BLOCK // max(1, self.twists.shape[0]))
+        for lo in range(0, n, step):
+            hi = min(n, lo + step)
+            block = self.twists[:, :, lo:hi]
+            pairs = block[:, _PAIR_P] * block[:, _PAIR_Q]  # (S, 21, b): xi_p xi_q
+            yield lo, hi, block, pairs
+
     def mean_jacobian(self, mean_twist: np.ndarray) -> np.ndarray:
-        """(S, 6, 6): 1/n sum_i J_l^-1(xi_i), ``mean_twist`` = 1/n sum_i xi_i."""
+        """(S, 6, 6): 1/n sum_i J_l^-1(xi_i), ``mean_twist`` = 1/n sum_i xi_i.
+
+        1/n sum_i (alpha_1 ad_i^2 + alpha_2 ad_i^4) from the alpha-weighted second and
+        fourth moments of the twists (sums over samples done as matrix products).
+        """
         S, n = self.alpha_1.shape
-        weighted = (self.alpha_1[:, None, :] / n) @ self.ad2.reshape(S, n, 36)
-        weighted += (self.alpha_2[:, None, :] / n) @ self.ad4.reshape(S, n, 36)
+        second = np.zeros((S, 21))
+        fourth = np.zeros((S, 21, 21))
+        for lo, hi, _, pairs in self._blocks():
+            second += (pairs @ self.alpha_1[:, lo:hi, None])[:, :, 0]
+            fourth += (pairs * self.alpha_2[:, None, lo:hi]) @ np.swapaxes(pairs, 1, 2)
+        terms = second @ _QUADRATIC_MAP + fourth.reshape(S, 441) @ _QUARTIC_MAP
         mean_ad = (mean_twist @ _AD_MAP).reshape(S, 6, 6)
-        return np.eye(6) - 0.5 * mean_ad + weighted.reshape(S, 6, 6)
+        return np.eye(6) - 0.5 * mean_ad + terms.reshape(S, 6, 6) / n
 
     def apply(self, delta: np.ndarray) -> np.ndarray:
-        """(S, n, 6): J_l^-1(xi_i) delta_s for every sample."""
-        d = np.broadcast_to(delta[:, None, :, None], (*self.alpha_1.shape, 6, 1))
-        out = (self.alpha_1[..., None] * (self.ad2 @ d)[..., 0]) - 0.5 * (self.ad @ d)[..., 0]
-        out += self.alpha_2[..., None] * (self.ad4 @ d)[..., 0]
-        out += delta[:, None, :]
+        """(S, 6, n): J_l^-1(xi_i) delta_s for every sample.
+
+        ad(xi) delta = -ad(delta) xi, ad(xi)^2 delta from the pair products, and
+        ad(xi)^4 delta = ad(xi)^2 (ad(xi)^2 delta).
+        """
+        S, _, n = self.twists.shape
+        out = np.empty((S, 6, n))
+        minus_ad_delta = -(delta @ _AD_MAP).reshape(S, 6, 6)
+        square_delta = np.einsum("aij,sj->sia", _AD_SQUARE_BASIS, delta)  # (S, 6, 21)
+        for lo, hi, block, pairs in self._blocks():
+            u1 = minus_ad_delta @ block
+            u2 = square_delta @ pairs
+            u4 = _APPLY_SQUARE @ (pairs[:, :, None, :] * u2[:, None, :, :]).reshape(S, 126, -1)
+            res = out[:, :, lo:hi]
+            np.multiply(u2, self.alpha_1[:, None, lo:hi], out=res)
+            res += u4 * self.alpha_2[:, None, lo:hi]
+            res -= 0.5 * u1
+            res += delta[:, :, None]
         return out
 
 
 def _newton_pieces(twists: np.ndarray, angles: np.ndarray) -> _NewtonPieces:
-    S, n = twists.shape[:2]
-    ad = (twists.reshape(-1, 6) @ _AD_MAP).reshape(S, n, 6, 6)
-    ad2 = ad @ ad
-    alpha_1, alpha_2 = _inverse_jacobian_coefficients(angles.reshape(-1))
-    return _NewtonPieces(ad, ad2, ad2 @ ad2, alpha_1.reshape(S, n), alpha_2.reshape(S, n))
+    alpha_1, alpha_2 = _inverse_jacobian_coefficients(angles)
+    return _NewtonPieces(twists, alpha_1, alpha_2)
 
 
 def mean_inverse_left_jacobian(twists: np.ndarray, angles: np.ndarray) -> np.ndarray:
     """(S, 6, 6): 1/n sum_i J_l^-1(xi_si), the Jacobian of Eq. (14a)'s left side.
 
-    For M <- M exp(delta): log(exp(-delta) exp(xi)) = xi - J_l^-1(xi) delta + O(delta^2),
-    so mean_i log(M^-1 A_i) changes by -H delta with H this matrix.
+    ``twists`` (S, 6, n) and ``angles`` (S, n) as from :func:`relative_twists`. For
+    M <- M exp(delta): log(exp(-delta) exp(xi)) = xi - J_l^-1(xi) delta + O(delta^2), so
+    mean_i log(M^-1 A_i) changes by -H delta with H this matrix.
     """
-    return _newton_pieces(twists, angles).mean_jacobian(twists.mean(axis=1))
+    return _newton_pieces(twists, angles).mean_jacobian(twists.mean(axis=2))
 
 
 #: Newton steps shorter than this are applied without re-evaluating the logarithms: the
@@ -214,7 +260,7 @@ def batch_mean_stack(
     S = poses.shape[0]
     M = first_order_mean(poses) if initial is None else np.array(initial, dtype=np.float64)
     twists, angles = relative_twists(poses, M)
-    F = twists.mean(axis=1)
+    F = twists.mean(axis=2)
     residual = np.sqrt(np.einsum("si,si->s", F, F))
     iterations = np.ones(S, dtype=np.int64)
     best = residual.copy()
@@ -249,13 +295,13 @@ def batch_mean_stack(
         if pieces is not None and (np.einsum("si,si->s", step, step) < _LINEARISED_SQ).all():
             # Final Newton step of every set here: linearised twists, no new logarithms.
             twists_new = twists[sel] - pieces.apply(step)
-            F_new = twists_new.mean(axis=1)
+            F_new = twists_new.mean(axis=2)
             M[sel], twists[sel], F[sel] = M_new, twists_new, F_new
             residual[sel] = np.sqrt(np.einsum("si,si->s", F_new, F_new))
             active[sel] = False
             continue
         tw_new, ang_new = relative_twists(poses[sel], M_new)
-        F_new = tw_new.mean(axis=1)
+        F_new = tw_new.mean(axis=2)
         res_new = np.sqrt(np.einsum("si,si->s", F_new, F_new))
         iterations[sel] += 1
         # A Newton step that does not reduce |F| (far from the root, or at the round-off
@@ -482,8 +528,8 @@ def second_order_mean(
 
 
 def covariance_from_twists(twists: np.ndarray) -> np.ndarray:
-    """Eq. (14b) from the twists xi_i = log^v(M^-1 A_i): (..., n, 6) -> (..., 6, 6)."""
-    return np.swapaxes(twists, -1, -2) @ twists / twists.shape[-2]
+    """Eq. (14b) from the twists xi_i = log^v(M^-1 A_i) as rows: (..., 6, n) -> (..., 6, 6)."""
+    return twists @ np.swapaxes(twists, -1, -2) / twists.shape[-1]
 
 
 def covariance(poses: np.ndarray, mean: np.ndarray) -> np.ndarray:

@@ -174,11 +174,15 @@ def common_support(
 
 
 def uniform_grid(starts: np.ndarray, ends: np.ndarray, step: float) -> np.ndarray:
-    """Instants s + (k + 1/2) step inside each interval [s, e] (midpoint rule)."""
-    counts = np.floor((ends - starts) / step).astype(np.int64)
+    """Instants s + k step, k = 0, 1, ..., inside each interval [s, e].
+
+    The grid starts on the interval's first instant, so a stream that is already sampled
+    uniformly from there is used as recorded (interpolation returns its own samples).
+    """
+    counts = np.floor((ends - starts) / step * (1.0 + 1e-12)).astype(np.int64) + 1
     segment = np.repeat(np.arange(starts.shape[0]), counts)
     k = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
-    return starts[segment] + (k + 0.5) * step
+    return starts[segment] + k * step
 
 
 # ------------------------------------------------------------------ constructions

@@ -156,50 +156,48 @@ def so3_exp(omega: np.ndarray) -> np.ndarray:
     return np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
 
 
-# Constant linear maps applied to row-major flattened matrices with one matmul each
-# (entries of 0 and +-1/2, so every output is an exactly rounded sum of entries).
-# _LOG_MAP_*: columns 0-2 give vee(R - R^T) / 2 = sin(theta) n, column 3 tr(R) / 2.
-# _SYM_MAP_*: the three columns of
-# (R + R^T) / 2, column k in outputs 3k..3k+2.
-def _maps(width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+# ------------------------------------------------------------------------ logarithm
+#
+# The logarithm works in a "components" layout: the entries it needs are linear in the
+# matrix entries, so one matrix product with a constant map turns N flattened matrices
+# into rows of N values each, and every later step is an elementwise operation on those
+# rows (fast for N = 50 and for N = 10^6 alike; no per-matrix loops). Rows of a parts
+# array (16, ...): 0-2 s = vee(R - R^T) / 2 = sin(theta) n, 3 tr(R) / 2, 4-6 the
+# translation t, 7-15 the columns of (R + R^T) / 2 (column k in rows 7 + 3k .. 9 + 3k).
+# The maps have entries 0, 1 and +-1/2, so each part is an exactly rounded sum of entries.
+
+
+def _parts_map(width: int) -> np.ndarray:
     def at(i: int, j: int) -> int:
         return width * i + j
 
-    log_map = np.zeros((width * width, 4))
-    for col, (i, j) in enumerate(((2, 1), (0, 2), (1, 0))):
-        log_map[at(i, j), col] = 0.5
-        log_map[at(j, i), col] = -0.5
+    parts = np.zeros((16, width * width))
+    for row, (i, j) in enumerate(((2, 1), (0, 2), (1, 0))):
+        parts[row, at(i, j)] = 0.5
+        parts[row, at(j, i)] = -0.5
     for k in range(3):
-        log_map[at(k, k), 3] = 0.5
-    sym_map = np.zeros((width * width, 9))
-    for k in range(3):
+        parts[3, at(k, k)] = 0.5
+        if width == 4:
+            parts[4 + k, at(k, 3)] = 1.0
         for i in range(3):
-            sym_map[at(i, k), 3 * k + i] += 0.5
-            sym_map[at(k, i), 3 * k + i] += 0.5
-    diagonal = np.array([at(k, k) for k in range(3)])
-    return log_map, sym_map, diagonal
+            parts[7 + 3 * k + i, at(i, k)] += 0.5
+            parts[7 + 3 * k + i, at(k, i)] += 0.5
+    return parts
 
 
-_LOG_MAP_3, _SYM_MAP_3, _DIAG_3 = _maps(3)
-_LOG_MAP_4, _SYM_MAP_4, _DIAG_4 = _maps(4)
-# The translation column of a flattened 4x4 (a contiguous (N, 3) result).
-_TRANSLATION_MAP = np.zeros((16, 3))
-_TRANSLATION_MAP[[3, 7, 11], [0, 1, 2]] = 1.0
+#: parts = _PARTS_4 @ vec(g) for a row-major flattened 4x4 g (_PARTS_3: 3x3, no t).
+_PARTS_4 = _parts_map(4)
+_PARTS_3 = _parts_map(3)
 #: cos(theta) below which the rotation axis is taken from the symmetric part of R.
 _NEAR_PI_COS = -0.9
+#: Matrices per block in the logarithm of large batches (bounds temporaries' memory).
+LOG_BLOCK = 1 << 15
 
 
-def _rotation_log_flat(
-    flat: np.ndarray,
-    parts: np.ndarray,
-    sym_map: np.ndarray,
-    diagonal: np.ndarray,
-    omega: np.ndarray,
-) -> np.ndarray:
-    """Rotation vectors into ``omega`` (N, 3) and angles (N,) from flattened matrices.
+def _rotation_log_parts(parts: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """Rotation vectors into ``omega`` (3, ...) and angles (...) from ``parts`` (16, ...).
 
-    ``flat`` (N, 9|16) holds the matrices, ``parts`` is ``flat @ _LOG_MAP_*``. With
-    s = vee(R - R^T) / 2 = sin(theta) n and cos(theta) = (tr R - 1) / 2,
+    With s = vee(R - R^T) / 2 = sin(theta) n and cos(theta) = (tr R - 1) / 2,
     theta = atan2(|s|, cos theta) is accurate to machine precision over all of [0, pi]
     (both arguments are), and omega = theta / sin(theta) s; the ratio needs no series, as
     atan2 keeps full relative accuracy when s -> 0. Near pi s loses its relative
@@ -207,39 +205,81 @@ def _rotation_log_flat(
     (R + R^T) / 2 - cos(theta) I = (1 - cos theta) n n^T: its column with the largest
     diagonal entry, normalised, signed so that n . s >= 0.
     """
-    s = parts[:, :3]
-    cos_theta = parts[:, 3] - 0.5
-    sin_theta = np.sqrt(np.einsum("ij,ij->i", s, s))
+    s = parts[0:3]
+    cos_theta = parts[3] - 0.5
+    sin_theta = np.sqrt(np.einsum("i...,i...->...", s, s))
     theta = np.arctan2(sin_theta, cos_theta)
-    np.multiply(s, (theta / np.maximum(sin_theta, 1e-300))[:, None], out=omega)
+    np.multiply(s, theta / np.maximum(sin_theta, 1e-300), out=omega)
     if cos_theta.size and cos_theta.min() < _NEAR_PI_COS:
-        near_pi = np.flatnonzero(cos_theta < _NEAR_PI_COS)
-        rows = flat[near_pi]
-        columns = (rows @ sym_map).reshape(-1, 3, 3)
-        k = np.argmax(rows[:, diagonal], axis=1)
-        index = np.arange(near_pi.size)
-        column = columns[index, k]
-        column[index, k] -= cos_theta[near_pi]
+        near_pi = np.nonzero(cos_theta < _NEAR_PI_COS)
+        columns = parts[(slice(7, 16), *near_pi)].reshape(3, 3, -1)  # [k, i, m]
+        k = np.argmax(np.einsum("kkm->km", columns), axis=0)
+        index = np.arange(k.size)
+        column = columns[k, :, index].T  # (3, m)
+        column[k, index] -= cos_theta[near_pi]
         scale = np.copysign(
-            theta[near_pi] / np.sqrt(np.einsum("ij,ij->i", column, column)),
-            np.einsum("ij,ij->i", column, s[near_pi]),
+            theta[near_pi] / np.sqrt(np.einsum("im,im->m", column, column)),
+            np.einsum("im,im->m", column, s[(slice(None), *near_pi)]),
         )
-        omega[near_pi] = column * scale[:, None]
+        omega[(slice(None), *near_pi)] = column * scale
     return theta
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products of vectors stored as rows (3, ...)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    np.multiply(a[1], b[2], out=out[0])
+    out[0] -= a[2] * b[1]
+    np.multiply(a[2], b[0], out=out[1])
+    out[1] -= a[0] * b[2]
+    np.multiply(a[0], b[1], out=out[2])
+    out[2] -= a[1] * b[0]
+    return out
+
+
+def _twists_from_parts(parts: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Twists into ``out`` (6, ...) and rotation angles (...) from ``parts`` (16, ...).
+
+    omega from :func:`_rotation_log_parts`; v = V^-1 t with V^-1 = I - W/2 + d W^2,
+    W = hat(omega): v = t + omega x (d (omega x t) - t / 2).
+    """
+    omega = out[0:3]
+    theta = _rotation_log_parts(parts, omega)
+    t = parts[4:7]
+    u = _cross(omega, t)
+    u *= _inverse_left_jacobian_coefficient(theta)
+    u -= 0.5 * t
+    np.add(t, _cross(omega, u), out=out[3:6])
+    return theta
+
+
+def _log_rows(flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Twists (N, 6) and angles (N,) of row-major flattened transforms ``flat`` (N, 16)."""
+    n = flat.shape[0]
+    twists = np.empty((6, n))
+    theta = np.empty(n)
+    for lo in range(0, n, LOG_BLOCK):
+        hi = min(n, lo + LOG_BLOCK)
+        theta[lo:hi] = _twists_from_parts(_PARTS_4 @ flat[lo:hi].T, twists[:, lo:hi])
+    return twists.T, theta
 
 
 def so3_log(R: np.ndarray) -> np.ndarray:
     """Rotation vectors ``(..., 3)`` of rotation matrices, angle in [0, pi], closed form.
 
-    Exact near 0 and near pi (see :func:`_rotation_log_flat`). At an angle of exactly pi
+    Exact near 0 and near pi (see :func:`_rotation_log_parts`). At an angle of exactly pi
     either axis sign is a valid logarithm; the one returned satisfies exp(log R) == R.
     """
     R = np.asarray(R, dtype=np.float64)
     lead = R.shape[:-2]
     flat = R.reshape(-1, 9)
-    omega = np.empty((flat.shape[0], 3))
-    _rotation_log_flat(flat, flat @ _LOG_MAP_3, _SYM_MAP_3, _DIAG_3, omega)
-    return omega.reshape(*lead, 3)
+    omega = np.empty((3, flat.shape[0]))
+    for lo in range(0, flat.shape[0], LOG_BLOCK):
+        hi = min(flat.shape[0], lo + LOG_BLOCK)
+        parts = np.zeros((16, hi - lo))
+        parts[[0, 1, 2, 3, *range(7, 16)]] = _PARTS_3[[0, 1, 2, 3, *range(7, 16)]] @ flat[lo:hi].T
+        _rotation_log_parts(parts, omega[:, lo:hi])
+    return np.ascontiguousarray(omega.T).reshape(*lead, 3)
 
 
 def exp(xi: np.ndarray) -> np.ndarray:
@@ -295,7 +335,7 @@ def _inverse_left_jacobian_coefficient(theta: np.ndarray) -> np.ndarray:
     half = 0.5 * t
     d = (1.0 - half / np.tan(half)) / (t * t)
     if theta.size and theta.min() < _SMALL_ANGLE:
-        small = np.flatnonzero(theta < _SMALL_ANGLE)
+        small = theta < _SMALL_ANGLE
         t2 = theta[small] ** 2
         d[small] = 1.0 / 12.0 + t2 / 720.0 + t2 * t2 / 30240.0
     return d
@@ -305,19 +345,8 @@ def log_with_angle(g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`log` and the rotation angles ``(...)`` of ``g`` in one pass."""
     g = np.asarray(g, dtype=np.float64)
     lead = g.shape[:-2]
-    flat = g.reshape(-1, 16)
-    parts = flat @ _LOG_MAP_4
-    out = np.empty((flat.shape[0], 6))
-    omega = out[:, :3]
-    theta = _rotation_log_flat(flat, parts, _SYM_MAP_4, _DIAG_4, omega)
-    t = flat @ _TRANSLATION_MAP
-    # v = V^-1 t = t - W t / 2 + d W^2 t = t + W (d W t - t / 2)
-    W = (omega @ _HAT_MAP).reshape(-1, 3, 3)
-    u = np.einsum("nij,nj->ni", W, t)
-    u *= _inverse_left_jacobian_coefficient(theta)[:, None]
-    u -= 0.5 * t
-    np.add(t, np.einsum("nij,nj->ni", W, u), out=out[:, 3:])
-    return out.reshape(*lead, 6), theta.reshape(lead)
+    twists, theta = _log_rows(g.reshape(-1, 16))
+    return np.ascontiguousarray(twists).reshape(*lead, 6), theta.reshape(lead)
 
 
 def log(g: np.ndarray) -> np.ndarray:
@@ -328,6 +357,32 @@ def log(g: np.ndarray) -> np.ndarray:
     part stays consistent with the axis sign returned, so ``exp(log(g)) == g`` holds.
     """
     return log_with_angle(g)[0]
+
+
+def relative_log_parts_map(M: np.ndarray) -> np.ndarray:
+    """(S, 16, 16): parts of M_s^-1 A (see _PARTS_4) as a linear map of vec(A), row-major.
+
+    vec(M^-1 A) = kron(M^-1, I_4) vec(A), so the parts of every M_s^-1 A_i come from one
+    matrix product with the A_i and no (S, n, 4, 4) product is formed.
+    """
+    M_inv = inverse(M)
+    return _PARTS_4 @ np.einsum("sij,kl->sikjl", M_inv, np.eye(4)).reshape(-1, 16, 16)
+
+
+def relative_twists_soa(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """log^v(M_s^-1 A_si) as (S, 6, n) and the angles (S, n), for stacks (S, n, 4, 4)."""
+    S, n = poses.shape[:2]
+    maps = relative_log_parts_map(means)
+    flat = poses.reshape(S, n, 16)
+    twists = np.empty((S, 6, n))
+    theta = np.empty((S, n))
+    for lo in range(0, n, max(1, LOG_BLOCK // S)):
+        hi = min(n, lo + max(1, LOG_BLOCK // S))
+        parts = maps @ np.swapaxes(flat[:, lo:hi], 1, 2)  # (S, 16, block)
+        theta[:, lo:hi] = _twists_from_parts(
+            np.moveaxis(parts, 1, 0), np.moveaxis(twists[:, :, lo:hi], 1, 0)
+        )
+    return twists, theta
 
 
 def inverse(g: np.ndarray) -> np.ndarray:
@@ -374,7 +429,7 @@ def rotation_angle(R: np.ndarray) -> np.ndarray:
     theta = atan2(|vee(R - R^T)| / 2, (tr R - 1) / 2), accurate over all of [0, pi].
     """
     R = np.asarray(R, dtype=np.float64)
-    parts = R.reshape(*R.shape[:-2], 9) @ _LOG_MAP_3
+    parts = R.reshape(*R.shape[:-2], 9) @ _PARTS_3[:4].T
     s = parts[..., :3]
     return np.arctan2(np.sqrt(np.einsum("...i,...i->...", s, s)), parts[..., 3] - 0.5)
 
