@@ -359,29 +359,24 @@ def log(g: np.ndarray) -> np.ndarray:
     return log_with_angle(g)[0]
 
 
-def relative_log_parts_map(M: np.ndarray) -> np.ndarray:
-    """(S, 16, 16): parts of M_s^-1 A (see _PARTS_4) as a linear map of vec(A), row-major.
-
-    vec(M^-1 A) = kron(M^-1, I_4) vec(A), so the parts of every M_s^-1 A_i come from one
-    matrix product with the A_i and no (S, n, 4, 4) product is formed.
-    """
-    M_inv = inverse(M)
-    return _PARTS_4 @ np.einsum("sij,kl->sikjl", M_inv, np.eye(4)).reshape(-1, 16, 16)
-
-
 def relative_twists_soa(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """log^v(M_s^-1 A_si) as (S, 6, n) and the angles (S, n), for stacks (S, n, 4, 4)."""
+    """log^v(M_s^-1 A_si) as (S, 6, n) and the angles (S, n), for stacks (S, n, 4, 4).
+
+    Works through the samples in blocks of about :data:`LOG_BLOCK` matrices, so the
+    temporaries stay small however large n is.
+    """
     S, n = poses.shape[:2]
-    maps = relative_log_parts_map(means)
-    flat = poses.reshape(S, n, 16)
+    M_inv = inverse(means)[:, None]
     twists = np.empty((S, 6, n))
     theta = np.empty((S, n))
-    for lo in range(0, n, max(1, LOG_BLOCK // S)):
-        hi = min(n, lo + max(1, LOG_BLOCK // S))
-        parts = maps @ np.swapaxes(flat[:, lo:hi], 1, 2)  # (S, 16, block)
-        theta[:, lo:hi] = _twists_from_parts(
-            np.moveaxis(parts, 1, 0), np.moveaxis(twists[:, :, lo:hi], 1, 0)
-        )
+    step = max(1, LOG_BLOCK // max(1, S))
+    for lo in range(0, n, step):
+        hi = min(n, lo + step)
+        flat = (M_inv @ poses[:, lo:hi]).reshape(-1, 16)
+        block = np.empty((6, flat.shape[0]))
+        angles = _twists_from_parts(_PARTS_4 @ flat.T, block)
+        twists[:, :, lo:hi] = block.reshape(6, S, hi - lo).transpose(1, 0, 2)
+        theta[:, lo:hi] = angles.reshape(S, hi - lo)
     return twists, theta
 
 
