@@ -309,6 +309,21 @@ def kronecker_residual(poses_a: np.ndarray, poses_b: np.ndarray) -> tuple[np.nda
     return result.X, float(result.metrics["rotation_residual_rad"])
 
 
+#: At most this many time-aligned pairs enter each cost evaluation of :func:`refine_offset`.
+MAX_FIT_PAIRS = 4000
+
+
+def _thin_sparser(a: PoseStream, b: PoseStream, limit: int) -> tuple[PoseStream, PoseStream]:
+    """Keep every k-th sample of the sparser stream so that it has at most ``limit``."""
+    sparse_is_a = len(a) <= len(b)
+    sparse = a if sparse_is_a else b
+    step = -(-len(sparse) // limit)
+    if step <= 1:
+        return a, b
+    thinned = sparse.replace(t=sparse.t[::step], poses=sparse.poses[::step])
+    return (thinned, b) if sparse_is_a else (a, thinned)
+
+
 def refine_offset(
     a: PoseStream,
     b: PoseStream,
@@ -324,9 +339,12 @@ def refine_offset(
     """
     gap = max_dt if max_dt is not None else GAP_FACTOR * max(median_period(a), median_period(b))
     width = search if search is not None else 2.0 * estimate.grid_step + estimate.half_window
+    # Pairs are made at the sparser stream's stamps; a few thousand of them fix the
+    # residual's minimum as well as all of them, so long recordings are thinned.
+    fit_a, fit_b = _thin_sparser(a, b, MAX_FIT_PAIRS)
 
     def cost(offset: float) -> float:
-        _, pa, pb, _ = aligned_pairs(a, b, offset, gap)
+        _, pa, pb, _ = aligned_pairs(fit_a, fit_b, offset, gap)
         if pa.shape[0] < 10:
             return np.inf
         try:
