@@ -153,6 +153,12 @@ def test_log_formats_solve_to_the_papers_accuracy(tmp_path: Path, fmt: str) -> N
     ]
     batch = json.loads(invoke("solve", log, log, *common))
     assert batch["motions"]["construction"] == "uniform"
+    # independent draws, not a trajectory: the default clock sync and outlier rejection
+    # step aside (offset 0, nothing rejected) and no bootstrap runs by default
+    assert batch["sync"]["applied"] is False and batch["sync"]["total_offset_s"] == 0.0
+    assert "not a sampled trajectory" in batch["sync"]["note"]
+    assert batch["robust"]["a"]["rejected"] == batch["robust"]["b"]["rejected"] == 0
+    assert "uncertainty" not in batch
     assert batch["n_a"] == batch["n_b"] == 30  # the identity at the reference is dropped
     assert batch["errors"]["rotation_rad"] <= 1e-12
     assert batch["errors"]["translation_rel"] <= 1e-12

@@ -17,14 +17,21 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 TIME_SOURCES = ("header", "log")
 KINDS = ("poses", "motions")
+#: Motion constructions, the same as ``axxb_cli.core.motions.CONSTRUCTIONS`` (repeated here
+#: so that ``--help`` does not import numpy; tests/test_cli_realdata.py checks they agree).
 CONSTRUCTIONS = ("uniform", "reference", "consecutive")
-#: The CLI's default motion construction. ``reference`` keeps every recorded sample and is
-#: exact on simulated logs (whose poses are independent draws, not a trajectory);
-#: ``uniform`` (core.motions.DEFAULT_CONSTRUCTION) resamples both streams on uniform
-#: grids over their common support, for real streams with gaps and dropped frames.
+#: The default motion construction, ``core.motions.DEFAULT_CONSTRUCTION``: both streams
+#: resampled on uniform grids over their common support (docs/real-data.md).
 DEFAULT_CONSTRUCTION = "uniform"
 QUAT_ORDERS = ("xyzw", "wxyz")
+#: kronecker's pairing tolerance on pose streams when --max-dt is not given (seconds).
 DEFAULT_MAX_DT = 0.05
+SYNC_MODES = ("off", "auto")
+#: Bootstrap schemes, as ``axxb_cli.core.uncertainty.SCHEMES`` (checked by the tests).
+BOOTSTRAP_SCHEMES = ("blocks", "independent")
+#: Default --bootstrap for pose streams (``core.uncertainty.DEFAULT_RESAMPLES``); motion
+#: files default to no bootstrap.
+DEFAULT_BOOTSTRAP = 200
 
 
 def solver_names() -> list[str]:
@@ -155,9 +162,16 @@ class StreamOptions:
     invert_b: bool = False
     kind: str | None = None
     construction: str = DEFAULT_CONSTRUCTION
-    max_dt: float = DEFAULT_MAX_DT
+    max_dt: float | None = None
     columns: str | None = None
     quat_order: str | None = None
+    sync: str | None = None
+    robust: bool | None = None
+
+    @property
+    def pairing_max_dt(self) -> float:
+        """kronecker's pairing tolerance: --max-dt, else DEFAULT_MAX_DT."""
+        return DEFAULT_MAX_DT if self.max_dt is None else self.max_dt
 
     @classmethod
     def from_kwargs(cls, kwargs: dict[str, Any]) -> StreamOptions:
@@ -230,24 +244,44 @@ def stream_options(func: F) -> F:
             help="Invert every B pose (e.g. target-in-camera instead of camera-in-target).",
         ),
         click.option(
+            "--sync",
+            type=click.Choice(SYNC_MODES),
+            default=None,
+            help="Clock offset between the streams. auto: estimated from the angular speed "
+            "(cross-correlation, refined on the pairs' residual) and added to B's stamps "
+            "after --time-offset; none is applied when it cannot be estimated, does not pair "
+            "the streams better, or the poses are independent draws rather than a trajectory "
+            "(the output's sync.note says why). Default: auto for pose streams; motion files "
+            "have no time.",
+        ),
+        click.option(
+            "--robust/--no-robust",
+            default=None,
+            help="Reject gross outliers. Pose streams (default on): poses that no prediction "
+            "from their neighbours explains (skipped for independent draws). Motion files "
+            "(only with --robust): motions beyond 12 times the median robust Mahalanobis "
+            "distance.",
+        ),
+        click.option(
             "--motions",
             type=click.Choice(CONSTRUCTIONS),
             default=DEFAULT_CONSTRUCTION,
             show_default=True,
-            help="Motions from poses. reference: every sample relative to the pose at the "
-            "start of the common time window (unsynchronised streams); consecutive: between "
-            "consecutive poses (synchronised, station-based data); uniform: both streams "
-            "resampled on uniform grids over the time both cover, gaps excluded, relative to "
-            "its start (streams with gaps or dropped frames).",
+            help="Motions from poses. uniform: both streams resampled on uniform grids over "
+            "the time both cover, gaps excluded, relative to its start (real streams with gaps "
+            "or dropped frames); reference: every sample relative to the pose at the start of "
+            "the common time window (uniformly sampled streams without gaps); consecutive: "
+            "between consecutive poses (synchronised, station-based data).",
         ),
         click.option(
             "--max-dt",
             type=click.FloatRange(min=0.0),
-            default=DEFAULT_MAX_DT,
-            show_default=True,
+            default=None,
             metavar="SECONDS",
-            help="kronecker on pose streams: pair a pose with the other stream's pose "
-            "interpolated between samples at most this far away.",
+            help="Pairing tolerance: kronecker on pose streams pairs a pose with the other "
+            f"stream's pose interpolated between samples at most this far away (default "
+            f"{DEFAULT_MAX_DT:g}); --sync auto and compare's time-aligned answer use it too "
+            "(default there: 3 sample periods of the denser stream).",
         ),
         click.option(
             "--columns",
@@ -260,6 +294,40 @@ def stream_options(func: F) -> F:
             type=click.Choice(QUAT_ORDERS),
             default=None,
             help="CSV: quaternion component order (default xyzw; EuRoC files are detected).",
+        ),
+    ]
+    for decorator in reversed(decorators):
+        func = decorator(func)
+    return func
+
+
+def bootstrap_options(func: F) -> F:
+    """The options of the bootstrap uncertainty (``axxb solve``)."""
+    decorators = [
+        click.option(
+            "--bootstrap",
+            "bootstrap",
+            type=click.IntRange(min=0),
+            default=None,
+            metavar="N",
+            help=f"Bootstrap resamples for the uncertainty of X (0 = off). Default: "
+            f"{DEFAULT_BOOTSTRAP} for recordings (pose streams sampled along a trajectory; "
+            "about 1.3 s on a 40 s recording), 0 for motion files and independent draws.",
+        ),
+        click.option(
+            "--bootstrap-scheme",
+            type=click.Choice(BOOTSTRAP_SCHEMES),
+            default=None,
+            help="blocks: resample blocks of time, shared by both streams (default for "
+            "recordings); independent: resample A and B independently (default for motion "
+            "files and independent draws).",
+        ),
+        click.option(
+            "--seed",
+            type=click.IntRange(min=0),
+            default=0,
+            show_default=True,
+            help="Random seed of the bootstrap (results are deterministic for a seed).",
         ),
     ]
     for decorator in reversed(decorators):

@@ -9,6 +9,10 @@ Steps, in order: read each stream (:func:`axxb_cli.io.reader.read_stream`), add
 * both are pose streams: :func:`axxb_cli.core.motions.build_motions` for the batch
   methods (no pairing), :func:`axxb_cli.core.motions.paired_motions` for kronecker
   (pairing by time within ``--max-dt``).
+
+Between reading and making motions, :func:`axxb_cli.cli.realdata.prepare` rejects
+outliers and aligns the clocks (``--robust``, ``--sync``); on motion files ``--robust``
+trims the motion sets here (:func:`axxb_cli.core.robust.trim_motion_sets`).
 """
 
 from __future__ import annotations
@@ -30,6 +34,16 @@ class Streams:
     b: Any  # PoseStream
     options: StreamOptions
     warnings: list[str] = field(default_factory=list)
+    #: Output sections of the real-data steps (``sync``, ``robust``), set by
+    #: :func:`axxb_cli.cli.realdata.prepare`.
+    sections: dict[str, Any] = field(default_factory=dict)
+    #: One-line summaries printed on stderr after a successful run.
+    notes: list[str] = field(default_factory=list)
+    #: Motion files only: trim the motion sets (``--robust``).
+    trim_motions: bool = False
+    #: Pose streams: whether both are sampled trajectories (set by ``prepare``); decides
+    #: the default bootstrap scheme.
+    trajectories: bool = False
 
     @property
     def kind(self) -> str:
@@ -116,10 +130,40 @@ def motion_sets(streams: Streams, needs_correspondence: bool) -> Any:
         info: dict[str, Any] = {"construction": "given", "n_a": len(a), "n_b": len(b)}
         if needs_correspondence:
             info["pairs"] = "row order"
-        return MotionSets(a.poses, b.poses, info)
+        sets = MotionSets(a.poses, b.poses, info)
+        return trim_motion_sets(sets, needs_correspondence) if streams.trim_motions else sets
     if needs_correspondence:
-        return paired_motions(a, b, options.max_dt, options.construction)
+        return paired_motions(a, b, options.pairing_max_dt, options.construction)
     return build_motions(a, b, options.construction)
+
+
+def trim_motion_sets(sets: Any, needs_correspondence: bool) -> Any:
+    """Motion sets without their gross outliers (``--robust`` on motion files).
+
+    :func:`axxb_cli.core.robust.trim_motion_sets` cuts A and B independently; for a
+    method that pairs row i of A with row i of B (kronecker) a pair is dropped when
+    either of its motions is cut, so the remaining rows still correspond.
+    ``info["rejected"]`` holds the counts per set.
+    """
+    from axxb_cli.core import robust
+    from axxb_cli.core.motions import MotionSets
+
+    if not needs_correspondence:
+        return robust.trim_motion_sets(sets)
+    keep_a = robust.mahalanobis_trim(sets.A).rejection.keep
+    keep_b = robust.mahalanobis_trim(sets.B).rejection.keep
+    if keep_a.shape != keep_b.shape:  # unequal counts: the solver refuses them with its message
+        return sets
+    keep = keep_a & keep_b
+    rejected = {"a": int((~keep_a).sum()), "b": int((~keep_b).sum()), "pairs": int((~keep).sum())}
+    info = {**sets.info, "rejected": rejected, "n_a": int(keep.sum()), "n_b": int(keep.sum())}
+    warnings = list(sets.warnings)
+    if rejected["pairs"]:
+        warnings.append(
+            f"{rejected['pairs']} motion pair(s) rejected as gross outliers (robust Mahalanobis "
+            f"distance > {robust.TRIM_FACTOR:g} x the median in A or B)"
+        )
+    return MotionSets(sets.A[keep], sets.B[keep], info, warnings)
 
 
 def frame_names(streams: Streams) -> dict[str, str | None]:

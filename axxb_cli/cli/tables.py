@@ -226,3 +226,85 @@ def format_method_results(results: Mapping[str, Mapping[str, Any]]) -> str:
             )
         )
     return "\n".join(blocks)
+
+
+# --------------------------------------------------------------------------- real data
+
+
+def _seconds(value: float | None) -> str:
+    if value is None or not math.isfinite(value):
+        return "-"
+    if abs(value) < 1.0:
+        return f"{value * 1e3:+.1f} ms"
+    return f"{value:+.3f} s"
+
+
+def format_aligned(aligned: Mapping[str, Any], sync: Mapping[str, Any] | None) -> str:
+    """``axxb compare A B`` on pose streams: the time-aligned answer and each method's
+    distance from it."""
+    sync = sync or {}
+    if sync.get("applied"):
+        how = f"sync auto, angular-speed correlation {sync.get('correlation', float('nan')):.2f}"
+    elif sync.get("mode") == "off":
+        how = "sync off"
+    else:
+        how = f"sync auto, not applied: {sync.get('note', 'no estimate')}"
+    lines = [
+        f"clock offset added to B's stamps: {_seconds(aligned.get('offset_s'))} ({how})",
+    ]
+    if "error" in aligned:
+        lines.append(f"time-aligned answer: failed: {aligned['error']}")
+        return "\n".join(lines) + "\n"
+    metrics = aligned.get("metrics", {})
+    residual = metrics.get("rotation_residual_rad")
+    lines.append(
+        f"time-aligned answer: kronecker on {aligned.get('pairs')} pairs "
+        f"({aligned.get('pairs_dropped')} stamps without a partner within "
+        f"{aligned.get('max_dt_s', float('nan')):.3g} s), rotation residual "
+        f"{'-' if residual is None else f'{math.degrees(residual):.2f} deg'}"
+    )
+    lines.extend("  " + "  ".join(f"{v: .9f}" for v in row) for row in aligned["X"])
+    for warning in aligned.get("warnings", []):
+        lines.append(f"  warning: {warning}")
+    rows = [
+        [method, f"{d['rotation_deg']:.3g}", f"{d['translation']:.3g}"]
+        for method, d in aligned.get("differences", {}).items()
+    ]
+    text = "\n".join(lines) + "\n"
+    if rows:
+        text += "\n" + format_table(
+            ["method", "rotation (deg)", "translation"],
+            rows,
+            "each method against the time-aligned answer (translation in input units)",
+        )
+    return text
+
+
+def format_stability(stability: Mapping[str, Any]) -> str:
+    """``axxb compare A B`` on pose streams: first half against second half."""
+    if "error" in stability:
+        return f"stability (first half vs second half): failed: {stability['error']}\n"
+    rows = []
+    for method, entry in stability.get("methods", {}).items():
+        if "error" in entry:
+            rows.append([method, "failed", "-", "-", "-"])
+            continue
+        first, second = entry["first"], entry["second"]
+        rows.append(
+            [
+                method,
+                f"{entry['rotation_deg']:.3g}",
+                f"{entry['translation']:.3g}",
+                f"{first['n_a']}/{first['n_b']}",
+                f"{second['n_a']}/{second['n_b']}",
+            ]
+        )
+    text = format_table(
+        ["method", "rotation (deg)", "translation", "n_a/n_b first", "n_a/n_b second"],
+        rows,
+        "stability: X of the first half against X of the second half (translation in input units)",
+    )
+    for method, entry in stability.get("methods", {}).items():
+        if "error" in entry:
+            text += f"{method}: failed: {entry['error']}\n"
+    return text

@@ -120,7 +120,6 @@ _AD_SQUARE_BASIS = (
 )[_PAIR_P, _PAIR_Q]  # (21, 6, 6)
 _QUADRATIC_MAP = _AD_SQUARE_BASIS.reshape(21, 36)
 _QUARTIC_MAP = np.einsum("aij,bjk->abik", _AD_SQUARE_BASIS, _AD_SQUARE_BASIS).reshape(441, 36)
-_APPLY_SQUARE = np.swapaxes(_AD_SQUARE_BASIS, 0, 1).reshape(6, 126)  # [e, (a, j)]
 #: Samples per block in the moment sums (bounds the (S, 21, block) temporaries).
 MOMENT_BLOCK = 1 << 14
 
@@ -159,15 +158,21 @@ class _NewtonPieces:
     twists: np.ndarray  # (S, 6, n)
     alpha_1: np.ndarray  # (S, n)
     alpha_2: np.ndarray
+    _pairs: np.ndarray | None = None
 
     def _blocks(self):
-        n = self.twists.shape[2]
-        step = max(1, MOMENT_BLOCK // max(1, self.twists.shape[0]))
+        """Yield (lo, hi, twists block, pair products xi_p xi_q (S, 21, block))."""
+        S, _, n = self.twists.shape
+        step = max(1, MOMENT_BLOCK // max(1, S))
+        if n <= step:
+            if self._pairs is None:
+                self._pairs = self.twists[:, _PAIR_P] * self.twists[:, _PAIR_Q]
+            yield 0, n, self.twists, self._pairs
+            return
         for lo in range(0, n, step):
             hi = min(n, lo + step)
             block = self.twists[:, :, lo:hi]
-            pairs = block[:, _PAIR_P] * block[:, _PAIR_Q]  # (S, 21, b): xi_p xi_q
-            yield lo, hi, block, pairs
+            yield lo, hi, block, block[:, _PAIR_P] * block[:, _PAIR_Q]
 
     def mean_jacobian(self, mean_twist: np.ndarray) -> np.ndarray:
         """(S, 6, 6): 1/n sum_i J_l^-1(xi_i), ``mean_twist`` = 1/n sum_i xi_i.
@@ -188,22 +193,21 @@ class _NewtonPieces:
     def apply(self, delta: np.ndarray) -> np.ndarray:
         """(S, 6, n): J_l^-1(xi_i) delta_s for every sample.
 
-        ad(xi) delta = -ad(delta) xi, ad(xi)^2 delta from the pair products, and
+        ad(xi) delta = -ad(delta) xi; ad(xi)^2 (6 x 6 per sample) from the pair products;
         ad(xi)^4 delta = ad(xi)^2 (ad(xi)^2 delta).
         """
         S, _, n = self.twists.shape
         out = np.empty((S, 6, n))
         minus_ad_delta = -(delta @ _AD_MAP).reshape(S, 6, 6)
-        square_delta = np.einsum("aij,sj->sia", _AD_SQUARE_BASIS, delta)  # (S, 6, 21)
         for lo, hi, block, pairs in self._blocks():
-            u1 = minus_ad_delta @ block
-            u2 = square_delta @ pairs
-            u4 = _APPLY_SQUARE @ (pairs[:, :, None, :] * u2[:, None, :, :]).reshape(S, 126, -1)
-            res = out[:, :, lo:hi]
-            np.multiply(u2, self.alpha_1[:, None, lo:hi], out=res)
-            res += u4 * self.alpha_2[:, None, lo:hi]
-            res -= 0.5 * u1
+            ad2 = (np.swapaxes(pairs, 1, 2) @ _QUADRATIC_MAP).reshape(S, hi - lo, 6, 6)
+            u2 = (ad2.reshape(S, -1, 6) @ delta[:, :, None]).reshape(S, hi - lo, 6, 1)
+            u4 = (ad2 @ u2)[..., 0]
+            res = np.swapaxes(u2[..., 0] * self.alpha_1[:, lo:hi, None], 1, 2)
+            res += np.swapaxes(u4 * self.alpha_2[:, lo:hi, None], 1, 2)
+            res -= 0.5 * (minus_ad_delta @ block)
             res += delta[:, :, None]
+            out[:, :, lo:hi] = res
         return out
 
 
@@ -261,66 +265,78 @@ def batch_mean_stack(
     M = first_order_mean(poses) if initial is None else np.array(initial, dtype=np.float64)
     twists, angles = relative_twists(poses, M)
     F = twists.mean(axis=2)
-    residual = np.sqrt(np.einsum("si,si->s", F, F))
-    iterations = np.ones(S, dtype=np.int64)
-    best = residual.copy()
-    stalled = np.zeros(S, dtype=np.int64)
-    fixed_point = np.zeros(S, dtype=bool)
-    active = residual >= tolerance
+    # Per-set bookkeeping in Python lists: S is small, and numpy calls on tiny arrays
+    # would cost more than the arithmetic.
+    residual = np.sqrt(np.einsum("si,si->s", F, F)).tolist()
+    iterations = [1] * S
+    best = list(residual)
+    stalled = [0] * S
+    fixed_point = [False] * S
+    active = [r >= tolerance for r in residual]
     while True:
-        idx = np.flatnonzero(active & (iterations < max_iterations))
-        if idx.size == 0:
+        idx = [s for s in range(S) if active[s] and iterations[s] < max_iterations]
+        if not idx:
             break
-        full = idx.size == S
-        sel = slice(None) if full else idx
+        sel = slice(None) if len(idx) == S else np.array(idx)
         F_act = F[sel]
-        newton = ~fixed_point[sel]
+        newton = [not fixed_point[s] for s in idx]
         pieces = None
-        if newton.all():
+        if all(newton):
             pieces = _newton_pieces(twists[sel], angles[sel])
             step = se3.stack_solve(pieces.mean_jacobian(F_act), F_act[:, :, None])[:, :, 0]
         else:
             step = F_act.copy()
-            if newton.any():
-                sub = idx[newton]
-                H = mean_inverse_left_jacobian(twists[sub], angles[sub])
-                step[newton] = se3.stack_solve(H, F_act[newton][:, :, None])[:, :, 0]
-        singular = ~np.isfinite(step).all(axis=1)
-        if singular.any():  # H singular: fixed-point steps for those sets
-            step[singular] = F_act[singular]
-            fixed_point[idx[singular]] = True
-            newton &= ~singular
+            sub = [j for j, use in enumerate(newton) if use]
+            if sub:
+                rows = np.array(idx)[sub]
+                H = mean_inverse_left_jacobian(twists[rows], angles[rows])
+                step[sub] = se3.stack_solve(H, F_act[sub][:, :, None])[:, :, 0]
+        if not np.isfinite(step).all():  # H singular: fixed-point steps for those sets
+            for j in np.flatnonzero(~np.isfinite(step).all(axis=1)).tolist():
+                step[j] = F_act[j]
+                fixed_point[idx[j]] = True
+                newton[j] = False
             pieces = None
         M_new = M[sel] @ se3.exp_polynomial(step)
-        if pieces is not None and (np.einsum("si,si->s", step, step) < _LINEARISED_SQ).all():
-            # Final Newton step of every set here: linearised twists, no new logarithms.
-            twists_new = twists[sel] - pieces.apply(step)
+        step_sq = np.einsum("si,si->s", step, step).tolist()
+        # A final Newton step (shorter than LINEARISED_FINAL_STEP) needs no new
+        # logarithms: the twists move by their linearisation.
+        short = [j for j in range(len(idx)) if pieces is not None and step_sq[j] < _LINEARISED_SQ]
+        if short:
+            rows = short if len(short) < len(idx) else slice(None)
+            part = (
+                pieces
+                if len(short) == len(idx)
+                else _NewtonPieces(pieces.twists[rows], pieces.alpha_1[rows], pieces.alpha_2[rows])
+            )
+            twists_new = part.twists - part.apply(step[rows])
             F_new = twists_new.mean(axis=2)
-            M[sel], twists[sel], F[sel] = M_new, twists_new, F_new
-            residual[sel] = np.sqrt(np.einsum("si,si->s", F_new, F_new))
-            active[sel] = False
-            continue
+            targets = np.array(idx)[rows] if len(short) < len(idx) else sel
+            M[targets], twists[targets], F[targets] = M_new[rows], twists_new, F_new
+            new_res = np.sqrt(np.einsum("si,si->s", F_new, F_new)).tolist()
+            for j, r in zip(short, new_res, strict=True):
+                residual[idx[j]] = r
+                active[idx[j]] = False
+            if len(short) == len(idx):
+                continue
+            keep = [j for j in range(len(idx)) if j not in short]
+            idx = [idx[j] for j in keep]
+            sel = np.array(idx)
+            M_new, newton = M_new[keep], [newton[j] for j in keep]
         tw_new, ang_new = relative_twists(poses[sel], M_new)
         F_new = tw_new.mean(axis=2)
-        res_new = np.sqrt(np.einsum("si,si->s", F_new, F_new))
-        iterations[sel] += 1
-        # A Newton step that does not reduce |F| (far from the root, or at the round-off
-        # floor): discard it and continue with fixed-point steps from the previous M.
-        rejected = newton & (res_new >= residual[sel])
-        if rejected.any():
-            fixed_point[idx[rejected]] = True
-            keep = ~rejected
-            idx, M_new, tw_new, ang_new = idx[keep], M_new[keep], tw_new[keep], ang_new[keep]
-            F_new, res_new = F_new[keep], res_new[keep]
-            sel = idx
-        M[sel], twists[sel], angles[sel], F[sel], residual[sel] = (
-            M_new,
-            tw_new,
-            ang_new,
-            F_new,
-            res_new,
-        )
-        for s, r in zip(idx.tolist(), res_new.tolist(), strict=True):
+        res_new = np.sqrt(np.einsum("si,si->s", F_new, F_new)).tolist()
+        accepted = []
+        for j, s in enumerate(idx):
+            iterations[s] += 1
+            r = res_new[j]
+            if newton[j] and r >= residual[s]:
+                # A Newton step that does not reduce |F| (far from the root, or at the
+                # round-off floor): discard it, continue with fixed-point steps from M.
+                fixed_point[s] = True
+                continue
+            accepted.append(j)
+            residual[s] = r
             if r < tolerance:
                 active[s] = False
             elif r < best[s] * 0.999:
@@ -330,14 +346,23 @@ def batch_mean_stack(
                 stalled[s] += 1
                 if stalled[s] >= 3 and r < 1e-10:
                     active[s] = False
+        if len(accepted) == len(idx):
+            M[sel], twists[sel], angles[sel], F[sel] = M_new, tw_new, ang_new, F_new
+        elif accepted:
+            targets = np.array(idx)[accepted]
+            M[targets], twists[targets] = M_new[accepted], tw_new[accepted]
+            angles[targets], F[targets] = ang_new[accepted], F_new[accepted]
     # Many fixed-point products accumulate round-off in R; re-orthonormalise those.
-    long_runs = np.flatnonzero(iterations > 10)
-    if long_runs.size:
+    long_runs = [s for s in range(S) if iterations[s] > 10]
+    if long_runs:
         M[long_runs] = se3.make_transform(
             se3.project_to_so3(M[long_runs, :3, :3]), M[long_runs, :3, 3]
         )
         twists[long_runs] = relative_twists(poses[long_runs], M[long_runs])[0]
-    return StackMeans(M, iterations, residual < 1e-10, residual, twists)
+    residual_arr = np.array(residual)
+    return StackMeans(
+        M, np.array(iterations, dtype=np.int64), residual_arr < 1e-10, residual_arr, twists
+    )
 
 
 def batch_mean(

@@ -190,38 +190,45 @@ _PARTS_4 = _parts_map(4)
 _PARTS_3 = _parts_map(3)
 #: cos(theta) below which the rotation axis is taken from the symmetric part of R.
 _NEAR_PI_COS = -0.9
-#: Matrices per block in the logarithm of large batches (bounds temporaries' memory).
-LOG_BLOCK = 1 << 15
+#: Matrices per block in the logarithm of large batches: bounds the temporaries, and keeps
+#: each block's matrix product below OpenBLAS's threading threshold (16 x 16 x 1024
+#: multiply-adds), since a threaded product of this size only waits for a second core.
+LOG_BLOCK = 1 << 10
 
 
 def _rotation_log_parts(parts: np.ndarray, omega: np.ndarray) -> np.ndarray:
-    """Rotation vectors into ``omega`` (3, ...) and angles (...) from ``parts`` (16, ...).
+    """Rotation vectors into ``omega`` (3, N) and angles (N,) from ``parts`` (16, N).
 
     With s = vee(R - R^T) / 2 = sin(theta) n and cos(theta) = (tr R - 1) / 2,
     theta = atan2(|s|, cos theta) is accurate to machine precision over all of [0, pi]
     (both arguments are), and omega = theta / sin(theta) s; the ratio needs no series, as
-    atan2 keeps full relative accuracy when s -> 0. Near pi s loses its relative
-    accuracy, so there (cos theta < -0.9) the axis comes from the symmetric part,
-    (R + R^T) / 2 - cos(theta) I = (1 - cos theta) n n^T: its column with the largest
-    diagonal entry, normalised, signed so that n . s >= 0.
+    atan2 keeps full relative accuracy when s -> 0. Near pi the direction of s loses its
+    relative accuracy, so there (cos theta < -0.9) the axis comes from the symmetric part
+    B = (R + R^T) / 2 - cos(theta) I = (1 - cos theta) n n^T: B s = (1 - cos theta)
+    (n . s) n points along n with the sign of s to machine precision, however small s
+    is; only s = 0 exactly (theta = pi exactly) uses B's column with the largest diagonal.
     """
     s = parts[0:3]
     cos_theta = parts[3] - 0.5
-    sin_theta = np.sqrt(np.einsum("i...,i...->...", s, s))
+    sin_theta = np.sqrt(np.einsum("ij,ij->j", s, s))
     theta = np.arctan2(sin_theta, cos_theta)
     np.multiply(s, theta / np.maximum(sin_theta, 1e-300), out=omega)
     if cos_theta.size and cos_theta.min() < _NEAR_PI_COS:
-        near_pi = np.nonzero(cos_theta < _NEAR_PI_COS)
-        columns = parts[(slice(7, 16), *near_pi)].reshape(3, 3, -1)  # [k, i, m]
-        k = np.argmax(np.einsum("kkm->km", columns), axis=0)
-        index = np.arange(k.size)
-        column = columns[k, :, index].T  # (3, m)
-        column[k, index] -= cos_theta[near_pi]
-        scale = np.copysign(
-            theta[near_pi] / np.sqrt(np.einsum("im,im->m", column, column)),
-            np.einsum("im,im->m", column, s[(slice(None), *near_pi)]),
-        )
-        omega[(slice(None), *near_pi)] = column * scale
+        near_pi = np.flatnonzero(cos_theta < _NEAR_PI_COS)
+        rows = parts[:, near_pi]
+        s_pi, cos_pi = rows[0:3], rows[3] - 0.5
+        axis = np.einsum("kim,km->im", rows[7:16].reshape(3, 3, -1), s_pi) - cos_pi * s_pi
+        norm = np.sqrt(np.einsum("im,im->m", axis, axis))
+        exact_pi = norm < 1e-300
+        if exact_pi.any():
+            columns = rows[7:16, exact_pi].reshape(3, 3, -1)  # [k, i, m]
+            k = np.argmax(np.einsum("kkm->km", columns), axis=0)
+            index = np.arange(k.size)
+            column = columns[k, :, index].T
+            column[k, index] -= cos_pi[exact_pi]
+            axis[:, exact_pi] = column
+            norm[exact_pi] = np.sqrt(np.einsum("im,im->m", column, column))
+        omega[:, near_pi] = axis * (theta[near_pi] / norm)
     return theta
 
 
@@ -362,19 +369,22 @@ def log(g: np.ndarray) -> np.ndarray:
 def relative_twists_soa(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """log^v(M_s^-1 A_si) as (S, 6, n) and the angles (S, n), for stacks (S, n, 4, 4).
 
-    Works through the samples in blocks of about :data:`LOG_BLOCK` matrices, so the
-    temporaries stay small however large n is.
+    vec(M^-1 A) = kron(M^-1, I_4) vec(A) (row-major), so the parts of every M_s^-1 A_si
+    are one matrix product of the A_si with the constant map _PARTS_4 kron(M_s^-1, I_4):
+    no (S, n, 4, 4) product and no per-matrix loop. Works through the samples in blocks of
+    about :data:`LOG_BLOCK` matrices, so the temporaries stay small however large n is.
     """
     S, n = poses.shape[:2]
-    M_inv = inverse(means)[:, None]
+    maps = _PARTS_4 @ np.einsum("sij,kl->sikjl", inverse(means), np.eye(4)).reshape(S, 16, 16)
+    flat = poses.reshape(S, n, 16)
     twists = np.empty((S, 6, n))
     theta = np.empty((S, n))
     step = max(1, LOG_BLOCK // max(1, S))
     for lo in range(0, n, step):
         hi = min(n, lo + step)
-        flat = (M_inv @ poses[:, lo:hi]).reshape(-1, 16)
-        block = np.empty((6, flat.shape[0]))
-        angles = _twists_from_parts(_PARTS_4 @ flat.T, block)
+        parts = (maps @ np.swapaxes(flat[:, lo:hi], 1, 2)).transpose(1, 0, 2)
+        block = np.empty((6, S * (hi - lo)))
+        angles = _twists_from_parts(parts.reshape(16, -1), block)
         twists[:, :, lo:hi] = block.reshape(6, S, hi - lo).transpose(1, 0, 2)
         theta[:, lo:hi] = angles.reshape(S, hi - lo)
     return twists, theta

@@ -118,18 +118,40 @@ def _rigid_defects(
 _BOTTOM_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 
 
+#: Matrices per block when validating large inputs (bounds the temporaries).
+_VALIDATE_BLOCK = 1 << 15
+
+
 def _all_rigid(arr: np.ndarray) -> bool:
-    """True when every matrix of ``arr`` (..., 4, 4) passes :func:`validate_motions`."""
-    if not np.isfinite(arr).all():
-        return False
-    R = arr[..., :3, :3]
-    gram = np.swapaxes(R, -1, -2) @ R
-    gram -= np.eye(3)
-    return bool(
-        np.einsum("...ij,...ij->...", gram, gram).max() <= RIGID_TOLERANCE**2
-        and se3.stack_det(R).min() > 0
-        and np.abs(arr[..., 3, :] - _BOTTOM_ROW).max() <= RIGID_TOLERANCE
-    )
+    """True when every matrix of ``arr`` (..., 4, 4) passes :func:`validate_motions`.
+
+    One pass over blocks of the flattened matrices, each transposed so that every entry is
+    a contiguous row: |R R^T - I|_F^2 (equal to |R^T R - I|_F^2) from the six row dot
+    products, det R as the triple product r0 . (r1 x r2), the bottom row directly.
+    """
+    flat = arr.reshape(-1, 16)
+    tol2 = RIGID_TOLERANCE**2
+    for lo in range(0, flat.shape[0], _VALIDATE_BLOCK):
+        e = np.ascontiguousarray(flat[lo : lo + _VALIDATE_BLOCK].T)
+        if not np.isfinite(e).all():
+            return False
+        r0, r1, r2 = e[0:3], e[4:7], e[8:11]
+        n0 = np.einsum("ij,ij->j", r0, r0) - 1.0
+        n1 = np.einsum("ij,ij->j", r1, r1) - 1.0
+        n2 = np.einsum("ij,ij->j", r2, r2) - 1.0
+        d01 = np.einsum("ij,ij->j", r0, r1)
+        d02 = np.einsum("ij,ij->j", r0, r2)
+        d12 = np.einsum("ij,ij->j", r1, r2)
+        ortho2 = n0 * n0 + n1 * n1 + n2 * n2 + 2.0 * (d01 * d01 + d02 * d02 + d12 * d12)
+        if ortho2.max() > tol2:
+            return False
+        det = np.einsum("ij,ij->j", r0, se3._cross(r1, r2))
+        if det.min() <= 0:
+            return False
+        bottom = np.abs(e[12:16] - _BOTTOM_ROW[:, None]).max()
+        if bottom > RIGID_TOLERANCE:
+            return False
+    return True
 
 
 def validate_motions(motions: np.ndarray, label: str) -> np.ndarray:
@@ -211,6 +233,9 @@ def _spectrum_mismatches(lam_a: np.ndarray, lam_b: np.ndarray) -> np.ndarray:
 _SIGNS = np.array(list(itertools.product((1.0, -1.0), repeat=3)))
 _SIGNS_POS = _SIGNS[np.prod(_SIGNS, axis=1) > 0]
 _SIGNS_NEG = _SIGNS[np.prod(_SIGNS, axis=1) < 0]
+#: Component x of vee(Y - Y^T) is Y[2, 1] - Y[1, 2], and cyclically.
+_CYCLE_I = np.array([2, 0, 1])
+_CYCLE_J = np.array([1, 2, 0])
 
 
 def _rotation_candidates(cov_a: np.ndarray, cov_b: np.ndarray) -> tuple[list[np.ndarray], dict]:
@@ -267,6 +292,18 @@ for _k, (_i, _j) in enumerate(((2, 1), (0, 2), (1, 0))):
     _TWICE_VEE_MAP[3 * _j + _i, _k] = -1.0
 
 
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products of vectors stored along axis 1: (k, 3, n) x (k, 3, n)."""
+    return np.stack(
+        [
+            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
+        ],
+        axis=1,
+    )
+
+
 def _inverse_adjoints(X: np.ndarray) -> np.ndarray:
     """Ad(X^-1) (k, 6, 6) of Eq. (16): [[R^T, 0], [hat(-R^T t) R^T, R^T]]."""
     R_t = np.swapaxes(X[:, :3, :3], -1, -2)
@@ -313,16 +350,34 @@ def _solve_key_equations_stack(
     mismatches = _spectrum_mismatches(lam_a, lam_b)
     det_q = se3.stack_det(Q)
     signs = np.where((det_q[:k] * det_q[k:] > 0)[:, None, None], _SIGNS_POS, _SIGNS_NEG)
-    R = (Q_a[:, None] * signs[:, :, None, :]) @ np.swapaxes(Q_b, -1, -2)[:, None]
-    t = _translations_from_covariances(R, cov_a, cov_b)  # (k, 4, 3)
-    R_ma, R_mb = mean_a[:, None, :3, :3], mean_b[:, None, :3, :3]
-    rot_gap = R_ma @ R
-    rot_gap -= R @ R_mb
+    # Everything below works in the eigenbases: with R = Q_A D Q_B^T (Eq. 21) and
+    # Sigma_A^1 = Q_A Lambda_A Q_A^T, Eq. (20b) in B's eigenbasis (u' = Q_B^T R^T t) reads
+    # Lambda_A hat(u') = C' with C' = Q_B^T Sigma_B^2 Q_B - D (Q_A^T Sigma_A^2 Q_A) D, whose
+    # least-squares solution decouples per component (the normal matrix
+    # tr(Lambda^2) I - Lambda^2 is diagonal):
+    # u'_x = (l_z C'_zy - l_y C'_yz) / (l_y^2 + l_z^2) and cyclically (times det Q_B);
+    # t = Q_A D u'.
+    # The Eq. (17) costs are rotation invariant: |R_MA R - R R_MB| = |P D - D P'| with
+    # P = Q_A^T R_MA Q_A, P' = Q_B^T R_MB Q_B, and likewise for the translation.
+    Qa_t, Qb_t = np.swapaxes(Q_a, 1, 2), np.swapaxes(Q_b, 1, 2)
+    sign_outer = signs[:, :, :, None] * signs[:, :, None, :]  # (k, 4, 3, 3): d_i d_j
+    K = Qa_t @ cov_a[:, :3, 3:] @ Q_a
+    G = Qb_t @ cov_b[:, :3, 3:] @ Q_b
+    C = G[:, None] - sign_outer * K[:, None]  # (k, 4, 3, 3)
+    lam_i, lam_j = lam_a[:, None, _CYCLE_I], lam_a[:, None, _CYCLE_J]
+    u = (lam_i * C[..., _CYCLE_I, _CYCLE_J] - lam_j * C[..., _CYCLE_J, _CYCLE_I]) / np.maximum(
+        lam_i * lam_i + lam_j * lam_j, 1e-300
+    )  # (k, 4, 3); the floor only matters for refused (degenerate) problems
+    # hat(Q^T u) = det(Q) Q^T hat(u) Q: eigh's Q_B may have det -1.
+    du = signs * (u * det_q[k:, None, None])  # D u'
+    P = Qa_t @ mean_a[:, :3, :3] @ Q_a
+    P_b = Qb_t @ mean_b[:, :3, :3] @ Q_b
+    rot_gap = P[:, None] - sign_outer * P_b[:, None]  # (P D - D P')_ij = d_j (P - d_i d_j P')
     rot_costs = np.sqrt(np.einsum("kcij,kcij->kc", rot_gap, rot_gap))
-    # Eq. (17) translation: (M_A X - X M_B)[:3, 3] = R_MA t + t_MA - R t_MB - t.
-    trans_gap = (R_ma @ t[..., None] - R @ mean_b[:, None, :3, 3:])[..., 0]
-    trans_gap += mean_a[:, None, :3, 3]
-    trans_gap -= t
+    # Q_A^T (R_MA t + t_MA - R t_MB - t) = P D u' + Q_A^T t_MA - D Q_B^T t_MB - D u'.
+    trans_gap = (P[:, None] @ du[..., None])[..., 0] - du
+    trans_gap += (Qa_t @ mean_a[:, :3, 3:])[:, None, :, 0]
+    trans_gap -= signs * (Qb_t @ mean_b[:, :3, 3:])[:, None, :, 0]
     trans_costs = np.sqrt(np.einsum("kci,kci->kc", trans_gap, trans_gap))
 
     chosen = np.zeros(k, dtype=np.int64)
@@ -381,7 +436,8 @@ def _solve_key_equations_stack(
             trans_ratio = first_t / second_t if second_t > 0 else 1.0
             candidate_ratio = min(candidate_ratio, trans_ratio)
             if trans_ratio > CANDIDATE_TIE_RATIO:
-                angle = float(np.degrees(se3.rotation_angle(R[p, tied[0]].T @ R[p, tied[1]])))
+                R_tied = [Q_a[p] * signs[p, c] @ Qb_t[p] for c in tied[:2]]
+                angle = float(np.degrees(se3.rotation_angle(R_tied[0].T @ R_tied[1])))
                 problem_warnings.append(
                     "X is ambiguous: two sign choices in Eq. (21) satisfy Eq. (17) about "
                     f"equally well (cost ratio {trans_ratio:.2f}) and differ by {angle:.0f} "
@@ -392,7 +448,10 @@ def _solve_key_equations_stack(
         ratios[p] = candidate_ratio
 
     rows = np.arange(k)
-    X = se3.make_transform(R[rows, chosen], t[rows, chosen])
+    d = signs[rows, chosen]
+    X = se3.make_transform(
+        (Q_a * d[:, None, :]) @ Qb_t, (Q_a @ du[rows, chosen][:, :, None])[:, :, 0]
+    )
     lhs = mean_a @ X
     rhs = X @ mean_b
     rot_res = se3.rotation_angle(lhs[:, :3, :3] @ np.swapaxes(rhs[:, :3, :3], -1, -2))
@@ -492,13 +551,45 @@ def _raise_first(errors: Sequence[str | None], k: int) -> None:
             raise AxxbError(error if k == 1 else f"problem {p}: {error}")
 
 
+#: Largest set size for which A and B are processed as one stack.
+_JOINT_MAX = 1 << 14
+
+
+def _adjacent(A: np.ndarray, B: np.ndarray) -> np.ndarray | None:
+    """The (2k, n, 4, 4) array of which A and B are the two halves, if they are (no copy)."""
+    base = A.base
+    if base is None or base is not B.base or not isinstance(base, np.ndarray):
+        return None
+    if base.shape != (2 * A.shape[0], *A.shape[1:]) or not base.flags.c_contiguous:
+        return None
+    start = base.__array_interface__["data"][0]
+    if A.__array_interface__["data"][0] != start or not A.flags.c_contiguous:
+        return None
+    if B.__array_interface__["data"][0] != start + A.nbytes or not B.flags.c_contiguous:
+        return None
+    return base
+
+
 class _Sets:
     """The A and B stacks of k problems, and (when n_a == n_b) both as one (2k, n) stack."""
 
     def __init__(self, A: np.ndarray, B: np.ndarray) -> None:
         self.A, self.B = A, B
         self.k = A.shape[0]
-        self.joint = np.concatenate([A, B]) if A.shape == B.shape else None
+        # One joint stack for A and B halves the number of array operations; for large
+        # sets the operations are long anyway and the copy is not worth it.
+        self.joint = None
+        if A.shape == B.shape and A.shape[1] <= _JOINT_MAX:
+            self.joint = _adjacent(A, B)
+            if self.joint is None:
+                self.joint = np.concatenate([A, B])
+
+    def first_order_means(self) -> tuple[np.ndarray, np.ndarray]:
+        """M^1 (Eqs. 31-34) of every A and B set, (k, 4, 4) each."""
+        if self.joint is not None:
+            both = first_order_mean(self.joint)
+            return both[: self.k], both[self.k :]
+        return first_order_mean(self.A), first_order_mean(self.B)
 
     def iterate(self, engine: Callable[[np.ndarray], StackMeans]) -> tuple[StackMeans, ...]:
         """Run a stacked mean ``engine`` on A and B; returns (means_a, means_b)."""
@@ -581,7 +672,7 @@ def _many_batch(A: np.ndarray, B: np.ndarray) -> list[Result]:
 
 def _many_batch1(A: np.ndarray, B: np.ndarray) -> list[Result]:
     sets = _Sets(A, B)
-    mean_a, mean_b = first_order_mean(A), first_order_mean(B)
+    mean_a, mean_b = sets.first_order_means()
     twists_a, twists_b = sets.twists(mean_a, mean_b)
     done = _convergence_entry(MeanResult(np.eye(4)))
     return _results(
@@ -600,8 +691,9 @@ def _many_batch2(A: np.ndarray, B: np.ndarray) -> list[Result]:
     means_a, means_b = sets.iterate(second_order_mean_stack)
     both = means_a.converged & means_b.converged
     # Where either set's Eq. (39) iteration failed, both sets use M^1 (the batch1 result).
-    mean_a = np.where(both[:, None, None], means_a.mean, first_order_mean(A))
-    mean_b = np.where(both[:, None, None], means_b.mean, first_order_mean(B))
+    first_a, first_b = sets.first_order_means()
+    mean_a = np.where(both[:, None, None], means_a.mean, first_a)
+    mean_b = np.where(both[:, None, None], means_b.mean, first_b)
     twists_a, twists_b = sets.twists(mean_a, mean_b)
 
     def convergence(p: int) -> dict[str, Any]:
@@ -637,7 +729,7 @@ def _many_kronecker(A: np.ndarray, B: np.ndarray) -> list[Result]:
     outer = np.swapaxes(R_a.reshape(k, n, 9), 1, 2) @ R_b.reshape(k, n, 9)
     kron_sum = outer.reshape(k, 3, 3, 3, 3).transpose(0, 1, 3, 2, 4).reshape(k, 9, 9)
     normal = 2.0 * n * np.eye(9) - kron_sum - np.swapaxes(kron_sum, 1, 2)
-    eigenvalues, eigenvectors = np.linalg.eigh(normal)
+    eigenvalues, eigenvectors = se3.stack_eigh(normal)
     undetermined = eigenvalues[:, 1] <= 1e-10 * np.maximum(eigenvalues[:, -1], 1e-300)
     _raise_first(
         [
@@ -650,13 +742,15 @@ def _many_kronecker(A: np.ndarray, B: np.ndarray) -> list[Result]:
         k,
     )
     R_raw = eigenvectors[:, :, 0].reshape(k, 3, 3)
-    R_raw = R_raw * np.where(np.linalg.det(R_raw) < 0, -1.0, 1.0)[:, None, None]
+    R_raw = R_raw * np.where(se3.stack_det(R_raw) < 0, -1.0, 1.0)[:, None, None]
     R_x = se3.project_to_so3(R_raw)
     C = R_a - np.eye(3)
-    rhs = (R_x[:, None] @ B[:, :, :3, 3:])[..., 0] - A[:, :, :3, 3]
+    # rhs_i = R_X t_B,i - t_A,i for all pairs with one product per problem.
+    rhs = B[:, :, :3, 3] @ np.swapaxes(R_x, 1, 2) - A[:, :, :3, 3]
     C_flat = C.reshape(k, 3 * n, 3)
-    normal_t = np.swapaxes(C_flat, 1, 2) @ C_flat
-    lam_t = np.linalg.eigvalsh(normal_t)
+    C_flat_t = np.swapaxes(C_flat, 1, 2)
+    normal_t = C_flat_t @ C_flat
+    lam_t = se3.stack_eigvalsh(normal_t)
     _raise_first(
         [
             "kronecker: the translation of X is undetermined: the motions' rotation axes "
@@ -667,18 +761,28 @@ def _many_kronecker(A: np.ndarray, B: np.ndarray) -> list[Result]:
         ],
         k,
     )
-    t_x = np.linalg.solve(normal_t, np.swapaxes(C_flat, 1, 2) @ rhs.reshape(k, 3 * n, 1))[..., 0]
+    t_x = se3.stack_solve(normal_t, C_flat_t @ rhs.reshape(k, 3 * n, 1))[..., 0]
     X = se3.make_transform(R_x, t_x)
-    # Residuals over the pairs, and spectral diagnostics from first-order statistics.
-    res_rot = se3.rotation_angle(R_a @ R_x[:, None] @ np.swapaxes(R_x[:, None] @ R_b, -1, -2))
-    res_t_vec = (C @ t_x[:, None, :, None])[..., 0] - rhs
+    # Residuals over the pairs: the angle between R_A R_X and R_X R_B, from the trace
+    # and |vee| of (R_A R_X)^T (R_X R_B) = sum_r u_r w_r^T (rows u_r, w_r of the two
+    # products): tr = sum_r u_r . w_r and |vee| = |sum_r u_r x w_r|, with the entries of
+    # the rotations as rows over the pairs (each problem computed on its own).
+    rows_a = np.ascontiguousarray(R_a.transpose(0, 2, 3, 1))  # [k, r, c, n] = R_A[k, n, r, c]
+    rows_b = np.ascontiguousarray(R_b.transpose(0, 2, 3, 1))  # [k, c, j, n]
+    u = np.swapaxes(R_x, 1, 2)[:, None] @ rows_a  # [k, r, j, n]: rows of R_A R_X
+    w = (R_x @ rows_b.reshape(k, 3, 3 * n)).reshape(k, 3, 3, n)  # rows of R_X R_B
+    trace = (u * w).reshape(k, 9, n).sum(axis=1)
+    vee = _cross_rows(u[:, 0], w[:, 0]) + _cross_rows(u[:, 1], w[:, 1])
+    vee += _cross_rows(u[:, 2], w[:, 2])
+    res_rot = np.arctan2(0.5 * np.sqrt((vee * vee).sum(axis=1)), 0.5 * (trace - 1.0))
+    res_t_vec = (C_flat @ t_x[:, :, None]).reshape(k, n, 3) - rhs
     res_t2 = np.einsum("kni,kni->kn", res_t_vec, res_t_vec)
     sets = _Sets(A, B)
-    mean_a, mean_b = first_order_mean(A), first_order_mean(B)
+    mean_a, mean_b = sets.first_order_means()
     cov_a, cov_b = (covariance_from_twists(tw) for tw in sets.twists(mean_a, mean_b))
-    lam = np.linalg.eigvalsh(np.concatenate([cov_a[:, :3, :3], cov_b[:, :3, :3]]))
+    lam = se3.stack_eigvalsh(np.concatenate([cov_a[:, :3, :3], cov_b[:, :3, :3]]))
     lam_a, lam_b = lam[:k], lam[k:]
-    Ad = se3.adjoint(se3.inverse(X))
+    Ad = _inverse_adjoints(X)
     cov_gap = Ad @ cov_a @ np.swapaxes(Ad, -1, -2) - cov_b
     cov_res = np.sqrt(np.einsum("kij,kij->k", cov_gap, cov_gap)) / np.maximum(
         np.sqrt(np.einsum("kij,kij->k", cov_b, cov_b)), 1e-300
@@ -781,8 +885,15 @@ def solve(A: np.ndarray, B: np.ndarray, method: str = DEFAULT_METHOD, **options:
     spec = _spec(method)
     A_arr = np.asarray(A, dtype=np.float64)
     B_arr = np.asarray(B, dtype=np.float64)
-    if A_arr.shape == B_arr.shape and A_arr.ndim == 3 and A_arr.shape[1:] == (4, 4):
-        _validate_stack(np.stack([A_arr, B_arr]), ("A", "B"))
+    if (
+        A_arr.shape == B_arr.shape
+        and A_arr.ndim == 3
+        and A_arr.shape[1:] == (4, 4)
+        and A_arr.shape[0] <= _JOINT_MAX
+    ):
+        joint = np.stack([A_arr, B_arr])
+        _validate_stack(joint, ("A", "B"))
+        A_arr, B_arr = joint[0], joint[1]  # halves of one array: the solvers reuse it
     else:
         validate_motions(A_arr, "A")
         validate_motions(B_arr, "B")

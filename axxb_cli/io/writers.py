@@ -129,6 +129,7 @@ def result_to_dict(
     motions: Mapping[str, Any] | None = None,
     inputs: Mapping[str, Any] | None = None,
     warnings: Iterable[str] = (),
+    sections: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The documented output of ``axxb solve`` (docs/output.md) as plain data.
 
@@ -141,6 +142,9 @@ def result_to_dict(
         motions: how the motion sets were made (construction, window, pairs, ...).
         inputs: per stream (``a``, ``b``), where it came from.
         warnings: warnings from reading and pairing, listed before the solver's.
+        sections: further sections written after ``motions`` in their order (``sync``,
+            ``robust``, ``uncertainty``: the real-data steps, docs/output.md); None
+            values are left out.
     """
     out: dict[str, Any] = {"method": result.method}
     out.update(transform_summary(result.X))
@@ -161,6 +165,9 @@ def result_to_dict(
     out["convergence"] = plain(result.convergence)
     if motions is not None:
         out["motions"] = plain(motions)
+    for key, value in (sections or {}).items():
+        if value is not None:
+            out[key] = plain(value)
     if inputs is not None:
         out["inputs"] = plain(inputs)
     return out

@@ -1,0 +1,210 @@
+"""The vectorised paths: solve_many, the stacked means, blockwise kernels, the sweep."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from axxb_cli.core import means, se3, simulate, solvers
+from axxb_cli.core.experiment import run_paper_experiment
+from axxb_cli.core.solvers import solve, solve_many
+from axxb_cli.errors import AxxbError
+
+METHODS = ["batch", "batch1", "batch2", "kronecker"]
+
+
+def _problems(k: int, n: int = 40, rate: float = 0.3, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    Xs, As, Bs = [], [], []
+    for p in range(k):
+        X = simulate.random_transform(rng)
+        B0 = simulate.random_transform(rng)
+        A, B = simulate.generate("eq45" if p % 2 else "eq44", n, 0.9, X, B0, rng)
+        Xs.append(X)
+        As.append(A)
+        Bs.append(simulate.scramble(B, rate, rng))
+    return np.stack(Xs), np.stack(As), np.stack(Bs)
+
+
+def _same(a: solvers.Result, b: solvers.Result) -> None:
+    for name in ("X", "mean_a", "mean_b", "cov_a", "cov_b"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert (a.method, a.n_a, a.n_b) == (b.method, b.n_a, b.n_b)
+    assert a.metrics == b.metrics
+    assert a.convergence == b.convergence
+    assert a.warnings == b.warnings
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_solve_many_equals_solve_per_problem(method: str) -> None:
+    _, A, B = _problems(8)
+    many = solve_many(A, B, method)
+    assert len(many) == 8
+    for p in range(8):
+        _same(many[p], solve(A[p], B[p], method))
+
+
+@pytest.mark.parametrize("method", ["batch", "batch1", "batch2"])
+def test_solve_many_unequal_sizes_and_sequences(method: str) -> None:
+    _, A, B = _problems(4)
+    B = B[:, :31]
+    for p, result in enumerate(solve_many(A, B, method)):
+        _same(result, solve(A[p], B[p], method))
+    # A ragged list falls back to solve() per problem.
+    ragged = solve_many([A[0], A[1][:35]], [B[0], B[1]], method)
+    _same(ragged[1], solve(A[1][:35], B[1], method))
+
+
+def test_solve_many_results_do_not_depend_on_the_stack() -> None:
+    """A problem gives the same numbers alone, first or last in a stack."""
+    _, A, B = _problems(6)
+    alone = solve_many(A[3:4], B[3:4], "batch")[0]
+    _same(solve_many(A, B, "batch")[3], alone)
+    _same(solve_many(A[::-1], B[::-1], "batch")[2], alone)
+
+
+def test_solve_many_errors_name_the_problem() -> None:
+    _, A, B = _problems(3)
+    A[2, 5, 0, 3] = np.nan
+    with pytest.raises(AxxbError, match=r"problem 2: A\[5\] contains NaN"):
+        solve_many(A, B, "batch1")
+    _, A, B = _problems(3)
+    B[1, 4, :3, :3] *= 1.01
+    with pytest.raises(AxxbError, match=r"problem 1: B\[4\] is not a rigid transform"):
+        solve_many(A, B, "batch")
+    # A degenerate spectrum in one problem: refused with its index.
+    _, A, B = _problems(3)
+    xi = np.zeros((40, 6))
+    xi[:, 2] = np.linspace(-1, 1, 40)
+    xi[:, 3:] = 0.1
+    A[1] = B[1] = se3.exp(xi)
+    with pytest.raises(AxxbError, match=r"problem 1: .*(axis|axes)"):
+        solve_many(A, B, "batch1")
+    with pytest.raises(AxxbError, match="shape"):
+        solve_many(A[0], B[0], "batch")
+    with pytest.raises(AxxbError, match="unknown method"):
+        solve_many(A, B, "tsai")
+    assert solve_many(A[:0], B[:0], "batch") == []
+
+
+def test_single_problem_errors_unchanged() -> None:
+    """solve() keeps the messages of validate_motions (stacked validation falls back)."""
+    _, A, B = _problems(1)
+    A, B = A[0], B[0]
+    B[4, :3, :3] *= 1.01
+    A[7, 0, 3] = np.inf
+    with pytest.raises(AxxbError, match=r"^A\[7\] contains NaN or infinite values$"):
+        solve(A, B, "batch")
+    A[7, 0, 3] = 0.0
+    with pytest.raises(AxxbError, match=r"^B\[4\] is not a rigid transform: \|R\^T R - I\| = 0\.0"):
+        solve(A, B, "batch")
+
+
+def test_fast_rigidity_check_agrees_with_the_exact_one() -> None:
+    rng = np.random.default_rng(5)
+    g = se3.exp(rng.standard_normal((500, 6)))
+    assert solvers._all_rigid(g)
+    for scale, expected in ((1 + 2e-7, True), (1 + 2e-6, False)):
+        bad = g.copy()
+        bad[123, :3, :3] *= scale  # |R^T R - I|_F = sqrt(3) (scale^2 - 1)
+        assert solvers._all_rigid(bad) is expected
+        assert (not solvers._rigid_defects(bad)[3].any()) is expected
+    reflected = g.copy()
+    reflected[7, :3, 0] *= -1
+    assert not solvers._all_rigid(reflected)
+    lifted = g.copy()
+    lifted[9, 3, 1] = 1e-5
+    assert not solvers._all_rigid(lifted)
+
+
+def test_blockwise_kernels_match_single_block(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The block loops used for large n give the same numbers as one block."""
+    _, A, B = _problems(2, n=300)
+    P = np.concatenate([A, B])
+    M = means.first_order_mean(P)
+    twists, angles = means.relative_twists(P, M)
+    stacked = means.batch_mean_stack(P)
+    full_log = se3.log(P)
+    monkeypatch.setattr(se3, "LOG_BLOCK", 64)
+    monkeypatch.setattr(means, "MOMENT_BLOCK", 40)
+    monkeypatch.setattr(solvers, "_VALIDATE_BLOCK", 50)
+    small_twists, small_angles = means.relative_twists(P, M)
+    assert np.array_equal(small_twists, twists) and np.array_equal(small_angles, angles)
+    assert np.array_equal(se3.log(P), full_log)
+    blocked = means.batch_mean_stack(P)
+    assert np.abs(blocked.mean - stacked.mean).max() < 1e-14
+    assert np.array_equal(blocked.iterations, stacked.iterations)
+    assert solvers._all_rigid(P)
+    P[3, 250, 0, 0] += 1e-3
+    assert not solvers._all_rigid(P)
+
+
+def test_newton_batch_mean_is_the_fixed_point_root() -> None:
+    """Newton reaches the root of Eq. (14a) the paper's fixed-point iteration converges to."""
+    _, A, _ = _problems(1, rate=0.0)
+    A = A[0]
+    newton = means.batch_mean(A)
+    M = means.first_order_mean(A)
+    for _ in range(60):  # the paper's iteration M <- M exp(mean log(M^-1 A_i))
+        M = M @ se3.exp(se3.log(se3.inverse(M) @ A).mean(axis=0))
+    assert newton.converged and newton.iterations <= 6
+    assert np.abs(newton.mean - M).max() < 1e-13
+    # The twists used for Eq. (14b) are the logarithms at the returned mean.
+    twists = means.batch_mean_stack(A[None]).twists[0]
+    exact = se3.log(se3.inverse(newton.mean) @ A).T
+    assert np.abs(twists - exact).max() < 1e-14
+
+
+def test_newton_jacobian_matches_finite_differences() -> None:
+    _, A, _ = _problems(1, rate=0.0, seed=3)
+    A = A[0]
+    M = means.first_order_mean(A)
+    twists, angles = means.relative_twists(A[None], M[None])
+    H = means.mean_inverse_left_jacobian(twists, angles)[0]
+    h = 1e-6
+    H_fd = np.zeros((6, 6))
+    for k in range(6):
+        step = np.zeros(6)
+        step[k] = h
+        plus = se3.log(se3.inverse(M @ se3.exp(step)) @ A).mean(axis=0)
+        minus = se3.log(se3.inverse(M @ se3.exp(-step)) @ A).mean(axis=0)
+        H_fd[:, k] = -(plus - minus) / (2 * h)
+    assert np.abs(H - H_fd).max() < 1e-8
+
+
+def test_compare_sweep_deterministic_and_independent_of_workers() -> None:
+    kwargs = dict(methods=METHODS, rates=(0.0, 0.6), trials=4, n=30, seed=7)
+    first = run_paper_experiment(**kwargs)
+    assert first == run_paper_experiment(**kwargs)
+    assert first == run_paper_experiment(**kwargs, workers=2)
+    assert len(first) == 2 * 2 * 4 * len(METHODS)
+    assert [r["method"] for r in first[:4]] == METHODS
+    assert first != run_paper_experiment(**{**kwargs, "seed": 8})
+
+
+def test_compare_sweep_matches_trial_by_trial_solves() -> None:
+    """The vectorised sweep gives the records a plain per-trial loop with solve() gives."""
+    records = run_paper_experiment(["batch", "kronecker"], rates=(0.3,), trials=3, n=30, seed=2)
+    root = np.random.SeedSequence(2)
+    expected = []
+    for g, generator in enumerate(simulate.GENERATORS):
+        for trial, child in enumerate(
+            np.random.SeedSequence(root.entropy, spawn_key=(g, 0)).spawn(3)
+        ):
+            rng = np.random.default_rng(child)
+            X = simulate.random_transform(rng)
+            B0 = simulate.random_transform(rng)
+            A, B = simulate.generate(generator, 30, 0.9, X, B0, rng)
+            B = simulate.scramble(B, 0.3, rng)
+            for method in ("batch", "kronecker"):
+                result = solve(A, B, method)
+                expected.append((generator, trial, method, result.X, X))
+    assert len(records) == len(expected)
+    for record, (generator, trial, method, X_hat, X) in zip(records, expected, strict=True):
+        assert (record["generator"], record["trial"], record["method"]) == (
+            generator,
+            trial,
+            method,
+        )
+        rot = se3.rotation_angle(X_hat[:3, :3].T @ X[:3, :3])
+        assert record["rotation_error"] == rot
