@@ -31,8 +31,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import fft
 from scipy.optimize import minimize_scalar
-from scipy.signal import correlate, correlation_lags
 
 from axxb_cli.core import se3
 from axxb_cli.core.interpolate import interpolate_poses
@@ -163,8 +163,12 @@ def masked_ncc(
     f = np.where(mf > 0, f, 0.0)
     g = np.where(mg > 0, g, 0.0)
 
+    size = f.shape[0] + g.shape[0] - 1
+    n_fft = fft.next_fast_len(size, real=True)
+
     def xc(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        return correlate(x, y, mode="full", method="fft")
+        """Full cross-correlation sum_n x[n + lag] y[n], lags -(len(y) - 1) .. len(x) - 1."""
+        return fft.irfft(fft.rfft(x, n_fft) * fft.rfft(y[::-1], n_fft), n_fft)[:size]
 
     n = np.rint(xc(mf, mg))
     sf, sg = xc(f, mg), xc(mf, g)
@@ -176,7 +180,7 @@ def masked_ncc(
     var_g = np.maximum(sgg - sg * sg / safe_n, 0.0)
     denom = np.sqrt(var_f * var_g)
     ncc = np.where((n > 1) & (denom > 0), cov / np.where(denom > 0, denom, 1.0), 0.0)
-    lags = correlation_lags(f.shape[0], g.shape[0], mode="full")
+    lags = np.arange(-(g.shape[0] - 1), f.shape[0])
     return lags, np.clip(ncc, -1.0, 1.0), n
 
 
