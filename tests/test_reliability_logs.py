@@ -23,13 +23,6 @@ from reliability_common import (
     run_cli,
 )
 
-#: Known defect (cli/pipeline.py, read_streams): an open window bound is printed as
-#: "--end None" and a given one as "5000.0".
-OPEN_BOUND = pytest.mark.xfail(
-    strict=True,
-    reason="cli/pipeline.py read_streams prints the open --start/--end bound as 'None'",
-)
-
 LOG_LABELS = {
     "bag": "ROS 1 bag",
     "ros2": "ROS 2 bag (sqlite3)",
@@ -305,8 +298,8 @@ def test_frames_on_a_log_without_tf(tmp_path: Path, guard: OutputGuard) -> None:
 @pytest.mark.parametrize(
     ("window", "needle"),
     [
-        pytest.param(["--start", "5000"], "no poses between --start 5000", marks=OPEN_BOUND),
-        pytest.param(["--end", "10"], "--end 10", marks=OPEN_BOUND),
+        pytest.param(["--start", "5000"], "no poses between --start 5000 and its end"),
+        pytest.param(["--end", "10"], "no poses between its start and --end 10"),
         (["--start", "1001.1", "--end", "1001.105"], "no poses between --start 1001.1"),
     ],
 )

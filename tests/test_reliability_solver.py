@@ -39,12 +39,6 @@ METHODS = list(SOLVERS)
 BATCH_METHODS = [name for name, spec in SOLVERS.items() if not spec.needs_correspondence]
 
 
-#: Known defect (cli/pipeline.py, solve_streams): errors raised by the solver name the
-#: motion sets "A" / "B" but not the files they came from.
-SOLVER_ERRORS_NAME_NO_FILE = pytest.mark.xfail(
-    strict=True,
-    reason="cli/pipeline.py solve_streams: solver errors do not name the input files",
-)
 #: Known defect (core/solvers.py): no warning on the Eq. (18) covariance residual.
 NO_EQ18_WARNING = pytest.mark.xfail(
     strict=True,
@@ -88,7 +82,6 @@ def whitened_rotations(
 # --------------------------------------------------------------------------- counts
 
 
-@SOLVER_ERRORS_NAME_NO_FILE
 @pytest.mark.parametrize("method", METHODS)
 def test_fewer_motions_than_the_method_needs(
     tmp_path: Path, guard: OutputGuard, truth: np.ndarray, method: str
@@ -147,7 +140,6 @@ def test_streams_whose_time_ranges_do_not_overlap(
 # --------------------------------------------------------------------------- geometry
 
 
-@SOLVER_ERRORS_NAME_NO_FILE
 @pytest.mark.parametrize("method", METHODS)
 def test_all_rotations_about_one_axis_are_refused(
     tmp_path: Path, guard: OutputGuard, truth: np.ndarray, method: str

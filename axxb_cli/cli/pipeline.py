@@ -99,11 +99,12 @@ def read_streams(a_path: str, b_path: str, options: StreamOptions) -> Streams:
             raise AxxbError(f"--end {options.end:g} is before --start {options.start:g}")
         a = a.window(options.start, options.end)
         b = b.window(options.start, options.end)
+        lower = f"--start {options.start:g}" if options.start is not None else "its start"
+        upper = f"--end {options.end:g}" if options.end is not None else "its end"
         for stream in (a, b):
             if len(stream) == 0:
                 raise AxxbError(
-                    f"{stream.name}: no poses between --start {options.start} and --end "
-                    f"{options.end}; the stream covers "
+                    f"{stream.name}: no poses between {lower} and {upper}; the stream covers "
                     f"{_time_range(streams[0] if stream is a else streams[1])}"
                 )
     warnings = [*a.warnings, *b.warnings]
@@ -222,5 +223,8 @@ def solve_streams(streams: Streams, method: str) -> tuple[Any, Any]:
 
     spec = SOLVERS[method]
     sets = motion_sets(streams, spec.needs_correspondence)
-    result = solve(sets.A, sets.B, method)
+    try:
+        result = solve(sets.A, sets.B, method)
+    except AxxbError as err:
+        raise AxxbError(f"A = {streams.a.name}, B = {streams.b.name}: {err}") from err
     return result, sets

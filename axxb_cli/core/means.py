@@ -418,10 +418,6 @@ def second_order_jacobian(M: np.ndarray, poses: np.ndarray) -> np.ndarray:
     return kron_sum / (2.0 * n) - 1.5 * np.kron(np.eye(4), M)
 
 
-# Entries of vec(Omega) (column-major) in the top three rows: the update keeps the
-# bottom row of M equal to (0, 0, 0, 1), and the bottom row of Eq. (39) then vanishes.
-_TOP_ROWS = np.array([4 * col + row for col in range(4) for row in range(3)])
-
 # kron(P, I_4) for P (3, 3) as a linear map of P's row-major entries: (9,) -> (12, 12).
 _KRON_I4_MAP = np.zeros((9, 144))
 for _i in range(3):

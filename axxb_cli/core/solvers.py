@@ -238,19 +238,6 @@ _CYCLE_I = np.array([2, 0, 1])
 _CYCLE_J = np.array([1, 2, 0])
 
 
-def _rotation_candidates(cov_a: np.ndarray, cov_b: np.ndarray) -> tuple[list[np.ndarray], dict]:
-    """The four R_X = Q_A D Q_B^T of Eq. (21) with D = diag(+-1) and det R_X = +1."""
-    lam_a, Q_a = np.linalg.eigh(cov_a[:3, :3])
-    lam_b, Q_b = np.linalg.eigh(cov_b[:3, :3])
-    candidates = []
-    for signs in itertools.product((1.0, -1.0), repeat=3):
-        R = Q_a @ np.diag(signs) @ Q_b.T
-        if np.linalg.det(R) > 0:
-            candidates.append(R)
-    spectra = {"lambda_a": lam_a, "lambda_b": lam_b}
-    return candidates, spectra
-
-
 def translation_from_covariances(R: np.ndarray, cov_a: np.ndarray, cov_b: np.ndarray) -> np.ndarray:
     """t_X from Eq. (20b) in the least-squares sense.
 
@@ -265,31 +252,6 @@ def translation_from_covariances(R: np.ndarray, cov_a: np.ndarray, cov_b: np.nda
     rhs = C.T.reshape(9)  # column k of C stacked
     u, *_ = np.linalg.lstsq(system, rhs, rcond=None)
     return R @ u
-
-
-def _translations_from_covariances(
-    R: np.ndarray, cov_a: np.ndarray, cov_b: np.ndarray
-) -> np.ndarray:
-    """:func:`translation_from_covariances` for stacks: R (k, c, 3, 3), covs (k, 6, 6).
-
-    The least-squares problem min_u |S hat(u) - C|_F has the normal equations
-    (tr(S^2) I - S^2) u = vee(S C - (S C)^T) (S symmetric), a 3 x 3 system per candidate.
-    """
-    R_t = np.swapaxes(R, -1, -2)
-    S = R_t @ (cov_a[:, None, :3, :3] @ R)
-    C = cov_b[:, None, :3, 3:] - R_t @ (cov_a[:, None, :3, 3:] @ R)
-    S2 = S @ S
-    normal = np.einsum("...ij,...ij->...", S, S)[..., None, None] * np.eye(3) - S2
-    rhs = (S @ C).reshape(*S.shape[:-2], 9) @ _TWICE_VEE_MAP
-    u = se3.stack_solve(normal, rhs[..., None])
-    return (R @ u)[..., 0]
-
-
-# vee(Y - Y^T) of a row-major flattened 3x3 Y.
-_TWICE_VEE_MAP = np.zeros((9, 3))
-for _k, (_i, _j) in enumerate(((2, 1), (0, 2), (1, 0))):
-    _TWICE_VEE_MAP[3 * _i + _j, _k] = 1.0
-    _TWICE_VEE_MAP[3 * _j + _i, _k] = -1.0
 
 
 def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -313,15 +275,6 @@ def _inverse_adjoints(X: np.ndarray) -> np.ndarray:
     out[:, 3:, 3:] = R_t
     out[:, 3:, :3] = (p @ se3._HAT_MAP).reshape(-1, 3, 3) @ R_t
     return out
-
-
-def _eq17_residuals(X: np.ndarray, mean_a: np.ndarray, mean_b: np.ndarray) -> tuple[float, float]:
-    """Rotation (rad) and translation residuals of M_A X = X M_B (Eq. 17)."""
-    lhs = mean_a @ X
-    rhs = X @ mean_b
-    rot = float(se3.rotation_angle(lhs[:3, :3] @ rhs[:3, :3].T))
-    trans = float(np.linalg.norm(lhs[:3, 3] - rhs[:3, 3]))
-    return rot, trans
 
 
 @dataclass
