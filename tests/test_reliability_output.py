@@ -56,7 +56,7 @@ def test_output_into_proc(sim: Path) -> None:
     target = Path("/proc") / "axxb_X.yaml"
     result = solve_to(sim, target)
     message = assert_cli_error(result, 1, str(target))
-    assert "cannot" in message or "permission denied" in message, message
+    assert "cannot create a file in /proc" in message or "permission denied" in message, message
     assert not target.exists()
 
 
@@ -221,7 +221,8 @@ def test_simulate_out_is_a_regular_file(tmp_path: Path) -> None:
     blocker = tmp_path / "sim"
     blocker.write_bytes(b"keep me\n")
     result = run_cli("simulate", "--seed", "1", "--out", blocker)
-    assert_cli_error(result, 1, str(blocker))
+    message = assert_cli_error(result, 1, str(blocker))
+    assert "exists and is not a directory" in message, message
     assert blocker.read_bytes() == b"keep me\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sim"]
 

@@ -196,12 +196,12 @@ def simulate(
     B = sim.add_noise(B, noise_rot, noise_trans, rng)
 
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise AxxbError(f"{out}: exists and is not a directory; give --out a directory")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise AxxbError(f"{out}: cannot create the output directory: {err.strerror}") from None
-    if not out.is_dir():
-        raise AxxbError(f"{out}: exists and is not a directory")
 
     truth: dict[str, Any] = transform_summary(X)
     truth["x_twist"] = se3.log(X).tolist()

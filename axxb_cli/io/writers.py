@@ -242,6 +242,8 @@ def _os_error_message(path: Path, err: OSError) -> str:
         return f"{path}: disk quota exceeded; free some space and rerun"
     if err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
         return f"{path}: permission denied; choose a writable output path"
+    if err.errno == errno.ENOENT:
+        return f"{path}: cannot create a file in {path.parent}; choose another output path"
     return f"{path}: cannot write: {err.strerror or err}"
 
 
