@@ -144,7 +144,8 @@ def test_unsorted_and_duplicate_stamps(tmp_path: Path, decoder: str) -> None:
         np.testing.assert_allclose(got.poses, poses[keep], rtol=0, atol=1e-12)
         text = " ".join(got.warnings)
         assert "backwards" in text and "sorted" in text
-        assert "dropped 2" in text and "kept the first" in text
+        assert "2 message(s) repeating an earlier timestamp dropped" in text
+        assert "first of each stamp kept" in text
 
 
 def test_zero_header_stamps_suggest_log_time(tmp_path: Path) -> None:

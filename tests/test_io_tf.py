@@ -17,9 +17,10 @@ from logfixtures import (
 )
 from scipy.spatial.transform import Rotation
 
+from axxb_cli.core.stream import sort_and_deduplicate
 from axxb_cli.errors import AxxbError
 from axxb_cli.io.logs import read_log_stream, read_tf_buffer
-from axxb_cli.io.tf import TfBuffer, invert_rigid, sort_and_dedupe
+from axxb_cli.io.tf import TfBuffer
 
 
 def _add_series(
@@ -161,19 +162,17 @@ def test_latest_static_value_wins_and_duplicates_are_dropped() -> None:
     assert edge.count == 4 and len(edge.warnings) == 2
 
 
-def test_sort_and_dedupe_rule() -> None:
+def test_sort_and_deduplicate_rule() -> None:
     t = np.array([3.0, 1.0, 2.0, 1.0, 3.0])
     poses = np.arange(5, dtype=float)[:, None, None] * np.ones((5, 4, 4))
-    t_out, p_out, warnings = sort_and_dedupe(t, poses, "w")
+    t_out, p_out, warnings = sort_and_deduplicate(t, poses, "w", unit="message")
     np.testing.assert_array_equal(t_out, [1.0, 2.0, 3.0])
     np.testing.assert_array_equal(p_out[:, 0, 0], [1.0, 2.0, 0.0])  # first of each stamp
-    assert len(warnings) == 2 and "dropped 2" in warnings[1]
-    assert sort_and_dedupe(np.array([1.0, 2.0]), poses[:2], "w")[2] == []
-
-
-def test_invert_rigid_matches_matrix_inverse() -> None:
-    poses = random_poses(10, 4)
-    np.testing.assert_allclose(invert_rigid(poses), np.linalg.inv(poses), rtol=0, atol=1e-12)
+    assert len(warnings) == 2
+    assert "backwards at 2 message(s) (first on message 2)" in warnings[0]
+    assert "2 message(s) repeating an earlier timestamp dropped" in warnings[1]
+    assert "first dropped: message 4" in warnings[1]
+    assert sort_and_deduplicate(np.array([1.0, 2.0]), poses[:2], "w")[2] == []
 
 
 # ------------------------------------------------------------------ through real logs

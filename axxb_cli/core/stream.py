@@ -7,6 +7,49 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+def sort_and_deduplicate(
+    t: np.ndarray,
+    poses: np.ndarray,
+    where: str,
+    positions: np.ndarray | None = None,
+    unit: str = "sample",
+    position_unit: str | None = None,
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """The readers' one rule for stamps: stable sort, then drop repeated stamps.
+
+    Out-of-order stamps are sorted (stably, so equal stamps keep the file's order) and of
+    several samples with exactly the same stamp only the first in file order is kept.
+    Each change is reported in a warning starting with ``where`` that counts ``unit``s
+    and cites the first one affected: ``positions`` gives each sample's position in the
+    file, named ``position_unit`` (default ``unit``; e.g. the line numbers of CSV rows;
+    default positions 1, 2, ...). Returns (t, poses, warnings).
+    """
+    t = np.asarray(t, dtype=np.float64)
+    warnings: list[str] = []
+    if t.shape[0] < 2 or np.all(t[1:] > t[:-1]):
+        return t, poses, warnings
+    if positions is None:
+        positions = np.arange(1, t.shape[0] + 1)
+    at = position_unit or unit
+    backwards = np.flatnonzero(np.diff(t) < 0)
+    if backwards.size:
+        warnings.append(
+            f"{where}: timestamps go backwards at {backwards.size} {unit}(s) (first on "
+            f"{at} {positions[backwards[0] + 1]}); sorted by time"
+        )
+    order = np.argsort(t, kind="stable")
+    t, poses, positions = t[order], poses[order], positions[order]
+    keep = np.ones(t.shape[0], dtype=bool)
+    keep[1:] = t[1:] != t[:-1]
+    dropped = np.flatnonzero(~keep)
+    if dropped.size:
+        warnings.append(
+            f"{where}: {dropped.size} {unit}(s) repeating an earlier timestamp dropped, the "
+            f"first of each stamp kept (first dropped: {at} {positions[dropped[0]]})"
+        )
+    return t[keep], poses[keep], warnings
+
+
 @dataclass
 class PoseStream:
     """A time series of rigid-body poses.

@@ -64,7 +64,7 @@ import numpy as np
 import pandas as pd
 from scipy.spatial.transform import Rotation
 
-from axxb_cli.core.stream import PoseStream
+from axxb_cli.core.stream import PoseStream, sort_and_deduplicate
 from axxb_cli.errors import AxxbError
 
 QUAT_SILENT_TOL = 1e-3
@@ -173,7 +173,8 @@ def read_csv_stream(
         poses = _poses_from_matrices(values, lines.numbers, name, warnings)
     else:
         poses = _poses_from_quaternions(values, lines.numbers, name, warnings)
-    t, poses = _sort_and_deduplicate(t, poses, lines.numbers, name, warnings)
+    t, poses, order_warnings = sort_and_deduplicate(t, poses, name, lines.numbers, "row", "line")
+    warnings.extend(order_warnings)
     return PoseStream(
         t=t,
         poses=poses,
@@ -663,28 +664,3 @@ def _poses_from_matrices(
         u[:, :, 2] *= sign[:, None]
         poses[inexact, :3, :3] = u @ vt
     return poses
-
-
-def _sort_and_deduplicate(
-    t: np.ndarray, poses: np.ndarray, numbers: np.ndarray, name: str, warnings: list[str]
-) -> tuple[np.ndarray, np.ndarray]:
-    """Stable sort by time, drop rows repeating an earlier stamp (module docstring rule)."""
-    if np.all(t[1:] > t[:-1]):
-        return t, poses
-    backwards = np.flatnonzero(np.diff(t) < 0)
-    if backwards.size:
-        warnings.append(
-            f"{name}: timestamps go backwards at {backwards.size} row(s) (first on line "
-            f"{numbers[backwards[0] + 1]}); rows sorted by time"
-        )
-    order = np.argsort(t, kind="stable")
-    t, poses, numbers = t[order], poses[order], numbers[order]
-    keep = np.ones(t.shape[0], dtype=bool)
-    keep[1:] = t[1:] != t[:-1]
-    dropped = np.flatnonzero(~keep)
-    if dropped.size:
-        warnings.append(
-            f"{name}: {dropped.size} row(s) repeating an earlier timestamp dropped, the first "
-            f"row of each stamp kept (first dropped: line {numbers[dropped[0]]})"
-        )
-    return t[keep], poses[keep]

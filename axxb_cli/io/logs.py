@@ -40,14 +40,13 @@ from typing import Any
 
 import numpy as np
 
-from axxb_cli.core.stream import PoseStream
+from axxb_cli.core.stream import PoseStream, sort_and_deduplicate
 from axxb_cli.errors import AxxbError
 from axxb_cli.io.tf import (
     RowBuffer,
     TfBuffer,
     list_names,
     poses_from_rows,
-    sort_and_dedupe,
 )
 
 POSE_MSGTYPES: tuple[str, ...] = (
@@ -551,7 +550,7 @@ def _read_pose_topic(
         raise AxxbError(
             f"{where}: every header.stamp is zero; use --time log to use the receive times"
         )
-    t, poses, more = sort_and_dedupe(t, poses, where)
+    t, poses, more = sort_and_deduplicate(t, poses, where, unit="message")
     warnings.extend(more)
     return PoseStream(
         t=t,

@@ -33,8 +33,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from axxb_cli.core import se3
 from axxb_cli.core.interpolate import interpolate_poses
-from axxb_cli.core.stream import PoseStream
+from axxb_cli.core.stream import PoseStream, sort_and_deduplicate
 from axxb_cli.errors import AxxbError
 
 TF_MSGTYPE = "tf2_msgs/msg/TFMessage"
@@ -114,44 +115,6 @@ def poses_from_rows(rows: np.ndarray, where: str, warnings: list[str] | None = N
     if rows.shape[0]:
         poses[:, :3, :3] = Rotation.from_quat(rows[:, 3:]).as_matrix()
     return poses
-
-
-def sort_and_dedupe(
-    t: np.ndarray, poses: np.ndarray, where: str
-) -> tuple[np.ndarray, np.ndarray, list[str]]:
-    """Stable sort by time, drop exact duplicate stamps keeping the first; with warnings.
-
-    The same rule as the CSV reader: out-of-order stamps are sorted (stable, so among
-    equal stamps the order of the file is kept), and of several samples with exactly the
-    same stamp only the first in file order is kept.
-    """
-    t = np.asarray(t, dtype=np.float64)
-    warnings: list[str] = []
-    if t.shape[0] > 1 and np.any(np.diff(t) < 0):
-        order = np.argsort(t, kind="stable")
-        backwards = int(np.count_nonzero(np.diff(t) < 0))
-        t, poses = t[order], poses[order]
-        warnings.append(f"{where}: timestamps went backwards {backwards} time(s); sorted by time")
-    if t.shape[0] > 1:
-        keep = np.ones(t.shape[0], dtype=bool)
-        keep[1:] = np.diff(t) != 0
-        dropped = int(t.shape[0] - np.count_nonzero(keep))
-        if dropped:
-            t, poses = t[keep], poses[keep]
-            warnings.append(
-                f"{where}: dropped {dropped} sample(s) with duplicate timestamps (kept the first)"
-            )
-    return t, poses, warnings
-
-
-def invert_rigid(poses: np.ndarray) -> np.ndarray:
-    """Inverse of (..., 4, 4) rigid transforms: [R^T, -R^T p]."""
-    out = np.zeros_like(poses)
-    rt = np.swapaxes(poses[..., :3, :3], -1, -2)
-    out[..., :3, :3] = rt
-    out[..., :3, 3] = -np.einsum("...ij,...j->...i", rt, poses[..., :3, 3])
-    out[..., 3, 3] = 1.0
-    return out
 
 
 @dataclass
@@ -238,7 +201,7 @@ class TfBuffer:
                 # tf2 semantics: the latest static transform replaces earlier ones.
                 t, poses = t[-1:], poses[-1:]
             else:
-                t, poses, more = sort_and_dedupe(t, poses, where)
+                t, poses, more = sort_and_deduplicate(t, poses, where, unit="message")
                 warnings.extend(more)
             edges[(parent, child)] = TfEdge(
                 parent,
@@ -355,7 +318,7 @@ class TfBuffer:
                 pose = edge.poses[mask]
             else:
                 pose = interpolate_poses(edge.t, edge.poses, t_out)
-            result = np.matmul(result, pose if forward else invert_rigid(pose))
+            result = np.matmul(result, pose if forward else se3.inverse(pose))
         return PoseStream(
             t=t_out,
             poses=result,
