@@ -243,3 +243,29 @@ def test_noisy_data_gives_rigid_finite_x(level: float, method: str) -> None:
     assert np.all(np.isfinite(result.X))
     assert np.allclose(R.T @ R, np.eye(3), atol=1e-12) and np.linalg.det(R) > 0
     assert rotation_error(result.X, X) < 50 * level + 1e-9
+
+
+def test_kronecker_warns_on_pairs_that_do_not_correspond() -> None:
+    X, A, B = _trial("eq44", 1.0, seed=51)
+    result = solve(A, B, "kronecker")
+    assert rotation_error(result.X, X) > 0.1
+    assert result.metrics["rotation_residual_rad"] > 0.5
+    assert any("pairs do not fit" in w for w in result.warnings)
+    X, A, B = _trial("eq44", 0.0, seed=51)
+    assert solve(A, B, "kronecker").warnings == []
+
+
+def test_inverted_stream_fails_eq18_and_says_so() -> None:
+    """A forgotten inversion keeps the spectra equal (log R^-1 = -log R) but not Eq. (18)."""
+    flagged = 0
+    for seed in range(5):
+        X, A, B = _trial("eq45", 0.0, seed=60 + seed)
+        result = solve(A, se3.inverse(B), "batch")
+        assert result.metrics["spectrum_mismatch"] < 1e-9
+        if rotation_error(result.X, X) > 0.1:
+            flagged += any(
+                "Eq. 18" in w or "Eq. 17" in w or "ambiguous" in w for w in result.warnings
+            )
+        else:
+            flagged += 1
+    assert flagged == 5

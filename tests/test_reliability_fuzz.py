@@ -358,20 +358,11 @@ def test_noisy_data_gives_a_rigid_x_and_warnings_that_say_why(
         assert out["errors"]["rotation_rad"] < 1e-6  # exact data, no correspondence needed
 
 
-#: Known defect (core/solvers.py): heavy noise (0.3 rad) on Eq. (45) data puts batch and
-#: batch1 ~81 deg off with no warning; the Eq. (18) covariance residual (0.42) shows it.
-_SILENT = pytest.mark.xfail(
-    strict=True,
-    reason="core/solvers.py: no warning when the Eq. (18) covariance residual is large",
-)
 _BADLY_WRONG_CASES = [
     pytest.param(
         level,
         generator,
         method,
-        marks=_SILENT
-        if (level, generator, method) in {(0.3, "eq45", "batch"), (0.3, "eq45", "batch1")}
-        else (),
         id=f"{level:g}-{generator}-{method}",
     )
     for level in (0.0, 5e-2, 0.3)

@@ -39,13 +39,6 @@ METHODS = list(SOLVERS)
 BATCH_METHODS = [name for name, spec in SOLVERS.items() if not spec.needs_correspondence]
 
 
-#: Known defect (core/solvers.py): no warning on the Eq. (18) covariance residual.
-NO_EQ18_WARNING = pytest.mark.xfail(
-    strict=True,
-    reason="core/solvers.py: no warning when the Eq. (18) covariance residual is large",
-)
-
-
 @pytest.fixture
 def guard(tmp_path: Path) -> OutputGuard:
     return OutputGuard(tmp_path / "results")
@@ -257,7 +250,7 @@ def test_matching_streams_have_no_mismatch_and_no_warning(
     np.testing.assert_allclose(out["X"], truth, atol=1e-9)
 
 
-@pytest.mark.parametrize("seed", [0, 1, pytest.param(2, marks=NO_EQ18_WARNING), 3, 4])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
 def test_inverted_eye_poses_are_never_silent(tmp_path: Path, truth: np.ndarray, seed: int) -> None:
     """Eye poses recorded the other way round (target-in-camera), used without --invert-b.
 
@@ -289,9 +282,6 @@ def test_inverted_eye_poses_are_never_silent(tmp_path: Path, truth: np.ndarray, 
     assert fixed["warnings"] == []
 
 
-@pytest.mark.xfail(
-    strict=True, reason="core/solvers.py: kronecker never warns, whatever its pair residual"
-)
 def test_kronecker_on_pairs_that_do_not_correspond_warns(tmp_path: Path, truth: np.ndarray) -> None:
     """Row i of A is not the partner of row i of B (B shuffled): kronecker's X is far off
     (about 2 rad here) and its pair residual says so; it must not be printed silently."""

@@ -43,6 +43,14 @@ EIGENGAP_WARN = 1e-2
 SPECTRUM_MISMATCH_WARN = 0.2
 #: Eq. (17) rotation residual (rad) above which the key equations are reported unsatisfied.
 RESIDUAL_WARN_RAD = 0.1
+#: Relative Eq. (18) covariance residual above which the key equations are reported
+#: unsatisfied. Calibrated on the paper's generators with noise up to 0.3 and 30 %
+#: scrambling: no X within 0.2 rad of the truth exceeded it, forgotten --invert-b streams
+#: give 0.27-0.41 (their spectra still agree, since log R^-1 = -log R).
+COVARIANCE_RESIDUAL_WARN = 0.25
+#: RMS rotation residual (rad) of kronecker's pairs above which they do not correspond:
+#: corresponding pairs with 0.1 rad noise stay below 0.26, scrambled ones give 1.1-2.0.
+KRONECKER_RESIDUAL_WARN_RAD = 0.5
 #: Two Eq. (21) candidates whose Eq. (17) costs are within this ratio are "tied".
 CANDIDATE_TIE_RATIO = 0.5
 #: Tolerances for accepting an input matrix as a rigid transform.
@@ -439,7 +447,40 @@ def _solve_key_equations_stack(
                 "conjugate distributions (too few or too different motions, wrong stream, "
                 "noise)"
             )
+        if errors[p] is None and values[2] > COVARIANCE_RESIDUAL_WARN:
+            warnings[p].append(_covariance_warning(values[2]))
     return _KeySolution(X, metrics, warnings, errors)
+
+
+def _covariance_warning(residual: float) -> str:
+    return (
+        "the key equation Ad(X^-1) Sigma_A Ad^T(X^-1) = Sigma_B (Eq. 18) is not satisfied: "
+        f"its relative covariance residual is {residual:.2f} (threshold "
+        f"{COVARIANCE_RESIDUAL_WARN:g}); check --invert-a/--invert-b, the stream choice "
+        "and the noise"
+    )
+
+
+def _kronecker_warnings(metrics: dict[str, float]) -> list[str]:
+    """Why kronecker's X should not be trusted: pairs that do not correspond, or streams
+    whose spectra or covariances do not fit AX = XB (the same tests as the batch methods)."""
+    out = []
+    rms = metrics["rotation_residual_rad"]
+    if rms > KRONECKER_RESIDUAL_WARN_RAD:
+        out.append(
+            f"kronecker: the pairs do not fit A_i X = X B_i: RMS rotation residual "
+            f"{np.degrees(rms):.1f} deg (threshold {np.degrees(KRONECKER_RESIDUAL_WARN_RAD):.1f}"
+            " deg); the pairs do not correspond: check --max-dt and the clock offset, or "
+            "use a batch method"
+        )
+    if metrics["spectrum_mismatch"] > SPECTRUM_MISMATCH_WARN:
+        out.append(
+            f"the streams do not fit AX = XB well: the rotation covariance spectra of A "
+            f"and B differ by {metrics['spectrum_mismatch']:.0%} (Eq. 18 makes them equal; "
+            f"threshold {SPECTRUM_MISMATCH_WARN:.0%}); check the stream choice, "
+            "--invert-a/--invert-b, noise and outliers"
+        )
+    return out
 
 
 _KEY_METRICS = (
@@ -759,7 +800,8 @@ def _many_kronecker(A: np.ndarray, B: np.ndarray) -> list[Result]:
             mean_b=mean_b[p],
             cov_a=cov_a[p],
             cov_b=cov_b[p],
-            metrics=dict(zip(names, values, strict=True)),
+            metrics=(metric := dict(zip(names, values, strict=True))),
+            warnings=_kronecker_warnings(metric),
         )
         for p, values in enumerate(zip(*(c.tolist() for c in columns), strict=True))
     ]
