@@ -20,10 +20,10 @@ from scipy.spatial.transform import Rotation
 
 from axxb_cli.cli import options
 from axxb_cli.cli.main import cli
-from axxb_cli.cli.realdata import TRAJECTORY_GROWTH, trajectory_growth
 from axxb_cli.core import motions, se3, uncertainty
 from axxb_cli.core.metrics import transform_difference
 from axxb_cli.core.stream import PoseStream
+from axxb_cli.core.sync import TRAJECTORY_GROWTH, trajectory_growth
 
 DATA = Path(__file__).parent / "data"
 CLOCK_OFFSET = 0.2  # seconds to add to the eye's stamps

@@ -20,10 +20,7 @@ Neighbour predictions and angular-speed correlation mean something only on a *sa
 trajectory*, poses taken densely along a continuous motion. Independent draws (the
 paper's generators, as in the logs of ``axxb simulate --format mcap``) are not one; there
 both steps are skipped, with a note in the output, and such files solve exactly as they
-would without them. A stream counts as a trajectory when its poses TRAJECTORY_LAG samples
-apart are at least TRAJECTORY_GROWTH times as far apart as consecutive ones (median
-rotation angle or translation distance): about TRAJECTORY_LAG for a dense smooth
-trajectory, 2-4 on the ETH recordings, 1.0 for independent draws.
+would without them (the test is :func:`axxb_cli.core.sync.not_a_trajectory`).
 """
 
 from __future__ import annotations
@@ -36,59 +33,8 @@ from axxb_cli.cli.options import DEFAULT_BOOTSTRAP
 from axxb_cli.cli.pipeline import Streams
 from axxb_cli.errors import AxxbError
 
-#: Lag (in samples) of the trajectory test.
-TRAJECTORY_LAG = 4
-#: Minimum growth of the median distance from lag 1 to TRAJECTORY_LAG for a trajectory.
-TRAJECTORY_GROWTH = 1.5
-#: Fewer samples than this are never judged a trajectory.
-MIN_TRAJECTORY_SAMPLES = 10
 #: Rejected outliers are a note on stderr; more than this fraction of a stream, a warning.
 MANY_OUTLIERS = 0.05
-
-
-# --------------------------------------------------------------------------- trajectory
-
-
-def trajectory_growth(stream: Any) -> float:
-    """How much farther apart poses TRAJECTORY_LAG samples apart are than consecutive ones.
-
-    The larger of the rotation and the translation ratio of medians; NaN when the stream
-    is too short or does not move at all.
-    """
-    import numpy as np
-
-    from axxb_cli.core import se3
-
-    poses = stream.poses
-    if len(stream) < MIN_TRAJECTORY_SAMPLES:
-        return float("nan")
-    ratios = []
-    rotations = poses[:, :3, :3]
-    positions = poses[:, :3, 3]
-    for distance in (
-        lambda k: se3.rotation_angle(np.swapaxes(rotations[:-k], 1, 2) @ rotations[k:]),
-        lambda k: np.linalg.norm(positions[k:] - positions[:-k], axis=1),
-    ):
-        step = float(np.median(distance(1)))
-        if step > 0:
-            ratios.append(float(np.median(distance(TRAJECTORY_LAG))) / step)
-    return max(ratios) if ratios else float("nan")
-
-
-def not_a_trajectory(stream: Any) -> str | None:
-    """Why the stream is not a sampled trajectory, or None when it is one."""
-    growth = trajectory_growth(stream)
-    if len(stream) < MIN_TRAJECTORY_SAMPLES:
-        return f"{stream.name} has only {len(stream)} poses"
-    if not math.isfinite(growth):
-        return f"{stream.name} does not move"
-    if growth < TRAJECTORY_GROWTH:
-        return (
-            f"{stream.name} is not a sampled trajectory (poses {TRAJECTORY_LAG} samples apart "
-            f"are {growth:.2f} times as far apart as consecutive ones, < {TRAJECTORY_GROWTH:g}: "
-            "independent draws)"
-        )
-    return None
 
 
 # --------------------------------------------------------------------------- formatting
@@ -189,20 +135,6 @@ def sync_max_dt(streams: Streams) -> float:
     return sync.default_max_dt(streams.a, streams.b)
 
 
-def pair_residual(a: Any, b: Any, offset: float, max_dt: float) -> float:
-    """kronecker's RMS rotation residual (rad) on the pairs at ``offset``; inf without
-    enough pairs (the cost that :func:`axxb_cli.core.sync.refine_offset` minimises)."""
-    from axxb_cli.core import sync
-
-    try:
-        _, poses_a, poses_b, _ = sync.aligned_pairs(a, b, offset, max_dt)
-        if poses_a.shape[0] < 10:
-            return math.inf
-        return sync.kronecker_residual(poses_a, poses_b)[1]
-    except AxxbError:
-        return math.inf
-
-
 def _degrees(value: float | None) -> str:
     if value is None or not math.isfinite(value):
         return "-"
@@ -213,7 +145,6 @@ def _synchronise(
     streams: Streams, explicit: bool, not_trajectories: dict[str, str | None]
 ) -> tuple[Streams, dict[str, Any]]:
     """Estimate the clock offset and shift B (see the module docstring)."""
-    import numpy as np
 
     from axxb_cli.core import sync
 
@@ -229,28 +160,25 @@ def _synchronise(
     warnings: list[str] = []
     notes: list[str] = []
     reason = not_trajectories["a"] or not_trajectories["b"]
-    estimate = None
+    auto = None
     max_dt = math.nan
     if reason is not None:
         reason = f"{reason}: its clock offset cannot be estimated from angular speed"
     else:
         try:
             max_dt = sync_max_dt(streams)
-            # the refinement's cost is inf where too few pairs form; Brent's parabolic
-            # step then computes inf - inf, which is harmless but numpy warns about it
-            with np.errstate(invalid="ignore"):
-                estimate = sync.refine_offset(a, b, sync.estimate_offset(a, b), max_dt)
+            auto = sync.auto_offset(a, b, max_dt)
         except AxxbError as err:
             reason = f"the clock offset could not be estimated: {' '.join(str(err).split())}"
-    if estimate is not None:
-        at_zero = pair_residual(a, b, 0.0, max_dt)
+    if auto is not None:
+        estimate, at_zero = auto.estimate, auto.residual_without_rad
         section.update(estimate.as_dict())
         section["offset_s"] = 0.0
         section["estimated_offset_s"] = float(estimate.offset)
         section["max_dt_s"] = max_dt
         section["residual_without_rad"] = at_zero if math.isfinite(at_zero) else None
         residual = estimate.residual_rad
-        if residual is not None and (not math.isfinite(at_zero) or residual < at_zero):
+        if auto.applied:
             b = sync.shift_stream(b, estimate.offset)
             section["applied"] = True
             section["offset_s"] = float(estimate.offset)
@@ -313,6 +241,8 @@ def prepare(streams: Streams) -> Streams:
             )
         return dataclasses.replace(streams, trim_motions=bool(options.robust))
     sections: dict[str, Any] = {}
+    from axxb_cli.core.sync import not_a_trajectory
+
     not_trajectories = {"a": not_a_trajectory(streams.a), "b": not_a_trajectory(streams.b)}
     trajectories = not any(not_trajectories.values())
     streams = dataclasses.replace(streams, trajectories=trajectories)

@@ -328,6 +328,26 @@ def _thin_sparser(a: PoseStream, b: PoseStream, limit: int) -> tuple[PoseStream,
     return (thinned, b) if sparse_is_a else (a, thinned)
 
 
+#: Pairs (fewer than this) that cannot fix a residual.
+MIN_PAIRS = 10
+#: The refinement's cost where too few pairs form: worse than any residual (<= pi).
+NO_PAIRS_COST = 10.0
+
+
+def pair_residual(a: PoseStream, b: PoseStream, offset: float, max_dt: float) -> float:
+    """kronecker's RMS rotation residual (rad) on the pairs after shifting B by ``offset``.
+
+    Infinite when fewer than MIN_PAIRS pairs form or kronecker refuses them.
+    """
+    try:
+        _, poses_a, poses_b, _ = aligned_pairs(a, b, offset, max_dt)
+        if poses_a.shape[0] < MIN_PAIRS:
+            return np.inf
+        return kronecker_residual(poses_a, poses_b)[1]
+    except AxxbError:
+        return np.inf
+
+
 def refine_offset(
     a: PoseStream,
     b: PoseStream,
@@ -348,27 +368,104 @@ def refine_offset(
     fit_a, fit_b = _thin_sparser(a, b, MAX_FIT_PAIRS)
 
     def cost(offset: float) -> float:
-        _, pa, pb, _ = aligned_pairs(fit_a, fit_b, offset, gap)
-        if pa.shape[0] < 10:
-            return np.inf
-        try:
-            return kronecker_residual(pa, pb)[1]
-        except AxxbError:
-            return np.inf
+        return min(pair_residual(fit_a, fit_b, offset, gap), NO_PAIRS_COST)
 
     lo, hi = estimate.offset - width, estimate.offset + width
     best = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-4})
     refined = float(best.x)
     start_cost = cost(estimate.offset)
-    if not np.isfinite(best.fun) or best.fun > start_cost:
+    if best.fun > start_cost:
         refined, residual = estimate.offset, start_cost
     else:
         residual = float(best.fun)
     out = OffsetEstimate(**{**estimate.__dict__, "warnings": list(estimate.warnings)})
     out.offset = refined
     out.method = "xcorr+residual"
-    out.residual_rad = residual if np.isfinite(residual) else None
+    out.residual_rad = residual if residual < NO_PAIRS_COST else None
     return out
+
+
+@dataclass
+class AutoOffset:
+    """The outcome of :func:`auto_offset`: the estimate and whether it is worth applying."""
+
+    estimate: OffsetEstimate
+    residual_without_rad: float  # pair residual with no shift (inf without pairs)
+    applied: bool
+
+    @property
+    def offset(self) -> float:
+        """The offset to add to B's stamps: the estimate's when applied, else 0."""
+        return float(self.estimate.offset) if self.applied else 0.0
+
+
+def auto_offset(a: PoseStream, b: PoseStream, max_dt: float) -> AutoOffset:
+    """Estimate the clock offset (:func:`estimate_offset`, :func:`refine_offset`) and decide.
+
+    The offset is applied only when its time-aligned pairs fit better (kronecker's
+    rotation residual) than the pairs made without a shift; a periodic or weakly
+    correlated motion can put the correlation peak at a wrong lag, and the pairs tell.
+    Raises AxxbError when no offset can be estimated at all.
+    """
+    estimate = refine_offset(a, b, estimate_offset(a, b), max_dt)
+    at_zero = pair_residual(a, b, 0.0, max_dt)
+    residual = estimate.residual_rad
+    applied = residual is not None and (not np.isfinite(at_zero) or residual < at_zero)
+    return AutoOffset(estimate, float(at_zero), bool(applied))
+
+
+# --------------------------------------------------------------------------- trajectories
+
+#: Lag (in samples) of the trajectory test.
+TRAJECTORY_LAG = 4
+#: Minimum growth of the median distance from lag 1 to TRAJECTORY_LAG for a trajectory.
+TRAJECTORY_GROWTH = 1.5
+#: Fewer samples than this are never judged a trajectory.
+MIN_TRAJECTORY_SAMPLES = 10
+
+
+def trajectory_growth(stream: PoseStream) -> float:
+    """How much farther apart poses TRAJECTORY_LAG samples apart are than consecutive ones.
+
+    The larger of the rotation and the translation ratio of medians: about
+    TRAJECTORY_LAG for a dense smooth trajectory, 2-4 on the ETH recordings, 1.0 for
+    independent draws (the paper's generators). NaN when the stream is too short or does
+    not move at all.
+    """
+    if len(stream) < MIN_TRAJECTORY_SAMPLES:
+        return float("nan")
+    rotations = stream.poses[:, :3, :3]
+    positions = stream.poses[:, :3, 3]
+    ratios = []
+    for distance in (
+        lambda k: se3.rotation_angle(np.swapaxes(rotations[:-k], 1, 2) @ rotations[k:]),
+        lambda k: np.linalg.norm(positions[k:] - positions[:-k], axis=1),
+    ):
+        step = float(np.median(distance(1)))
+        if step > 0:
+            ratios.append(float(np.median(distance(TRAJECTORY_LAG))) / step)
+    return max(ratios) if ratios else float("nan")
+
+
+def not_a_trajectory(stream: PoseStream) -> str | None:
+    """Why the stream is not a sampled trajectory, or None when it is one.
+
+    Angular-speed correlation (this module) and neighbour predictions
+    (:mod:`axxb_cli.core.robust`) mean something only on poses taken densely along a
+    continuous motion.
+    """
+    if len(stream) < MIN_TRAJECTORY_SAMPLES:
+        return f"{stream.name} has only {len(stream)} poses"
+    growth = trajectory_growth(stream)
+    if not np.isfinite(growth):
+        return f"{stream.name} does not move"
+    if growth < TRAJECTORY_GROWTH:
+        return (
+            f"{stream.name} is not a sampled trajectory (poses {TRAJECTORY_LAG} samples apart "
+            f"are {growth:.2f} times as far apart as consecutive ones, < {TRAJECTORY_GROWTH:g}: "
+            "independent draws)"
+        )
+    return None
 
 
 @dataclass
