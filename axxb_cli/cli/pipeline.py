@@ -142,29 +142,14 @@ def trim_motion_sets(sets: Any, needs_correspondence: bool) -> Any:
     """Motion sets without their gross outliers (``--robust`` on motion files).
 
     :func:`axxb_cli.core.robust.trim_motion_sets` cuts A and B independently; for a
-    method that pairs row i of A with row i of B (kronecker) a pair is dropped when
-    either of its motions is cut, so the remaining rows still correspond.
-    ``info["rejected"]`` holds the counts per set.
+    method that pairs row i of A with row i of B (kronecker),
+    :func:`axxb_cli.core.robust.trim_motion_pairs` drops a pair when either motion is cut.
     """
     from axxb_cli.core import robust
-    from axxb_cli.core.motions import MotionSets
 
-    if not needs_correspondence:
-        return robust.trim_motion_sets(sets)
-    keep_a = robust.mahalanobis_trim(sets.A).rejection.keep
-    keep_b = robust.mahalanobis_trim(sets.B).rejection.keep
-    if keep_a.shape != keep_b.shape:  # unequal counts: the solver refuses them with its message
-        return sets
-    keep = keep_a & keep_b
-    rejected = {"a": int((~keep_a).sum()), "b": int((~keep_b).sum()), "pairs": int((~keep).sum())}
-    info = {**sets.info, "rejected": rejected, "n_a": int(keep.sum()), "n_b": int(keep.sum())}
-    warnings = list(sets.warnings)
-    if rejected["pairs"]:
-        warnings.append(
-            f"{rejected['pairs']} motion pair(s) rejected as gross outliers (robust Mahalanobis "
-            f"distance > {robust.TRIM_FACTOR:g} x the median in A or B)"
-        )
-    return MotionSets(sets.A[keep], sets.B[keep], info, warnings)
+    if needs_correspondence:
+        return robust.trim_motion_pairs(sets)
+    return robust.trim_motion_sets(sets)
 
 
 def frame_names(streams: Streams) -> dict[str, str | None]:

@@ -265,3 +265,27 @@ def trim_motion_sets(sets: MotionSets, factor: float = TRIM_FACTOR) -> MotionSet
             f"(robust Mahalanobis distance > {factor:g} x the median)"
         )
     return MotionSets(out[0][0], out[1][0], info, warnings, t_a=out[0][1], t_b=out[1][1])
+
+
+def trim_motion_pairs(sets: MotionSets, factor: float = TRIM_FACTOR) -> MotionSets:
+    """Corresponding pairs (A_i, B_i) without gross outliers, for kronecker.
+
+    A and B are tested independently (:func:`mahalanobis_trim`) and a pair is dropped when
+    either of its motions is cut, so the remaining rows still correspond. Sets of unequal
+    length are returned unchanged (the solver refuses them with its own message).
+    ``info["rejected"]`` holds the counts per set and of pairs.
+    """
+    if sets.A.shape[0] != sets.B.shape[0]:
+        return sets
+    keep_a = mahalanobis_trim(sets.A, factor).rejection.keep
+    keep_b = mahalanobis_trim(sets.B, factor).rejection.keep
+    keep = keep_a & keep_b
+    rejected = {"a": int((~keep_a).sum()), "b": int((~keep_b).sum()), "pairs": int((~keep).sum())}
+    info = {**sets.info, "rejected": rejected, "n_a": int(keep.sum()), "n_b": int(keep.sum())}
+    warnings = list(sets.warnings)
+    if rejected["pairs"]:
+        warnings.append(
+            f"{rejected['pairs']} motion pair(s) rejected as gross outliers (robust Mahalanobis "
+            f"distance > {factor:g} x the median in A or B)"
+        )
+    return MotionSets(sets.A[keep], sets.B[keep], info, warnings)
