@@ -80,7 +80,7 @@ def first_order_mean(poses: np.ndarray) -> np.ndarray:
     ``poses`` (..., n, 4, 4); leading dimensions are batched (one mean per set).
     """
     poses = np.asarray(poses, dtype=np.float64)
-    mean_matrix = poses.mean(axis=-3)
+    mean_matrix = np.add.reduce(poses, axis=-3) / poses.shape[-3]  # poses.mean(axis=-3)
     return se3.make_transform(se3.project_to_so3(mean_matrix[..., :3, :3]), mean_matrix[..., :3, 3])
 
 
@@ -120,6 +120,7 @@ _AD_SQUARE_BASIS = (
 )[_PAIR_P, _PAIR_Q]  # (21, 6, 6)
 _QUADRATIC_MAP = _AD_SQUARE_BASIS.reshape(21, 36)
 _QUARTIC_MAP = np.einsum("aij,bjk->abik", _AD_SQUARE_BASIS, _AD_SQUARE_BASIS).reshape(441, 36)
+_EYE6 = np.eye(6)
 #: Samples per block in the moment sums (bounds the (S, 21, block) temporaries).
 MOMENT_BLOCK = 1 << 14
 
@@ -181,14 +182,18 @@ class _NewtonPieces:
         fourth moments of the twists (sums over samples done as matrix products).
         """
         S, n = self.alpha_1.shape
-        second = np.zeros((S, 21))
-        fourth = np.zeros((S, 21, 21))
+        second = fourth = None
         for lo, hi, _, pairs in self._blocks():
-            second += (pairs @ self.alpha_1[:, lo:hi, None])[:, :, 0]
-            fourth += (pairs * self.alpha_2[:, None, lo:hi]) @ np.swapaxes(pairs, 1, 2)
+            part_2 = (pairs @ self.alpha_1[:, lo:hi, None])[:, :, 0]
+            part_4 = (pairs * self.alpha_2[:, None, lo:hi]) @ np.swapaxes(pairs, 1, 2)
+            if second is None:  # 0 + x == x: the same sums as accumulating from zeros
+                second, fourth = part_2, part_4
+            else:
+                second += part_2
+                fourth += part_4
         terms = second @ _QUADRATIC_MAP + fourth.reshape(S, 441) @ _QUARTIC_MAP
         mean_ad = (mean_twist @ _AD_MAP).reshape(S, 6, 6)
-        return np.eye(6) - 0.5 * mean_ad + terms.reshape(S, 6, 6) / n
+        return _EYE6 - 0.5 * mean_ad + terms.reshape(S, 6, 6) / n
 
     def apply(self, delta: np.ndarray) -> np.ndarray:
         """(S, 6, n): J_l^-1(xi_i) delta_s for every sample.
@@ -224,6 +229,11 @@ def mean_inverse_left_jacobian(twists: np.ndarray, angles: np.ndarray) -> np.nda
     mean_i log(M^-1 A_i) changes by -H delta with H this matrix.
     """
     return _newton_pieces(twists, angles).mean_jacobian(twists.mean(axis=2))
+
+
+def _sample_mean(twists: np.ndarray) -> np.ndarray:
+    """twists.mean(axis=2) (the same sum and division) without np.mean's wrapper."""
+    return np.add.reduce(twists, axis=2) / twists.shape[2]
 
 
 #: Newton steps shorter than this are applied without re-evaluating the logarithms: the
@@ -264,7 +274,7 @@ def batch_mean_stack(
     S = poses.shape[0]
     M = first_order_mean(poses) if initial is None else np.array(initial, dtype=np.float64)
     twists, angles = relative_twists(poses, M)
-    F = twists.mean(axis=2)
+    F = _sample_mean(twists)
     # Per-set bookkeeping in Python lists: S is small, and numpy calls on tiny arrays
     # would cost more than the arithmetic.
     residual = np.sqrt(np.einsum("si,si->s", F, F)).tolist()
@@ -310,7 +320,7 @@ def batch_mean_stack(
                 else _NewtonPieces(pieces.twists[rows], pieces.alpha_1[rows], pieces.alpha_2[rows])
             )
             twists_new = part.twists - part.apply(step[rows])
-            F_new = twists_new.mean(axis=2)
+            F_new = _sample_mean(twists_new)
             targets = np.array(idx)[rows] if len(short) < len(idx) else sel
             M[targets], twists[targets], F[targets] = M_new[rows], twists_new, F_new
             new_res = np.sqrt(np.einsum("si,si->s", F_new, F_new)).tolist()
@@ -324,7 +334,7 @@ def batch_mean_stack(
             sel = np.array(idx)
             M_new, newton = M_new[keep], [newton[j] for j in keep]
         tw_new, ang_new = relative_twists(poses[sel], M_new)
-        F_new = tw_new.mean(axis=2)
+        F_new = _sample_mean(tw_new)
         res_new = np.sqrt(np.einsum("si,si->s", F_new, F_new)).tolist()
         accepted = []
         for j, s in enumerate(idx):
@@ -347,7 +357,10 @@ def batch_mean_stack(
                 if stalled[s] >= 3 and r < 1e-10:
                     active[s] = False
         if len(accepted) == len(idx):
-            M[sel], twists[sel], angles[sel], F[sel] = M_new, tw_new, ang_new, F_new
+            if isinstance(sel, slice):  # every set: take the new arrays, no copies
+                M, twists, angles, F = M_new, tw_new, ang_new, F_new
+            else:
+                M[sel], twists[sel], angles[sel], F[sel] = M_new, tw_new, ang_new, F_new
         elif accepted:
             targets = np.array(idx)[accepted]
             M[targets], twists[targets] = M_new[accepted], tw_new[accepted]
@@ -456,7 +469,7 @@ def second_order_mean_stack(
     """
     poses = np.asarray(poses, dtype=np.float64)
     S, n = poses.shape[:2]
-    mean_matrix = poses.mean(axis=1)
+    mean_matrix = np.add.reduce(poses, axis=1) / n  # poses.mean(axis=1)
     if initial is None:
         M = se3.make_transform(se3.project_to_so3(mean_matrix[:, :3, :3]), mean_matrix[:, :3, 3])
     else:
@@ -498,7 +511,10 @@ def second_order_mean_stack(
         # M (I + Omega) = M + M[:, :3] Omega[:3, :]; Omega[d, c] = omega[4d + c].
         M_new = M_act + M_act[:, :, :3] @ omega_top.reshape(-1, 3, 4)
         usable = np.isfinite(M_new).all(axis=(1, 2))
-        usable[usable] = np.abs(se3.stack_det(M_new[usable])) >= 1e-12
+        if usable.all():
+            usable = np.abs(se3.stack_det(M_new)) >= 1e-12
+        else:
+            usable[usable] = np.abs(se3.stack_det(M_new[usable])) >= 1e-12
         usable &= active[idx]
         if not usable.all():
             active[idx[~usable]] = False
@@ -506,9 +522,14 @@ def second_order_mean_stack(
                 continue
             idx, M_new = idx[usable], M_new[usable]
             sel = idx
-        M[sel] = M_new
-        F_new, M_inv_new, norm_new = residual_of(M_new, sel)
-        F[sel], M_inv[sel], res_norm[sel] = F_new, M_inv_new, norm_new
+        if isinstance(sel, slice):  # every set: take the new arrays, no copies
+            M = M_new
+            F, M_inv, res_norm = residual_of(M_new, sel)
+            norm_new = res_norm
+        else:
+            M[sel] = M_new
+            F_new, M_inv_new, norm_new = residual_of(M_new, sel)
+            F[sel], M_inv[sel], res_norm[sel] = F_new, M_inv_new, norm_new
         finite = np.isfinite(norm_new)
         if not finite.all():
             active[idx[~finite]] = False

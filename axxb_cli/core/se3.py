@@ -14,16 +14,60 @@ import numpy as np
 
 try:  # the LAPACK gufuncs behind numpy.linalg, called without its per-call wrapper
     from numpy.linalg import _umath_linalg as _lapack
-except ImportError:  # pragma: no cover - other numpy layouts
+
+    # A private module: check once that it still behaves as numpy.linalg does, and fall
+    # back to the public API on any numpy where it does not.
+    _probe = np.array([[2.0, 1.0], [1.0, 3.0]])
+    _w, _v = _lapack.eigh_lo(_probe, signature="d->dd")
+    _u, _sv, _vt = _lapack.svd_f(_probe, signature="d->ddd")
+    if not (
+        np.allclose(_lapack.solve(_probe, np.eye(2), signature="dd->d"), np.linalg.inv(_probe))
+        and np.allclose(_lapack.inv(_probe, signature="d->d"), np.linalg.inv(_probe))
+        and np.isclose(_lapack.det(_probe, signature="d->d"), 5.0)
+        and np.allclose(_lapack.eigvalsh_lo(_probe, signature="d->d"), np.linalg.eigvalsh(_probe))
+        and np.allclose(_v @ np.diag(_w) @ _v.T, _probe)
+        and np.allclose(_u @ np.diag(_sv) @ _vt, _probe)
+    ):
+        raise ImportError("numpy.linalg._umath_linalg behaves differently")
+except Exception:  # pragma: no cover - other numpy layouts
     _lapack = None
 
 _SMALL_ANGLE = 1e-2
+
+try:  # np.errstate(invalid/divide/over="ignore") without building its state on every call
+    from numpy._core import _ufunc_config
+
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        _QUIET_EXTOBJ = _ufunc_config._extobj_contextvar.get()
+    _EXTOBJ_VAR = _ufunc_config._extobj_contextvar
+except Exception:  # pragma: no cover - other numpy layouts
+    _EXTOBJ_VAR = None
+
+
+def _quiet_call(function, *args):
+    """``function(*args)`` with invalid, divide and overflow warnings silenced."""
+    if _EXTOBJ_VAR is None:  # pragma: no cover
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            return function(*args)
+    token = _EXTOBJ_VAR.set(_QUIET_EXTOBJ)
+    try:
+        return function(*args)
+    finally:
+        _EXTOBJ_VAR.reset(token)
 
 
 # Small-matrix linear algebra on stacks. numpy.linalg's wrappers cost a few microseconds
 # per call in argument checking, which dominates for 3x3 .. 12x12 matrices; these call the
 # same LAPACK gufuncs directly (identical results). Singular input gives NaN/inf instead
 # of LinAlgError: callers check the result.
+
+
+def _solve_gufunc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return _lapack.solve(a, b, signature="dd->d")
+
+
+def _inv_gufunc(a: np.ndarray) -> np.ndarray:
+    return _lapack.inv(a, signature="d->d")
 
 
 def stack_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -33,8 +77,7 @@ def stack_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             return np.linalg.solve(a, b)
         except np.linalg.LinAlgError:
             return np.full(np.broadcast_shapes(a.shape[:-2], b.shape[:-2]) + b.shape[-2:], np.nan)
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        return _lapack.solve(a, b, signature="dd->d")
+    return _quiet_call(_solve_gufunc, a, b)
 
 
 def stack_inv(a: np.ndarray) -> np.ndarray:
@@ -44,8 +87,7 @@ def stack_inv(a: np.ndarray) -> np.ndarray:
             return np.linalg.inv(a)
         except np.linalg.LinAlgError:
             return np.full(a.shape, np.nan)
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        return _lapack.inv(a, signature="d->d")
+    return _quiet_call(_inv_gufunc, a)
 
 
 def stack_det(a: np.ndarray) -> np.ndarray:
@@ -232,16 +274,16 @@ def _rotation_log_parts(parts: np.ndarray, omega: np.ndarray) -> np.ndarray:
     return theta
 
 
+_CROSS_NEXT = np.array([1, 2, 0])
+_CROSS_PREV = np.array([2, 0, 1])
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross products of vectors stored as rows (3, ...)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    np.multiply(a[1], b[2], out=out[0])
-    out[0] -= a[2] * b[1]
-    np.multiply(a[2], b[0], out=out[1])
-    out[1] -= a[0] * b[2]
-    np.multiply(a[0], b[1], out=out[2])
-    out[2] -= a[1] * b[0]
-    return out
+    """Cross products of vectors stored as rows (3, ...): a[i+1] b[i+2] - a[i+2] b[i+1]."""
+    return np.subtract(
+        a.take(_CROSS_NEXT, 0) * b.take(_CROSS_PREV, 0),
+        a.take(_CROSS_PREV, 0) * b.take(_CROSS_NEXT, 0),
+    )
 
 
 def _twists_from_parts(parts: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -310,6 +352,9 @@ def exp(xi: np.ndarray) -> np.ndarray:
 _HAT4_MAP = np.zeros((6, 16))
 _HAT4_MAP[:3, [0, 1, 2, 4, 5, 6, 8, 9, 10]] = _HAT_MAP
 _HAT4_MAP[[3, 4, 5], [3, 7, 11]] = 1.0
+_EYE4 = np.eye(4)
+#: kron(P, I_4)[4i+k, 4j+l] = P[i, j] I[k, l], as the broadcast factor of P[:, i, None, j, None].
+_EYE4_KRON = _EYE4[:, None, :]
 
 
 def exp_polynomial(xi: np.ndarray) -> np.ndarray:
@@ -332,7 +377,7 @@ def exp_polynomial(xi: np.ndarray) -> np.ndarray:
     c = (t - np.sin(t)) / (t2 * t)
     out = X + b[:, None, None] * X2
     out += c[:, None, None] * (X2 @ X)
-    out += np.eye(4)
+    out += _EYE4
     return out
 
 
@@ -375,7 +420,8 @@ def relative_twists_soa(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarra
     about :data:`LOG_BLOCK` matrices, so the temporaries stay small however large n is.
     """
     S, n = poses.shape[:2]
-    maps = _PARTS_4 @ np.einsum("sij,kl->sikjl", inverse(means), np.eye(4)).reshape(S, 16, 16)
+    kron = (_rigid_inverse(means)[:, :, None, :, None] * _EYE4_KRON).reshape(S, 16, 16)
+    maps = _PARTS_4 @ kron
     flat = poses.reshape(S, n, 16)
     twists = np.empty((S, 6, n))
     theta = np.empty((S, n))
@@ -388,6 +434,20 @@ def relative_twists_soa(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarra
         twists[:, :, lo:hi] = block.reshape(6, S, hi - lo).transpose(1, 0, 2)
         theta[:, lo:hi] = angles.reshape(S, hi - lo)
     return twists, theta
+
+
+_INVERSE_BOTTOM = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def _rigid_inverse(g: np.ndarray) -> np.ndarray:
+    """:func:`inverse` of a float64 stack (S, 4, 4), the same numbers with fewer calls."""
+    R_t = np.swapaxes(g[:, :3, :3], -1, -2)
+    out = np.empty_like(g)
+    out[:, :3, :3] = R_t
+    out[:, :3, 3] = np.einsum("...ij,...j->...i", R_t, g[:, :3, 3])
+    np.negative(out[:, :3, 3], out=out[:, :3, 3])
+    out[:, 3] = _INVERSE_BOTTOM
+    return out
 
 
 def inverse(g: np.ndarray) -> np.ndarray:

@@ -115,7 +115,7 @@ def _rigid_defects(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """|R^T R - I|_F, det R, bottom-row deviation and the flag of each matrix (..., 4, 4)."""
     R = arr[..., :3, :3]
-    gram = np.swapaxes(R, -1, -2) @ R - np.eye(3)
+    gram = np.swapaxes(R, -1, -2) @ R - _EYE3
     ortho = np.sqrt(np.einsum("...ij,...ij->...", gram, gram))
     det = se3.stack_det(R)
     bottom = np.abs(arr[..., 3, :] - _BOTTOM_ROW).max(axis=-1)
@@ -124,6 +124,8 @@ def _rigid_defects(
 
 
 _BOTTOM_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_EYE3 = np.eye(3)
+_EYE9 = np.eye(9)
 
 
 #: Matrices per block when validating large inputs (bounds the temporaries).
@@ -134,8 +136,9 @@ def _all_rigid(arr: np.ndarray) -> bool:
     """True when every matrix of ``arr`` (..., 4, 4) passes :func:`validate_motions`.
 
     One pass over blocks of the flattened matrices, each transposed so that every entry is
-    a contiguous row: |R R^T - I|_F^2 (equal to |R^T R - I|_F^2) from the six row dot
-    products, det R as the triple product r0 . (r1 x r2), the bottom row directly.
+    a contiguous row: |R R^T - I|_F^2 (equal to |R^T R - I|_F^2) from the row dot
+    products (one einsum), det R as the triple product r0 . (r1 x r2), the bottom row
+    directly.
     """
     flat = arr.reshape(-1, 16)
     tol2 = RIGID_TOLERANCE**2
@@ -143,17 +146,12 @@ def _all_rigid(arr: np.ndarray) -> bool:
         e = np.ascontiguousarray(flat[lo : lo + _VALIDATE_BLOCK].T)
         if not np.isfinite(e).all():
             return False
-        r0, r1, r2 = e[0:3], e[4:7], e[8:11]
-        n0 = np.einsum("ij,ij->j", r0, r0) - 1.0
-        n1 = np.einsum("ij,ij->j", r1, r1) - 1.0
-        n2 = np.einsum("ij,ij->j", r2, r2) - 1.0
-        d01 = np.einsum("ij,ij->j", r0, r1)
-        d02 = np.einsum("ij,ij->j", r0, r2)
-        d12 = np.einsum("ij,ij->j", r1, r2)
-        ortho2 = n0 * n0 + n1 * n1 + n2 * n2 + 2.0 * (d01 * d01 + d02 * d02 + d12 * d12)
-        if ortho2.max() > tol2:
+        rows = e[:12].reshape(3, 4, -1)[:, :3]  # rows[r, c] = R[r, c] of every matrix
+        gram = np.einsum("rcm,scm->rsm", rows, rows)  # R R^T
+        gram -= _EYE3[:, :, None]
+        if np.einsum("rsm,rsm->m", gram, gram).max() > tol2:
             return False
-        det = np.einsum("ij,ij->j", r0, se3._cross(r1, r2))
+        det = np.einsum("cm,cm->m", rows[0], se3._cross(rows[1], rows[2]))
         if det.min() <= 0:
             return False
         bottom = np.abs(e[12:16] - _BOTTOM_ROW[:, None]).max()
@@ -241,6 +239,9 @@ def _spectrum_mismatches(lam_a: np.ndarray, lam_b: np.ndarray) -> np.ndarray:
 _SIGNS = np.array(list(itertools.product((1.0, -1.0), repeat=3)))
 _SIGNS_POS = _SIGNS[np.prod(_SIGNS, axis=1) > 0]
 _SIGNS_NEG = _SIGNS[np.prod(_SIGNS, axis=1) < 0]
+#: d_i d_j of each candidate (4, 3, 3).
+_SIGN_OUTER_POS = _SIGNS_POS[:, :, None] * _SIGNS_POS[:, None, :]
+_SIGN_OUTER_NEG = _SIGNS_NEG[:, :, None] * _SIGNS_NEG[:, None, :]
 #: Component x of vee(Y - Y^T) is Y[2, 1] - Y[1, 2], and cyclically.
 _CYCLE_I = np.array([2, 0, 1])
 _CYCLE_J = np.array([1, 2, 0])
@@ -262,15 +263,15 @@ def translation_from_covariances(R: np.ndarray, cov_a: np.ndarray, cov_b: np.nda
     return R @ u
 
 
+_CROSS_NEXT = np.array([1, 2, 0])
+_CROSS_PREV = np.array([2, 0, 1])
+
+
 def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross products of vectors stored along axis 1: (k, 3, n) x (k, 3, n)."""
-    return np.stack(
-        [
-            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
-            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
-        ],
-        axis=1,
+    return np.subtract(
+        a.take(_CROSS_NEXT, 1) * b.take(_CROSS_PREV, 1),
+        a.take(_CROSS_PREV, 1) * b.take(_CROSS_NEXT, 1),
     )
 
 
@@ -310,7 +311,14 @@ def _solve_key_equations_stack(
     gaps_a, gaps_b = gaps[:k], gaps[k:]
     mismatches = _spectrum_mismatches(lam_a, lam_b)
     det_q = se3.stack_det(Q)
-    signs = np.where((det_q[:k] * det_q[k:] > 0)[:, None, None], _SIGNS_POS, _SIGNS_NEG)
+    same_det = det_q[:k] * det_q[k:] > 0
+    if same_det.all() or not same_det.any():  # one sign table for every problem
+        pos = bool(same_det[0])
+        signs = np.broadcast_to(_SIGNS_POS if pos else _SIGNS_NEG, (k, 4, 3))
+        sign_outer = np.broadcast_to(_SIGN_OUTER_POS if pos else _SIGN_OUTER_NEG, (k, 4, 3, 3))
+    else:
+        signs = np.where(same_det[:, None, None], _SIGNS_POS, _SIGNS_NEG)
+        sign_outer = signs[:, :, :, None] * signs[:, :, None, :]  # (k, 4, 3, 3): d_i d_j
     # Everything below works in the eigenbases: with R = Q_A D Q_B^T (Eq. 21) and
     # Sigma_A^1 = Q_A Lambda_A Q_A^T, Eq. (20b) in B's eigenbasis (u' = Q_B^T R^T t) reads
     # Lambda_A hat(u') = C' with C' = Q_B^T Sigma_B^2 Q_B - D (Q_A^T Sigma_A^2 Q_A) D, whose
@@ -321,7 +329,6 @@ def _solve_key_equations_stack(
     # The Eq. (17) costs are rotation invariant: |R_MA R - R R_MB| = |P D - D P'| with
     # P = Q_A^T R_MA Q_A, P' = Q_B^T R_MB Q_B, and likewise for the translation.
     Qa_t, Qb_t = np.swapaxes(Q_a, 1, 2), np.swapaxes(Q_b, 1, 2)
-    sign_outer = signs[:, :, :, None] * signs[:, :, None, :]  # (k, 4, 3, 3): d_i d_j
     K = Qa_t @ cov_a[:, :3, 3:] @ Q_a
     G = Qb_t @ cov_b[:, :3, 3:] @ Q_b
     C = G[:, None] - sign_outer * K[:, None]  # (k, 4, 3, 3)
@@ -685,9 +692,12 @@ def _many_batch2(A: np.ndarray, B: np.ndarray) -> list[Result]:
     means_a, means_b = sets.iterate(second_order_mean_stack)
     both = means_a.converged & means_b.converged
     # Where either set's Eq. (39) iteration failed, both sets use M^1 (the batch1 result).
-    first_a, first_b = sets.first_order_means()
-    mean_a = np.where(both[:, None, None], means_a.mean, first_a)
-    mean_b = np.where(both[:, None, None], means_b.mean, first_b)
+    if both.all():
+        mean_a, mean_b = means_a.mean, means_b.mean
+    else:
+        first_a, first_b = sets.first_order_means()
+        mean_a = np.where(both[:, None, None], means_a.mean, first_a)
+        mean_b = np.where(both[:, None, None], means_b.mean, first_b)
     twists_a, twists_b = sets.twists(mean_a, mean_b)
 
     def convergence(p: int) -> dict[str, Any]:
@@ -722,7 +732,7 @@ def _many_kronecker(A: np.ndarray, B: np.ndarray) -> list[Result]:
     # sum_i R_A kron R_B, entry [3i+k, 3j+l] = sum_n R_A[n, i, j] R_B[n, k, l]: one GEMM.
     outer = np.swapaxes(R_a.reshape(k, n, 9), 1, 2) @ R_b.reshape(k, n, 9)
     kron_sum = outer.reshape(k, 3, 3, 3, 3).transpose(0, 1, 3, 2, 4).reshape(k, 9, 9)
-    normal = 2.0 * n * np.eye(9) - kron_sum - np.swapaxes(kron_sum, 1, 2)
+    normal = 2.0 * n * _EYE9 - kron_sum - np.swapaxes(kron_sum, 1, 2)
     eigenvalues, eigenvectors = se3.stack_eigh(normal)
     undetermined = eigenvalues[:, 1] <= 1e-10 * np.maximum(eigenvalues[:, -1], 1e-300)
     _raise_first(
@@ -738,7 +748,7 @@ def _many_kronecker(A: np.ndarray, B: np.ndarray) -> list[Result]:
     R_raw = eigenvectors[:, :, 0].reshape(k, 3, 3)
     R_raw = R_raw * np.where(se3.stack_det(R_raw) < 0, -1.0, 1.0)[:, None, None]
     R_x = se3.project_to_so3(R_raw)
-    C = R_a - np.eye(3)
+    C = R_a - _EYE3
     # rhs_i = R_X t_B,i - t_A,i for all pairs with one product per problem.
     rhs = B[:, :, :3, 3] @ np.swapaxes(R_x, 1, 2) - A[:, :, :3, 3]
     C_flat = C.reshape(k, 3 * n, 3)
