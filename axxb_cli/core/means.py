@@ -98,14 +98,7 @@ def relative_twists(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarray, n
 # ad(xi) = [[hat(omega), 0], [hat(v), hat(omega)]] as a linear map: ad(xi) = xi @ _AD_MAP.
 _AD_MAP = np.zeros((6, 36))
 for _block_row, _block_col, _offset in ((0, 0, 0), (1, 1, 0), (1, 0, 3)):
-    for _row, _col, _k, _sign in (
-        (0, 1, 2, -1.0),
-        (0, 2, 1, 1.0),
-        (1, 0, 2, 1.0),
-        (1, 2, 0, -1.0),
-        (2, 0, 1, -1.0),
-        (2, 1, 0, 1.0),
-    ):
+    for _row, _col, _k, _sign in se3.HAT_ENTRIES:
         _AD_MAP[_offset + _k, 6 * (3 * _block_row + _row) + 3 * _block_col + _col] = _sign
 
 # ad(xi)^2 = sum_pq xi_p xi_q E_p E_q (E_p = ad(e_p)) = sum over the 21 pairs p <= q of

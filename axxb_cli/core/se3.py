@@ -131,16 +131,18 @@ def so3_hat(omega: np.ndarray) -> np.ndarray:
     return out
 
 
-# hat as a linear map: so3_hat(w) == (w @ _HAT_MAP).reshape(3, 3) for finite w.
-_HAT_MAP = np.zeros((3, 9))
-for _row, _col, _k, _sign in (
+#: The non-zero entries of so3_hat(w): (row, column, component k of w, sign).
+HAT_ENTRIES = (
     (0, 1, 2, -1.0),
     (0, 2, 1, 1.0),
     (1, 0, 2, 1.0),
     (1, 2, 0, -1.0),
     (2, 0, 1, -1.0),
     (2, 1, 0, 1.0),
-):
+)
+# hat as a linear map: so3_hat(w) == (w @ _HAT_MAP).reshape(3, 3) for finite w.
+_HAT_MAP = np.zeros((3, 9))
+for _row, _col, _k, _sign in HAT_ENTRIES:
     _HAT_MAP[_k, 3 * _row + _col] = _sign
 
 
@@ -278,11 +280,14 @@ _CROSS_NEXT = np.array([1, 2, 0])
 _CROSS_PREV = np.array([2, 0, 1])
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross products of vectors stored as rows (3, ...): a[i+1] b[i+2] - a[i+2] b[i+1]."""
+def _cross(a: np.ndarray, b: np.ndarray, axis: int = 0) -> np.ndarray:
+    """Cross products of vectors whose components run along ``axis`` (default: rows (3, ...)).
+
+    Component i is a[i+1] b[i+2] - a[i+2] b[i+1] (indices mod 3).
+    """
     return np.subtract(
-        a.take(_CROSS_NEXT, 0) * b.take(_CROSS_PREV, 0),
-        a.take(_CROSS_PREV, 0) * b.take(_CROSS_NEXT, 0),
+        a.take(_CROSS_NEXT, axis) * b.take(_CROSS_PREV, axis),
+        a.take(_CROSS_PREV, axis) * b.take(_CROSS_NEXT, axis),
     )
 
 

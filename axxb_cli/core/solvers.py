@@ -263,18 +263,6 @@ def translation_from_covariances(R: np.ndarray, cov_a: np.ndarray, cov_b: np.nda
     return R @ u
 
 
-_CROSS_NEXT = np.array([1, 2, 0])
-_CROSS_PREV = np.array([2, 0, 1])
-
-
-def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross products of vectors stored along axis 1: (k, 3, n) x (k, 3, n)."""
-    return np.subtract(
-        a.take(_CROSS_NEXT, 1) * b.take(_CROSS_PREV, 1),
-        a.take(_CROSS_PREV, 1) * b.take(_CROSS_NEXT, 1),
-    )
-
-
 def _inverse_adjoints(X: np.ndarray) -> np.ndarray:
     """Ad(X^-1) (k, 6, 6) of Eq. (16): [[R^T, 0], [hat(-R^T t) R^T, R^T]]."""
     R_t = np.swapaxes(X[:, :3, :3], -1, -2)
@@ -776,8 +764,8 @@ def _many_kronecker(A: np.ndarray, B: np.ndarray) -> list[Result]:
     u = np.swapaxes(R_x, 1, 2)[:, None] @ rows_a  # [k, r, j, n]: rows of R_A R_X
     w = (R_x @ rows_b.reshape(k, 3, 3 * n)).reshape(k, 3, 3, n)  # rows of R_X R_B
     trace = (u * w).reshape(k, 9, n).sum(axis=1)
-    vee = _cross_rows(u[:, 0], w[:, 0]) + _cross_rows(u[:, 1], w[:, 1])
-    vee += _cross_rows(u[:, 2], w[:, 2])
+    vee = se3._cross(u[:, 0], w[:, 0], 1) + se3._cross(u[:, 1], w[:, 1], 1)
+    vee += se3._cross(u[:, 2], w[:, 2], 1)
     res_rot = np.arctan2(0.5 * np.sqrt((vee * vee).sum(axis=1)), 0.5 * (trace - 1.0))
     res_t_vec = (C_flat @ t_x[:, :, None]).reshape(k, n, 3) - rhs
     res_t2 = np.einsum("kni,kni->kn", res_t_vec, res_t_vec)
