@@ -66,6 +66,7 @@ from scipy.spatial.transform import Rotation
 
 from axxb_cli.core.stream import PoseStream, sort_and_deduplicate
 from axxb_cli.errors import AxxbError
+from axxb_cli.io import signatures
 
 QUAT_SILENT_TOL = 1e-3
 QUAT_REJECT_TOL = 1e-2
@@ -84,12 +85,6 @@ NOT_REGULAR_FILE = (
 
 QUAT_LAYOUT_HELP = "8 (t x y z qx qy qz qw), 13 (t + row-major 3x4) or 17 (t + row-major 4x4)"
 
-# Signatures of the binary log formats, to say what a misnamed file is.
-LOG_SIGNATURES: dict[bytes, str] = {
-    b"#ROSBAG": "a ROS 1 bag",
-    b"\x89MCAP": "an MCAP file",
-    b"SQLite format 3\x00": "an SQLite database (ROS 2 .db3 bag)",
-}
 
 _CONTROL_BYTES = re.compile(rb"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")
 _TEXT_BYTES = bytes([9, 10, 13, *range(0x20, 0x7F), *range(0x80, 0x100)])
@@ -214,13 +209,13 @@ def _read_file(path: Path, name: str) -> tuple[bytes, str]:
         raise AxxbError(f"{name}: cannot read the file ({exc.strerror or exc})") from None
     if not data:
         raise AxxbError(f"{name}: the file is empty; expected rows of t x y z qx qy qz qw")
-    for signature, what in LOG_SIGNATURES.items():
-        if data.startswith(signature):
-            raise AxxbError(
-                f"{name}: starts like {what}, not a CSV file; if it is a log, its header is "
-                "damaged or of an unsupported version (axxb_cli.read_stream and `axxb solve` "
-                "read intact logs)"
-            )
+    claimed = signatures.claimed(data)
+    if claimed is not None:
+        raise AxxbError(
+            f"{name}: starts like a {claimed.description}, not a CSV file; if it is a log, its "
+            "header is damaged or of an unsupported version (axxb_cli.read_stream and "
+            "`axxb solve` read intact logs)"
+        )
     control = _CONTROL_BYTES.search(data) if data.translate(None, _TEXT_BYTES) else None
     if control is not None:
         line = data.count(b"\n", 0, control.start()) + 1

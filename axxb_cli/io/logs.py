@@ -42,6 +42,7 @@ import numpy as np
 
 from axxb_cli.core.stream import PoseStream, sort_and_deduplicate
 from axxb_cli.errors import AxxbError
+from axxb_cli.io import signatures
 from axxb_cli.io.tf import (
     RowBuffer,
     TfBuffer,
@@ -72,10 +73,7 @@ LOG_FORMATS: dict[str, str] = {
 
 TIME_SOURCES = ("header", "log")
 
-_ROS1_MAGIC = b"#ROSBAG V"
-_MCAP_MAGIC = b"\x89MCAP"
-_SQLITE_MAGIC = b"SQLite format 3\x00"
-_SUFFIX = {"ros1": ".bag", "mcap": ".mcap", "ros2-sqlite3": ".db3"}
+_SUFFIX = {s.key: s.suffix for s in signatures.SIGNATURES}
 
 
 # --------------------------------------------------------------------------- format
@@ -98,16 +96,11 @@ def detect_log_format(path: str | os.PathLike[str]) -> str | None:
         return None
     try:
         with p.open("rb") as handle:
-            head = handle.read(16)
+            head = handle.read(signatures.HEAD_BYTES)
     except OSError:
         head = b""
-    if head.startswith(_ROS1_MAGIC):
-        return "ros1"
-    if head.startswith(_MCAP_MAGIC):
-        return "mcap"
-    if head.startswith(_SQLITE_MAGIC):
-        return "ros2-sqlite3"
-    return {".bag": "ros1", ".mcap": "mcap", ".db3": "ros2-sqlite3"}.get(p.suffix.lower())
+    found = signatures.claimed(head) or signatures.by_suffix(p.suffix)
+    return found.key if found is not None else None
 
 
 def _directory_format(p: Path) -> str | None:

@@ -28,20 +28,9 @@ from typing import Any
 
 from axxb_cli.core.stream import PoseStream
 from axxb_cli.errors import AxxbError
-from axxb_cli.io import csvfile
-
-ROS1_MAGIC = b"#ROSBAG V2.0"
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-SQLITE_MAGIC = b"SQLite format 3\x00"
+from axxb_cli.io import csvfile, signatures
 
 TIME_SOURCES = ("header", "log")
-
-# Signature expected for each log file extension, and the format's name for messages.
-_LOG_EXTENSIONS: dict[str, tuple[bytes, str]] = {
-    ".bag": (ROS1_MAGIC, "ROS 1 bag"),
-    ".mcap": (MCAP_MAGIC, "MCAP file"),
-    ".db3": (SQLITE_MAGIC, "ROS 2 sqlite3 bag"),
-}
 
 
 def detect_format(path: str | Path) -> str:
@@ -67,27 +56,24 @@ def detect_format(path: str | Path) -> str:
         if not source.is_file():
             raise AxxbError(f"{name}: {csvfile.NOT_REGULAR_FILE}")
         with source.open("rb") as handle:
-            head = handle.read(len(SQLITE_MAGIC))
+            head = handle.read(signatures.HEAD_BYTES)
     except PermissionError:
         raise AxxbError(
             f"{name}: cannot read it (permission denied); check its permissions"
         ) from None
     except OSError as exc:
         raise AxxbError(f"{name}: cannot read it ({exc.strerror or exc})") from None
-    if head.startswith(ROS1_MAGIC):
-        return "rosbag1"
-    if head.startswith(MCAP_MAGIC):
-        return "mcap"
-    if head.startswith(SQLITE_MAGIC):
-        return "sqlite"
-    expected = _LOG_EXTENSIONS.get(source.suffix.lower())
+    found = signatures.identify(head)
+    if found is not None:
+        return {"ros1": "rosbag1", "mcap": "mcap", "ros2-sqlite3": "sqlite"}[found.key]
+    expected = signatures.by_suffix(source.suffix)
     if expected is not None:
-        magic, what = expected
+        what = expected.description
         if not head:
             raise AxxbError(f"{name}: the file is empty; expected a {what}")
         raise AxxbError(
-            f"{name}: does not start with the {what} signature {magic!r}: the file is truncated, "
-            f"corrupted or not a {what}"
+            f"{name}: does not start with the {what} signature {expected.magic!r}: the file is "
+            f"truncated, corrupted or not a {what}"
         )
     return "csv"
 
