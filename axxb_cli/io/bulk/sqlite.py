@@ -1,0 +1,104 @@
+"""ROS 2 sqlite3 storage (``.db3``) reader for the bulk decoder, via the sqlite3 module.
+
+The database is opened read-only; the topic's rows (CDR payloads) are read in batches of
+row ids, each batch aggregated by SQLite into one blob when its payloads are all of one
+size (row by row otherwise). The log-time order is not known ahead, so the decoder sorts
+by log time at the end (stable, as rosbags' ``ORDER BY timestamp``). Other topic types or
+serialisation formats and a text encoding other than UTF-8 raise
+:class:`.payloads.Unsupported`.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from axxb_cli.io.bulk.payloads import Plan, Segment, Unsupported, normalize_msgtype
+
+
+def sqlite_plan(path: Path, topic: str, msgtype: str, batch: int, count: int | None = None) -> Plan:
+    """The topic's rows of a ROS 2 sqlite3 database (see :func:`_sqlite_segments`).
+
+    ``batch``: row ids per query. ``count``: the topic's number of messages when known
+    (metadata.yaml); the decoder falls back when the rows do not match it.
+    """
+    if not path.is_file():
+        raise Unsupported("missing database")
+    connection = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+    try:
+        if connection.execute("PRAGMA encoding").fetchone()[0] != "UTF-8":
+            raise Unsupported("database text encoding")
+        rows = connection.execute(
+            "SELECT id, type, serialization_format FROM topics WHERE name = ?", (topic,)
+        ).fetchall()
+        if any(normalize_msgtype(t) != msgtype or f != "cdr" for _, t, f in rows):
+            raise Unsupported("topic type or serialisation format")
+        ids = [r[0] for r in rows]
+        in_topic = f"topic_id IN ({','.join('?' * len(ids))})"
+        if not ids:
+            count = 0
+        elif not isinstance(count, int) or isinstance(count, bool) or count < 0:
+            (count,) = connection.execute(
+                f"SELECT count(*) FROM messages WHERE {in_topic}", ids
+            ).fetchone()
+    except BaseException:
+        connection.close()
+        raise
+    if not count:
+        connection.close()
+        return Plan(0, None, iter(()))
+    return Plan(count, None, _sqlite_segments(connection, ids, in_topic, batch))
+
+
+def _sqlite_segments(
+    connection: sqlite3.Connection, ids: list[int], in_topic: str, batch: int
+) -> Iterator[Segment]:
+    """The topic's rows in batches of ``batch`` row ids, each as one blob built by SQLite.
+
+    Per batch, one aggregate query returns the log times (as text) and every payload
+    concatenated into one blob (``group_concat`` keeps the bytes of a BLOB as they are;
+    the database text encoding must be UTF-8), plus the shortest and longest payload:
+    when they are equal the payloads are cut at that stride; otherwise the batch's rows
+    are fetched one by one. Rows come in id order; the decoder's stable sort by log time
+    then gives rosbags' ``ORDER BY timestamp`` order (its index orders ties by row id).
+    """
+    try:
+        low, high = connection.execute("SELECT min(id), max(id) FROM messages").fetchone()
+        aggregate = (
+            "SELECT count(*), min(length(data)), max(length(data)), "
+            "group_concat(timestamp, ','), CAST(group_concat(data, '') AS BLOB) "
+            f"FROM messages WHERE id >= ? AND id < ? AND {in_topic}"
+        )
+        one_by_one = (
+            f"SELECT timestamp, data FROM messages WHERE id >= ? AND id < ? AND {in_topic} "
+            "ORDER BY id"
+        )
+        first = 0
+        for begin in range(low, high + 1, batch):
+            bounds = (begin, begin + batch, *ids)
+            count, shortest, longest, times, blob = connection.execute(aggregate, bounds).fetchone()
+            if not count:
+                continue
+            if shortest == longest and len(blob) == count * shortest:
+                log_ns = np.fromstring(times, dtype=np.int64, sep=",")
+                if log_ns.size != count:
+                    raise Unsupported("timestamps")
+                lengths = np.full(count, shortest, dtype=np.int64)
+                starts = np.arange(count, dtype=np.int64) * shortest
+                buffer = np.frombuffer(blob, dtype=np.uint8)
+            else:
+                del blob, times
+                stamps, payloads = zip(*connection.execute(one_by_one, bounds), strict=True)
+                lengths = np.fromiter(map(len, payloads), dtype=np.int64, count=len(payloads))
+                buffer = np.frombuffer(b"".join(payloads), dtype=np.uint8)
+                del payloads
+                starts = np.zeros_like(lengths)
+                np.cumsum(lengths[:-1], out=starts[1:])
+                log_ns = np.array(stamps, dtype=np.int64)
+            yield Segment(buffer, starts, lengths, log_ns, first)
+            first += count
+    finally:
+        connection.close()
