@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from axxb_cli.cli import options
 from axxb_cli.cli.main import cli
-from axxb_cli.core import motions, se3, uncertainty
+from axxb_cli.core import likelihood, motions, se3, uncertainty
 from axxb_cli.core.metrics import transform_difference
 from axxb_cli.core.stream import PoseStream
 from axxb_cli.core.sync import TRAJECTORY_GROWTH, trajectory_growth
@@ -361,6 +361,8 @@ def test_cli_constants_follow_the_core() -> None:
     assert options.DEFAULT_CONSTRUCTION == motions.DEFAULT_CONSTRUCTION
     assert set(options.BOOTSTRAP_SCHEMES) == set(uncertainty.SCHEMES)
     assert options.DEFAULT_BOOTSTRAP == uncertainty.DEFAULT_RESAMPLES
+    assert options.FITS == likelihood.FITS
+    assert options.DEFAULT_FIT == likelihood.DEFAULT_FIT
 
 
 # --------------------------------------------------------------------------- compare A B
@@ -438,6 +440,36 @@ def test_compare_on_motion_files_has_no_time_sections(tmp_path: Path) -> None:
     invoke("compare", tmp_path / "A.csv", tmp_path / "B.csv", "-o", out)
     data = json.loads(out.read_text())
     assert {"aligned", "stability", "sync", "robust"}.isdisjoint(data)
+
+
+def test_fit_is_selectable_and_reported(
+    rec: tuple[Path, Path, np.ndarray],
+) -> None:
+    a, b, X = rec
+    default, _ = solve_json(a, b, "--bootstrap", "20")
+    paper, _ = solve_json(a, b, "--bootstrap", "20", "--fit", "paper")
+    assert default["fit"] == "likelihood"
+    assert paper["fit"] == "paper"
+    # same R_X (Eqs. 19-21), different t_X; both near the truth on this recording
+    np.testing.assert_allclose(np.array(default["X"])[:3, :3], np.array(paper["X"])[:3, :3])
+    assert np.linalg.norm(np.array(default["X"])[:3, 3] - np.array(paper["X"])[:3, 3]) > 1e-5
+    for data in (default, paper):
+        assert transform_difference(np.array(data["X"]), X)[1] < 0.01
+    # the bootstrap uses the estimator of the estimate
+    assert default["uncertainty"] != paper["uncertainty"]
+    kronecker, _ = solve_json(a, b, "-m", "kronecker", "--bootstrap", "0")
+    assert "fit" not in kronecker
+
+
+def test_experiment_accepts_the_fit(tmp_path: Path) -> None:
+    out = tmp_path / "sweep.json"
+    args = ["compare", "--trials", "2", "--rates", "0,0.5", "--methods", "batch1"]
+    result = CliRunner().invoke(cli, [*args, "--fit", "paper", "-o", str(out)])
+    assert result.exit_code == 0, result.stderr
+    data = json.loads(out.read_text())
+    assert data["parameters"]["fit"] == "paper"
+    result = CliRunner().invoke(cli, [*args, "-o", str(out)])
+    assert json.loads(out.read_text())["parameters"]["fit"] == "likelihood"
 
 
 def test_experiment_mode_refuses_the_stream_options() -> None:

@@ -68,7 +68,19 @@ def test_correspondence_free_agrees_with_time_aligned(
     spread = uncertainty.bootstrap(
         sets.A, sets.B, result.X, "batch", 60, 0, "blocks", sets.t_a, sets.t_b
     )
-    assert spread.covers(np.degrees(rot), trans, 95.0)
+    # The time-aligned answer is an estimate too (on this 16 s stretch kronecker is 0.6 deg
+    # / 10 mm from its answer on the whole recording): |X_batch - X_aligned| is bounded by
+    # the sum of the two estimates' distances from the truth, so by the sum of their p95s.
+    pairs = aligned.motions
+    aligned_spread = uncertainty.bootstrap(
+        pairs.A, pairs.B, aligned.result.X, "kronecker", 60, 0, "blocks", pairs.t_a, pairs.t_b
+    )
+    assert np.degrees(rot) <= (
+        spread.rotation_percentiles_deg[95.0] + aligned_spread.rotation_percentiles_deg[95.0]
+    )
+    assert (
+        trans <= spread.translation_percentiles[95.0] + aligned_spread.translation_percentiles[95.0]
+    )
     # the raw reference-relative construction (every sample, gaps and dropped frames
     # included) is further from the time-aligned answer
     raw = motions.build_motions(hand, sync.shift_stream(eye, aligned.offset.offset), "reference")

@@ -143,6 +143,7 @@ def compare(
             )
         _compare_files(files[0], files[1], methods, output, truth, stream_kwargs)
         return
+    fit = stream_kwargs.pop("fit")  # applies to both
     given = [
         key
         for key in (*stream_kwargs, "truth")
@@ -152,7 +153,7 @@ def compare(
         raise click.UsageError(
             f"--{given[0].replace('_', '-')} applies to files A B, not to the experiment"
         )
-    _compare_experiment(methods, generators, rates, trials, n, sigma, seed, output, plot)
+    _compare_experiment(methods, generators, rates, trials, n, sigma, seed, output, plot, fit)
 
 
 def _compare_experiment(
@@ -165,6 +166,7 @@ def _compare_experiment(
     seed: int,
     output: str | None,
     plot: str | None,
+    fit: str,
 ) -> None:
     from axxb_cli.cli.console import note
     from axxb_cli.cli.tables import (
@@ -198,6 +200,7 @@ def _compare_experiment(
         n=n,
         sigma=sigma,
         seed=seed,
+        fit=fit,
     )
     if sys.stderr.isatty():
         with click.progressbar(length=total, label="trials", file=sys.stderr) as bar:
@@ -391,7 +394,7 @@ def stability_section(streams: Any, methods: list[str]) -> dict[str, Any]:
                     result = solution.result
                 else:
                     sets = motions.build_motions(a, b, options.construction)
-                    result = solve(sets.A, sets.B, method)
+                    result = solve(sets.A, sets.B, method, options.fit)
                 halves.append(result)
         except AxxbError as err:
             out["methods"][method] = {"error": " ".join(str(err).split())}

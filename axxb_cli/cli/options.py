@@ -24,6 +24,10 @@ CONSTRUCTIONS = ("uniform", "reference", "consecutive")
 #: resampled on uniform grids over their common support (docs/real-data.md).
 DEFAULT_CONSTRUCTION = "uniform"
 QUAT_ORDERS = ("xyzw", "wxyz")
+#: How the batch methods fit Eq. (18), as ``core.likelihood.FITS`` and its default
+#: (repeated so that ``--help`` does not import numpy; checked by the tests).
+FITS = ("likelihood", "paper")
+DEFAULT_FIT = "likelihood"
 #: kronecker's pairing tolerance on pose streams when --max-dt is not given (seconds).
 DEFAULT_MAX_DT = 0.05
 SYNC_MODES = ("off", "auto")
@@ -148,7 +152,7 @@ class FloatListType(click.ParamType):
 
 @dataclass
 class StreamOptions:
-    """How to read the two streams and make motion sets from them (solve, compare)."""
+    """How to read the two streams, make motion sets from them and solve (solve, compare)."""
 
     a_topic: str | None = None
     b_topic: str | None = None
@@ -167,6 +171,7 @@ class StreamOptions:
     quat_order: str | None = None
     sync: str | None = None
     robust: bool | None = None
+    fit: str = DEFAULT_FIT
 
     @property
     def pairing_max_dt(self) -> float:
@@ -294,6 +299,16 @@ def stream_options(func: F) -> F:
             type=click.Choice(QUAT_ORDERS),
             default=None,
             help="CSV: quaternion component order (default xyzw; EuRoC files are detected).",
+        ),
+        click.option(
+            "--fit",
+            type=click.Choice(FITS),
+            default=DEFAULT_FIT,
+            show_default=True,
+            help="Batch methods: how X is fitted to the covariances (Eq. 18). likelihood: "
+            "t_X, and R_X's free angle where Eq. (21) leaves one, by the Gaussian "
+            "likelihood of all of Eq. (18); paper: Eqs. (19)-(21) and (20b) as printed. "
+            "See docs/math.md.",
         ),
     ]
     for decorator in reversed(decorators):

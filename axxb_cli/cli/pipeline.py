@@ -209,7 +209,7 @@ def solve_streams(streams: Streams, method: str) -> tuple[Any, Any]:
     spec = SOLVERS[method]
     sets = motion_sets(streams, spec.needs_correspondence)
     try:
-        result = solve(sets.A, sets.B, method)
+        result = solve(sets.A, sets.B, method, streams.options.fit)
     except AxxbError as err:
         raise AxxbError(f"A = {streams.a.name}, B = {streams.b.name}: {err}") from err
     return result, sets

@@ -343,7 +343,16 @@ def bootstrap_section(
 
     try:
         spread = uncertainty.bootstrap(
-            sets.A, sets.B, result.X, result.method, n_resamples, seed, scheme, sets.t_a, sets.t_b
+            sets.A,
+            sets.B,
+            result.X,
+            result.method,
+            n_resamples,
+            seed,
+            scheme,
+            sets.t_a,
+            sets.t_b,
+            fit=result.fit or "likelihood",
         )
     except AxxbError as err:
         message = " ".join(str(err).split())

@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from axxb_cli.core import simulate
+from axxb_cli.core.likelihood import DEFAULT_FIT
 from axxb_cli.core.metrics import rotation_error, translation_error
 from axxb_cli.core.solvers import SOLVERS, solve_many
 
@@ -49,10 +50,11 @@ def run_cell(
     seeds: Sequence[np.random.SeedSequence],
     n: int,
     sigma: float,
+    fit: str = DEFAULT_FIT,
 ) -> list[Record]:
     """The records of one (generator, rate) cell: trial-major, then method order."""
     X, A, B = _cell_data(generator, rate, seeds, n, sigma)
-    per_method = [solve_many(A, B, method) for method in methods]
+    per_method = [solve_many(A, B, method, fit) for method in methods]
     records: list[Record] = []
     for trial in range(len(seeds)):
         for method, results in zip(methods, per_method, strict=True):
@@ -85,6 +87,7 @@ def run_paper_experiment(
     seed: int = 0,
     progress: Callable[[int], None] | None = None,
     workers: int = 1,
+    fit: str = DEFAULT_FIT,
 ) -> list[dict[str, object]]:
     """One record per (generator, rate, trial, method) with the errors of Eqs. (47)-(48).
 
@@ -94,7 +97,7 @@ def run_paper_experiment(
     SeedSequence(seed, spawn_key=(g, r)), whatever ``workers`` is (1 = this process;
     more spreads the cells over that many processes). Records come in (generator, rate,
     trial, method) order. ``progress`` is called with the number of trials just finished
-    (once per cell).
+    (once per cell). ``fit``: how the batch methods fit Eq. (18).
     """
     for method in methods:
         if method not in SOLVERS:
@@ -108,6 +111,7 @@ def run_paper_experiment(
             np.random.SeedSequence(root.entropy, spawn_key=(gen_index, rate_index)).spawn(trials),
             n,
             sigma,
+            fit,
         )
         for gen_index, generator in enumerate(generators)
         for rate_index, rate in enumerate(rates)

@@ -3,7 +3,8 @@
 The batch methods (Batch, Batch1, Batch2) need no correspondence between {A_i} and
 {B_j}: each set is summarised by a mean M and covariance Sigma (Eq. 14b), and X solves
 the key equations M_A X = X M_B (Eq. 17) and Ad(X^-1) Sigma_A Ad^T(X^-1) = Sigma_B (Eq. 18)
-through the eigen-decompositions of Eqs. (19)-(21) and the translation of Eq. (20b).
+through the eigen-decompositions of Eqs. (19)-(21), and t_X from Eq. (18)'s Gaussian
+likelihood (:mod:`axxb_cli.core.likelihood`; the paper's Eq. (20b) with ``fit="paper"``).
 They differ only in the mean: Eq. (14a), M^1 (Eqs. 31-34) or M^2 (Eqs. 39-43).
 
 Kronecker (Andreff et al., the paper's ref. [10]) uses the pairs (A_i, B_i) as given.
@@ -24,6 +25,14 @@ from typing import Any
 import numpy as np
 
 from axxb_cli.core import se3
+from axxb_cli.core.likelihood import (
+    DEFAULT_FIT,
+    FITS,
+    FREE_ANGLE_MIN_ERROR,
+    free_angle_error,
+    likelihood_with_fallback,
+    refine_free_angle,
+)
 from axxb_cli.core.means import (
     MeanResult,
     StackMeans,
@@ -75,6 +84,9 @@ class Result:
             0 = unambiguous, 1 = indistinguishable).
         convergence: per set, iterations / converged / residual of the mean iteration.
         warnings: human-readable reasons to distrust X; empty when all is well.
+        fit: how X was fitted to Eq. (18) (batch methods, :mod:`axxb_cli.core.likelihood`):
+            ``likelihood``, or ``paper`` when asked for or when the likelihood is undefined
+            (a singular covariance); None for kronecker.
     """
 
     X: np.ndarray
@@ -88,15 +100,18 @@ class Result:
     metrics: dict[str, float] = field(default_factory=dict)
     convergence: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    fit: str | None = None
 
 
 @dataclass(frozen=True)
 class SolverSpec:
     """One entry of the solver registry.
 
-    ``function(A, B)`` solves one problem; ``many(A_sets, B_sets)``, when given, solves a
-    stack of k problems (arrays (k, n_a, 4, 4), (k, n_b, 4, 4)) and returns k Results
-    equal to ``function``'s (see :func:`solve_many`). A new method needs only ``function``.
+    ``function(A, B, fit=...)`` solves one problem; ``many(A_sets, B_sets, fit)``, when
+    given, solves a stack of k problems (arrays (k, n_a, 4, 4), (k, n_b, 4, 4)) and returns
+    k Results equal to ``function``'s (see :func:`solve_many`). A new method needs only
+    ``function``; ``fit`` (how the batch methods fit Eq. 18, :data:`FITS`) may be ignored
+    by methods that do not use the covariances.
     """
 
     name: str
@@ -104,7 +119,7 @@ class SolverSpec:
     min_motions: int
     needs_correspondence: bool
     summary: str
-    many: Callable[[np.ndarray, np.ndarray], list[Result]] | None = None
+    many: Callable[[np.ndarray, np.ndarray, str], list[Result]] | None = None
 
 
 # --------------------------------------------------------------------------- validation
@@ -247,22 +262,6 @@ _CYCLE_I = np.array([2, 0, 1])
 _CYCLE_J = np.array([1, 2, 0])
 
 
-def translation_from_covariances(R: np.ndarray, cov_a: np.ndarray, cov_b: np.ndarray) -> np.ndarray:
-    """t_X from Eq. (20b) in the least-squares sense.
-
-    With u = R^T t and S = R^T Sigma_A^1 R, Eq. (20b) reads S hat(u) = C with
-    C = Sigma_B^2 - R^T Sigma_A^2 R. Column k gives -S hat(e_k) u = C e_k; the nine
-    equations are solved for the three entries of u by least squares.
-    """
-    S = R.T @ cov_a[:3, :3] @ R
-    C = cov_b[:3, 3:] - R.T @ cov_a[:3, 3:] @ R
-    basis_hats = se3.so3_hat(np.eye(3))  # (3, 3, 3): hat(e_k)
-    system = -np.einsum("ij,kjl->kil", S, basis_hats).reshape(9, 3)
-    rhs = C.T.reshape(9)  # column k of C stacked
-    u, *_ = np.linalg.lstsq(system, rhs, rcond=None)
-    return R @ u
-
-
 def _inverse_adjoints(X: np.ndarray) -> np.ndarray:
     """Ad(X^-1) (k, 6, 6) of Eq. (16): [[R^T, 0], [hat(-R^T t) R^T, R^T]]."""
     R_t = np.swapaxes(X[:, :3, :3], -1, -2)
@@ -279,13 +278,18 @@ class _KeySolution:
     """Stacked output of :func:`_solve_key_equations_stack` for k problems."""
 
     X: np.ndarray  # (k, 4, 4)
+    fit: list[str]  # how each problem's X was fitted to Eq. (18)
     metrics: list[dict[str, float]]
     warnings: list[list[str]]
     errors: list[str | None]  # a refusal message per problem, or None
 
 
 def _solve_key_equations_stack(
-    mean_a: np.ndarray, cov_a: np.ndarray, mean_b: np.ndarray, cov_b: np.ndarray
+    mean_a: np.ndarray,
+    cov_a: np.ndarray,
+    mean_b: np.ndarray,
+    cov_b: np.ndarray,
+    fit: str = DEFAULT_FIT,
 ) -> _KeySolution:
     """:func:`solve_key_equations` for k problems at once (arrays with a leading k).
 
@@ -405,9 +409,31 @@ def _solve_key_equations_stack(
 
     rows = np.arange(k)
     d = signs[rows, chosen]
-    X = se3.make_transform(
-        (Q_a * d[:, None, :]) @ Qb_t, (Q_a @ du[rows, chosen][:, :, None])[:, :, 0]
-    )
+    R = (Q_a * d[:, None, :]) @ Qb_t
+    t = (Q_a @ du[rows, chosen][:, :, None])[:, :, 0]  # Eq. (20b)
+    estimators = [fit] * k
+    free_angle = np.zeros(k)
+    if fit == "likelihood":  # the candidate stays the one Eq. (17) chose
+        t, used = likelihood_with_fallback(R, cov_a, cov_b, t)
+        estimators = ["likelihood" if u else "paper" for u in used.tolist()]
+        degenerate = np.minimum(gaps_a, gaps_b) < EIGENGAP_WARN
+        degenerate &= free_angle_error(lam_a, lam_b) > FREE_ANGLE_MIN_ERROR
+        for p in np.flatnonzero(degenerate & used).tolist():
+            if errors[p] is not None:
+                continue
+            refined = refine_free_angle(
+                R[p], mean_a[p], cov_a[p], mean_b[p], cov_b[p], CANDIDATE_TIE_RATIO
+            )
+            if refined is None:
+                continue
+            R[p], t[p], free_angle[p] = refined.R, refined.t, refined.moved_rad
+            warnings[p].append(
+                "the angle about the distinct eigenvector, which Eqs. (19)-(21) leave "
+                "(nearly) free, was fitted by the likelihood of Eq. (18): R_X turned by "
+                f"{np.degrees(refined.moved_rad):.2f} deg from the Eq. (21) choice "
+                "(--fit paper keeps it)"
+            )
+    X = se3.make_transform(R, t)
     lhs = mean_a @ X
     rhs = X @ mean_b
     rot_res = se3.rotation_angle(lhs[:, :3, :3] @ np.swapaxes(rhs[:, :3, :3], -1, -2))
@@ -434,6 +460,7 @@ def _solve_key_equations_stack(
         )
     ):
         metrics.append(dict(zip(_KEY_METRICS, values, strict=True)))
+        metrics[p]["free_angle_rad"] = float(free_angle[p])
         if errors[p] is None and values[0] > RESIDUAL_WARN_RAD:
             warnings[p].append(
                 "the key equation M_A X = X M_B (Eq. 17) is not satisfied: its rotation "
@@ -444,7 +471,7 @@ def _solve_key_equations_stack(
             )
         if errors[p] is None and values[2] > COVARIANCE_RESIDUAL_WARN:
             warnings[p].append(_covariance_warning(values[2]))
-    return _KeySolution(X, metrics, warnings, errors)
+    return _KeySolution(X, estimators, metrics, warnings, errors)
 
 
 def _covariance_warning(residual: float) -> str:
@@ -490,10 +517,17 @@ _KEY_METRICS = (
 
 
 def solve_key_equations(
-    mean_a: np.ndarray, cov_a: np.ndarray, mean_b: np.ndarray, cov_b: np.ndarray
+    mean_a: np.ndarray,
+    cov_a: np.ndarray,
+    mean_b: np.ndarray,
+    cov_b: np.ndarray,
+    fit: str = DEFAULT_FIT,
 ) -> tuple[np.ndarray, dict[str, float], list[str]]:
-    """X from the key equations (17)-(18) via Eqs. (19)-(21) and (20b).
+    """X from the key equations (17)-(18): R_X by Eqs. (19)-(21), t_X by ``fit``.
 
+    ``fit``: ``likelihood`` (default; t_X, and R_X's free angle where Eq. (21) leaves
+    one, from the Gaussian likelihood of all of Eq. (18): :mod:`axxb_cli.core.likelihood`)
+    or ``paper`` (Eqs. 19-21 and 20b as printed).
     Candidate choice: each of the four rotations of Eq. (21) gets its translation from
     Eq. (20b) and is scored by the Eq. (17) rotation residual ||R_MA R - R R_MB||_F. The
     lowest wins unless the runner-up's score is within a factor CANDIDATE_TIE_RATIO
@@ -509,6 +543,7 @@ def solve_key_equations(
         np.asarray(cov_a, dtype=np.float64)[None],
         np.asarray(mean_b, dtype=np.float64)[None],
         np.asarray(cov_b, dtype=np.float64)[None],
+        _checked_fit(fit),
     )
     if solution.errors[0] is not None:
         raise AxxbError(solution.errors[0])
@@ -613,9 +648,10 @@ def _results(
     twists_a: np.ndarray,
     twists_b: np.ndarray,
     convergence: Callable[[int], dict[str, Any]],
+    fit: str,
 ) -> list[Result]:
     cov_a, cov_b = covariance_from_twists(twists_a), covariance_from_twists(twists_b)
-    key = _solve_key_equations_stack(mean_a, cov_a, mean_b, cov_b)
+    key = _solve_key_equations_stack(mean_a, cov_a, mean_b, cov_b, fit)
     _raise_first(key.errors, sets.k)
     n_a, n_b = sets.A.shape[1], sets.B.shape[1]
     return [
@@ -631,12 +667,13 @@ def _results(
             metrics=key.metrics[p],
             convergence=convergence(p),
             warnings=key.warnings[p],
+            fit=key.fit[p],
         )
         for p in range(sets.k)
     ]
 
 
-def _many_batch(A: np.ndarray, B: np.ndarray) -> list[Result]:
+def _many_batch(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> list[Result]:
     sets = _Sets(A, B)
     means_a, means_b = sets.iterate(batch_mean_stack)
     results = _results(
@@ -647,6 +684,7 @@ def _many_batch(A: np.ndarray, B: np.ndarray) -> list[Result]:
         means_a.twists,
         means_b.twists,
         lambda p: {"a": _stack_entry(means_a, p), "b": _stack_entry(means_b, p)},
+        fit,
     )
     for p, result in enumerate(results):
         for label, means in (("A", means_a), ("B", means_b)):
@@ -659,7 +697,7 @@ def _many_batch(A: np.ndarray, B: np.ndarray) -> list[Result]:
     return results
 
 
-def _many_batch1(A: np.ndarray, B: np.ndarray) -> list[Result]:
+def _many_batch1(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> list[Result]:
     sets = _Sets(A, B)
     mean_a, mean_b = sets.first_order_means()
     twists_a, twists_b = sets.twists(mean_a, mean_b)
@@ -672,10 +710,11 @@ def _many_batch1(A: np.ndarray, B: np.ndarray) -> list[Result]:
         twists_a,
         twists_b,
         lambda p: {"a": dict(done), "b": dict(done)},
+        fit,
     )
 
 
-def _many_batch2(A: np.ndarray, B: np.ndarray) -> list[Result]:
+def _many_batch2(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> list[Result]:
     sets = _Sets(A, B)
     means_a, means_b = sets.iterate(second_order_mean_stack)
     both = means_a.converged & means_b.converged
@@ -694,7 +733,7 @@ def _many_batch2(A: np.ndarray, B: np.ndarray) -> list[Result]:
             entry["fallback"] = "first_order_mean"
         return entry
 
-    results = _results("batch2", sets, mean_a, mean_b, twists_a, twists_b, convergence)
+    results = _results("batch2", sets, mean_a, mean_b, twists_a, twists_b, convergence, fit)
     for p in np.flatnonzero(~both).tolist():
         failed = [
             f"{label} (relative residual {m.residual[p]:.1e} after {m.iterations[p]} iterations)"
@@ -709,7 +748,8 @@ def _many_batch2(A: np.ndarray, B: np.ndarray) -> list[Result]:
     return results
 
 
-def _many_kronecker(A: np.ndarray, B: np.ndarray) -> list[Result]:
+def _many_kronecker(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> list[Result]:
+    """Kronecker on k stacked problems; ``fit`` does not apply (it uses no covariance)."""
     k, n = A.shape[:2]
     if B.shape[1] != n:
         raise AxxbError(
@@ -805,41 +845,42 @@ def _many_kronecker(A: np.ndarray, B: np.ndarray) -> list[Result]:
     ]
 
 
-def solve_batch(A: np.ndarray, B: np.ndarray) -> Result:
+def solve_batch(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> Result:
     """Batch: the mean of Eq. (14a), iterated to convergence from M^1, and Eqs. (17)-(21)."""
-    return _many_batch(A[None], B[None])[0]
+    return _many_batch(A[None], B[None], fit)[0]
 
 
-def solve_batch1(A: np.ndarray, B: np.ndarray) -> Result:
+def solve_batch1(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> Result:
     """Batch1: the first-order mean M^1 of Eqs. (31)-(34) and Eqs. (17)-(21)."""
-    return _many_batch1(A[None], B[None])[0]
+    return _many_batch1(A[None], B[None], fit)[0]
 
 
-def solve_batch2(A: np.ndarray, B: np.ndarray) -> Result:
+def solve_batch2(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> Result:
     """Batch2: the second-order mean M^2 of Eqs. (39)-(43) and Eqs. (17)-(21).
 
     Eq. (39) has no real root near M^1 for some data sets. When either set's iteration
     fails to converge, both sets fall back to M^1 (so A and B keep the same mean
     definition, as Eq. (17) requires) and a warning says so.
     """
-    return _many_batch2(A[None], B[None])[0]
+    return _many_batch2(A[None], B[None], fit)[0]
 
 
-def solve_kronecker(A: np.ndarray, B: np.ndarray) -> Result:
+def solve_kronecker(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> Result:
     """Kronecker product method (Andreff et al.): needs pairs (A_i, B_i).
 
     Rotation: the null vector of the stacked (I_9 - R_A kron R_B) (row-major vec of R_X),
     found as the smallest eigenvector of the accumulated 9x9 normal matrix
     sum_i K_i^T K_i = 2 n I - sum_i (K_i + K_i^T) with K_i = R_A kron R_B orthogonal;
     scaled to det > 0 and projected onto SO(3). Translation: least squares on
-    (R_A - I) t_X = R_X t_B - t_A via its 3x3 normal equations.
+    (R_A - I) t_X = R_X t_B - t_A via its 3x3 normal equations. ``fit`` (how the batch
+    methods fit Eq. 18) does not apply.
     """
     if A.shape[0] != B.shape[0]:
         raise AxxbError(
             f"kronecker needs corresponding pairs, but there are {A.shape[0]} A and "
             f"{B.shape[0]} B motions; pair the streams by time or use a batch method"
         )
-    return _many_kronecker(A[None], B[None])[0]
+    return _many_kronecker(A[None], B[None], fit)[0]
 
 
 SOLVERS: dict[str, SolverSpec] = {
@@ -868,14 +909,27 @@ def _spec(method: str) -> SolverSpec:
     return spec
 
 
-def solve(A: np.ndarray, B: np.ndarray, method: str = DEFAULT_METHOD, **options: Any) -> Result:
+def _checked_fit(fit: str) -> str:
+    if fit not in FITS:
+        raise AxxbError(f"unknown fit {fit!r}; choose one of " + ", ".join(FITS))
+    return fit
+
+
+def solve(
+    A: np.ndarray,
+    B: np.ndarray,
+    method: str = DEFAULT_METHOD,
+    fit: str = DEFAULT_FIT,
+) -> Result:
     """Solve AX = XB for X from motion sets A (n_a, 4, 4) and B (n_b, 4, 4).
 
     ``method`` is a key of :data:`SOLVERS`. The batch methods accept n_a != n_b and any
-    order of the motions; kronecker needs A[i] and B[i] to correspond.
+    order of the motions; kronecker needs A[i] and B[i] to correspond. ``fit`` is how the
+    batch methods fit Eq. (18) (:data:`FITS`).
     Raises AxxbError for unknown methods and unusable input.
     """
     spec = _spec(method)
+    _checked_fit(fit)
     A_arr = np.asarray(A, dtype=np.float64)
     B_arr = np.asarray(B, dtype=np.float64)
     if (
@@ -892,13 +946,14 @@ def solve(A: np.ndarray, B: np.ndarray, method: str = DEFAULT_METHOD, **options:
         validate_motions(B_arr, "B")
     _check_count(A_arr, "A", spec)
     _check_count(B_arr, "B", spec)
-    return spec.function(A_arr, B_arr, **options)
+    return spec.function(A_arr, B_arr, fit=fit)
 
 
 def solve_many(
     A_sets: np.ndarray | Sequence[np.ndarray],
     B_sets: np.ndarray | Sequence[np.ndarray],
     method: str = DEFAULT_METHOD,
+    fit: str = DEFAULT_FIT,
 ) -> list[Result]:
     """Solve k problems AX = XB at once: ``A_sets`` (k, n_a, 4, 4), ``B_sets`` (k, n_b, 4, 4).
 
@@ -919,11 +974,12 @@ def solve_many(
       n_a == n_b); use it for bootstrap replicates and parameter sweeps.
     """
     spec = _spec(method)
+    _checked_fit(fit)
     try:
         A_arr = np.asarray(A_sets, dtype=np.float64)
         B_arr = np.asarray(B_sets, dtype=np.float64)
     except ValueError:  # ragged sequences
-        return [solve(a, b, method) for a, b in zip(A_sets, B_sets, strict=True)]
+        return [solve(a, b, method, fit) for a, b in zip(A_sets, B_sets, strict=True)]
     for label, arr in (("A_sets", A_arr), ("B_sets", B_arr)):
         if arr.ndim != 4 or arr.shape[2:] != (4, 4):
             raise AxxbError(f"{label}: expected an array of shape (k, n, 4, 4), got {arr.shape}")
@@ -942,5 +998,5 @@ def solve_many(
     _check_count(A_arr, labels_a[0] if k == 1 else "A_sets", spec)
     _check_count(B_arr, labels_b[0] if k == 1 else "B_sets", spec)
     if spec.many is None:
-        return [spec.function(A_arr[p], B_arr[p]) for p in range(k)]
-    return spec.many(A_arr, B_arr)
+        return [spec.function(A_arr[p], B_arr[p], fit=fit) for p in range(k)]
+    return spec.many(A_arr, B_arr, fit)

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from axxb_cli.core import se3
+from axxb_cli.core.likelihood import DEFAULT_FIT
 from axxb_cli.core.solvers import solve, solve_key_equations
 from axxb_cli.errors import AxxbError
 
@@ -267,7 +268,12 @@ def _summary(
 
 
 def _replicates_by_solve(
-    A: np.ndarray, B: np.ndarray, wa: np.ndarray, wb: np.ndarray, method: str
+    A: np.ndarray,
+    B: np.ndarray,
+    wa: np.ndarray,
+    wb: np.ndarray,
+    method: str,
+    fit: str = DEFAULT_FIT,
 ) -> tuple[list[np.ndarray], int]:
     """Slow path: expand multiplicities to index sets and solve each replicate."""
     from axxb_cli.core import solvers
@@ -279,7 +285,10 @@ def _replicates_by_solve(
     if solve_many is not None and same_sizes:
         try:
             results = solve_many(
-                np.stack([A[i] for i in index_a]), np.stack([B[i] for i in index_b]), method
+                np.stack([A[i] for i in index_a]),
+                np.stack([B[i] for i in index_b]),
+                method,
+                fit,
             )
             if isinstance(results, np.ndarray):
                 return list(results), 0
@@ -290,7 +299,7 @@ def _replicates_by_solve(
     failed = 0
     for ia, ib in zip(index_a, index_b, strict=True):
         try:
-            out.append(solve(A[ia], B[ib], method).X)
+            out.append(solve(A[ia], B[ib], method, fit).X)
         except AxxbError:
             failed += 1
     return out, failed
@@ -307,9 +316,11 @@ def bootstrap(
     t_a: np.ndarray | None = None,
     t_b: np.ndarray | None = None,
     block: float | None = None,
+    fit: str = DEFAULT_FIT,
 ) -> Uncertainty:
     """Bootstrap spread of X (the estimate from the full sets) for ``method``.
 
+    ``fit``: how the batch methods fit Eq. (18), as for the estimate itself.
     ``scheme``: "blocks" (the default when the motions' times ``t_a``, ``t_b`` are given,
     as MotionSets built from pose streams carry them) or "independent" (the default
     without times, e.g. for motion files). Kronecker pairs are resampled as pairs (its A
@@ -363,11 +374,13 @@ def bootstrap(
             means_b, covs_b = weighted_statistics(B, wb, method, start_b)
         for r in range(wa.shape[0]):
             try:
-                samples.append(solve_key_equations(means_a[r], covs_a[r], means_b[r], covs_b[r])[0])
+                samples.append(
+                    solve_key_equations(means_a[r], covs_a[r], means_b[r], covs_b[r], fit)[0]
+                )
             except AxxbError:
                 failed += 1
     else:
-        got, bad = _replicates_by_solve(A, B, wa, wb, method)
+        got, bad = _replicates_by_solve(A, B, wa, wb, method, fit)
         samples.extend(got)
         failed += bad
     if len(samples) < 2:

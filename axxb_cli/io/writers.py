@@ -150,6 +150,8 @@ def result_to_dict(
     out.update(transform_summary(result.X))
     out["n_a"] = int(result.n_a)
     out["n_b"] = int(result.n_b)
+    if getattr(result, "fit", None):
+        out["fit"] = result.fit
     out["metrics"] = plain(result.metrics)
     if truth is not None:
         out["errors"] = truth_errors(result.X, truth)

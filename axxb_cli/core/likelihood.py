@@ -1,0 +1,292 @@
+"""Fitting X to the covariances of Eq. (18) by their Gaussian likelihood.
+
+With the B covariance rotated into A's frame, Sigma'_B = Ad(R) Sigma_B Ad(R)^T, Eq. (18)
+reads Sigma'_B = T Sigma_A T^T with T = Ad(trans(-t)) = [[I, 0], [-hat(t), I]]
+((omega, v) order, Eq. 16). Its three blocks give
+
+* the rotation block Sigma'^1_B = Sigma^1_A: Eqs. (19)-(21), which fix R_X up to the
+  four sign candidates (chosen by Eq. 17);
+* the cross block Sigma'^2_B = Sigma^1_A hat(t) + Sigma^2_A: Eq. (20b), nine linear
+  equations in t (:func:`translation_eq20b`);
+* the translation block Sigma'^3_B, quadratic in t, which the paper does not use.
+
+The likelihood uses all of Eq. (18). It is the symmetrised Kullback-Leibler (Jeffreys)
+divergence between N(0, T Sigma_A T^T) and N(0, Sigma'_B),
+
+    J(R, t) = tr(Sigma'_B^-1 T Sigma_A T^T) + tr(Sigma_A^-1 T^-1 Sigma'_B T^-T) - 12
+
+(:func:`jeffreys_divergence`). Each term is the Gaussian log-likelihood of one set's
+covariance given the other's, up to terms that do not depend on X (det T = det Ad(R) = 1),
+so J weighs every entry by its own scale: it does not depend on the length unit, and it
+treats A and B alike (solving BX' = X'A gives X' = X^-1 exactly).
+
+* t_X (:func:`translation_likelihood`): T and T^-1 = [[I, 0], [hat(t), I]] are affine in
+  t, so J is a quadratic in t whose minimiser is one 3 x 3 linear solve.
+* R_X where Eq. (21) leaves an angle free (:func:`refine_free_angle`): when two
+  eigenvalues of the rotation covariance (nearly) coincide, every rotation by an angle
+  phi about the third eigenvector satisfies Eq. (19) as well, and Eq. (21)'s eigenvectors
+  pick phi by noise. phi is then chosen by minimising J over it.
+
+Where Sigma_A or Sigma_B is singular (motions without spread in some direction) J is
+undefined and the paper's Eqs. (20b) / (21) are kept.
+
+Every function works on stacks: R (m, 3, 3), covariances (m, 6, 6); returns t (m, 3).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from axxb_cli.core import se3
+
+#: Covariances whose condition number exceeds this fall back to Eq. (20b).
+LIKELIHOOD_MAX_CONDITION = 1e12
+
+#: How the batch methods fit X to Eq. (18): ``likelihood`` (t_X and R_X's free angle by
+#: J) or ``paper`` (Eqs. 19-21 and 20b as printed).
+FITS = ("likelihood", "paper")
+DEFAULT_FIT = "likelihood"
+#: First-order error (rad) of the eigenvectors of a near-degenerate pair above which
+#: their angle is fitted by J: |lambda_A - lambda_B| / (lambda_2 - lambda_1), the spectra's
+#: mismatch (which Eq. 18 makes zero, so it measures their noise) over the pair's gap.
+FREE_ANGLE_MIN_ERROR = 1e-3
+#: Grid of the free-angle search over the full circle, and of its polish around a minimum.
+FREE_ANGLE_STEPS = 360
+FREE_ANGLE_POLISH_STEPS = 33
+
+_BASIS_HATS = se3.so3_hat(np.eye(3))  # (3, 3, 3): hat(e_k)
+_EYE3 = np.eye(3)
+_DIAG = np.arange(6)
+#: vee(W)_x = W[2, 1], vee(W)_y = W[0, 2], vee(W)_z = W[1, 0] for skew W.
+_VEE_ROWS = np.array([2, 0, 1])
+_VEE_COLS = np.array([1, 2, 0])
+
+
+def translation_eq20b(R: np.ndarray, cov_a: np.ndarray, cov_b: np.ndarray) -> np.ndarray:
+    """t from Eq. (20b), Sigma^1_A hat(t) = Sigma'^2_B - Sigma^2_A, by least squares.
+
+    Column k of hat(t) gives -Sigma^1_A hat(e_k) t = (Sigma'^2_B - Sigma^2_A) e_k; the nine
+    equations are solved for the three entries of t.
+    """
+    cross_b = R @ cov_b[:, :3, 3:] @ np.swapaxes(R, -1, -2)
+    rhs = np.swapaxes(cross_b - cov_a[:, :3, 3:], -1, -2).reshape(-1, 9)  # columns stacked
+    system = -np.einsum("mij,kjl->mkil", cov_a[:, :3, :3], _BASIS_HATS).reshape(-1, 9, 3)
+    normal = np.swapaxes(system, -1, -2) @ system
+    return se3.stack_solve(normal, (np.swapaxes(system, -1, -2) @ rhs[..., None]))[..., 0]
+
+
+def _quadratic_terms(
+    P2: np.ndarray, P3: np.ndarray, S1: np.ndarray, S2: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(G, h) with tr(P U S U^T) = const + t^T G t + 2 s h^T t for U = [[I, 0], [s hat(t), I]].
+
+    P, S symmetric 6 x 6 in (omega, v) blocks; only P^2, P^3, S^1, S^2 enter:
+    G_kl = tr(P^3 hat(e_k) S^1 hat(e_l)^T)
+         = (tr P^3 tr S^1 - tr P^3 S^1) I - tr(P^3) S^1 - tr(S^1) P^3 + P^3 S^1 + S^1 P^3,
+    h_k = tr(P^2 hat(e_k) S^1) + tr(P^3 hat(e_k) S^2) = vee(M^T - M)_k, M = S^1 P^2 + S^2 P^3.
+    t^T G t = |P3^(1/2) hat(t) S1^(1/2)|_F^2, so G is positive definite with P^3 and S^1.
+    """
+    tr_p = np.trace(P3, axis1=-2, axis2=-1)[:, None, None]
+    tr_s = np.trace(S1, axis1=-2, axis2=-1)[:, None, None]
+    PS = P3 @ S1
+    sym = PS + np.swapaxes(PS, -1, -2)  # P S + S P (both symmetric)
+    tr_ps = 0.5 * np.trace(sym, axis1=-2, axis2=-1)[:, None, None]
+    G = sym - tr_p * S1 - tr_s * P3
+    G += (tr_p * tr_s - tr_ps) * _EYE3
+    M = S1 @ P2 + S2 @ P3
+    skew = np.swapaxes(M, -1, -2) - M
+    h = skew[:, _VEE_ROWS, _VEE_COLS]
+    return G, h
+
+
+def _blocks(cov: np.ndarray) -> np.ndarray:
+    """A view (..., 2, 2, 3, 3) of (..., 6, 6): [..., i, j, :, :] is block (i, j), (omega, v)."""
+    return cov.reshape((*cov.shape[:-2], 2, 3, 2, 3)).swapaxes(-3, -2)
+
+
+def translation_likelihood(R: np.ndarray, cov_a: np.ndarray, cov_b: np.ndarray) -> np.ndarray:
+    """t minimising the Jeffreys divergence of Eq. (18)'s two sides (module docstring).
+
+    Problems with a (near-)singular covariance get the Eq. (20b) solution.
+    """
+    return likelihood_with_fallback(R, cov_a, cov_b, translation_eq20b(R, cov_a, cov_b))[0]
+
+
+def likelihood_with_fallback(
+    R: np.ndarray, cov_a: np.ndarray, cov_b: np.ndarray, t_fallback: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(t, used): the likelihood translation, and ``t_fallback`` where ``used`` is False
+    (a covariance with condition number above :data:`LIKELIHOOD_MAX_CONDITION`)."""
+    m = R.shape[0]
+    both = np.concatenate([cov_a, cov_b])
+    inverses = se3.stack_inv(both)
+    # cond_F = |S|_F |S^-1|_F >= the 2-norm condition number; NaN/inf where singular.
+    norms = np.einsum("kij,kij->k", both, both) * np.einsum("kij,kij->k", inverses, inverses)
+    with np.errstate(invalid="ignore"):
+        well = norms < LIKELIHOOD_MAX_CONDITION**2
+    ok = well[:m] & well[m:]
+    if not ok.any():
+        return t_fallback, ok
+    inv_a, inv_b = inverses[:m], inverses[m:]
+    # The B blocks rotated into A's frame: Ad(R) S Ad(R)^T = [[R S_ij R^T]], both at once.
+    rotations = R[:, None, None, None]  # against (m, 2, 2, 2, 3, 3)
+    rotated = rotations @ _blocks(np.stack([inv_b, cov_b], 1)) @ np.swapaxes(rotations, -1, -2)
+    # forward: P = Sigma'_B^-1, S = Sigma_A, U = T (s = -1);
+    # reverse: P = Sigma_A^-1, S = Sigma'_B, U = T^-1 (s = +1). Both terms in one stack.
+    P = np.concatenate([rotated[:, 0], _blocks(inv_a)])
+    S = np.concatenate([_blocks(cov_a), rotated[:, 1]])
+    G, h = _quadratic_terms(P[:, 0, 1], P[:, 1, 1], S[:, 0, 0], S[:, 0, 1])
+    normal = np.where(ok[:, None, None], G[:m] + G[m:], _EYE3)
+    t = se3.stack_solve(normal, (h[:m] - h[m:])[..., None])[..., 0]
+    ok &= np.isfinite(t).all(axis=1)
+    return np.where(ok[:, None], t, t_fallback), ok
+
+
+def jeffreys_divergence(
+    R: np.ndarray, t: np.ndarray, cov_a: np.ndarray, cov_b: np.ndarray
+) -> np.ndarray:
+    """J(R, t) of the module docstring for stacks R (m, 3, 3), t (m, 3); (m,)."""
+    m = R.shape[0]
+    T = np.zeros((m, 6, 6))
+    T[:, _DIAG, _DIAG] = 1.0
+    T[:, 3:, :3] = -se3.so3_hat(t)
+    Ad = np.zeros((m, 6, 6))
+    Ad[:, :3, :3] = R
+    Ad[:, 3:, 3:] = R
+    model = T @ cov_a @ np.swapaxes(T, -1, -2)
+    target = Ad @ cov_b @ np.swapaxes(Ad, -1, -2)
+    both = se3.stack_solve(np.concatenate([target, model]), np.concatenate([model, target]))
+    return np.trace(both[:m], axis1=-2, axis2=-1) + np.trace(both[m:], axis1=-2, axis2=-1) - 12.0
+
+
+def _closest_pair(lam_a: np.ndarray, lam_b: np.ndarray) -> np.ndarray:
+    """Index (0: eigenvalues 1-2, 1: eigenvalues 2-3) of the closest pair, (k,)."""
+    gaps = np.diff(lam_a, axis=-1) / lam_a[..., -1:] + np.diff(lam_b, axis=-1) / lam_b[..., -1:]
+    return (gaps[..., 1] < gaps[..., 0]).astype(np.int64)
+
+
+def free_angle_error(lam_a: np.ndarray, lam_b: np.ndarray) -> np.ndarray:
+    """First-order error (rad) of Eq. (21)'s eigenvectors in the closest pair, (k,).
+
+    lam_a, lam_b (k, 3) ascending eigenvalues of the two rotation covariance blocks.
+    Eigenvector perturbation theory: a perturbation E of a symmetric matrix turns the
+    eigenvectors of a pair with gap g by about |E| / g. Eq. (18) makes the two spectra
+    equal, so their difference in the pair estimates |E|. Exact data gives 0.
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):  # vanishing spectra: refused
+        pair = _closest_pair(lam_a, lam_b)
+        rows = np.arange(lam_a.shape[0])
+        low, high = pair, pair + 1
+        gap = 0.5 * (lam_a[rows, high] - lam_a[rows, low] + lam_b[rows, high] - lam_b[rows, low])
+        mismatch = np.maximum(
+            np.abs(lam_a[rows, low] - lam_b[rows, low]),
+            np.abs(lam_a[rows, high] - lam_b[rows, high]),
+        )
+        return np.where(gap > 0, mismatch / np.where(gap > 0, gap, 1.0), np.inf)
+
+
+@dataclass
+class FreeAngleFit:
+    """The result of :func:`refine_free_angle` for one problem."""
+
+    R: np.ndarray  # (3, 3)
+    t: np.ndarray  # (3,)
+    moved_rad: float  # angle between this R and the Eq. (21) one
+    divergence: float  # J at (R, t)
+    divergence_before: float  # J at the Eq. (21) R with its likelihood t
+
+
+def _profile(R: np.ndarray, cov_a: np.ndarray, cov_b: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(t, J) with t the likelihood translation of each R (m, 3, 3) for one problem."""
+    m = R.shape[0]
+    ca = np.broadcast_to(cov_a, (m, 6, 6))
+    cb = np.broadcast_to(cov_b, (m, 6, 6))
+    t = translation_likelihood(R, ca, cb)
+    return t, jeffreys_divergence(R, t, ca, cb)
+
+
+def refine_free_angle(
+    R0: np.ndarray,
+    mean_a: np.ndarray,
+    cov_a: np.ndarray,
+    mean_b: np.ndarray,
+    cov_b: np.ndarray,
+    tie_ratio: float = 0.5,
+) -> FreeAngleFit | None:
+    """R_X with the angle that Eqs. (19)-(21) leave free chosen by the likelihood J.
+
+    For one problem whose rotation covariance has two (nearly) equal eigenvalues (the
+    solvers call it where the relative eigen-gap is below EIGENGAP_WARN and
+    :func:`free_angle_error` exceeds :data:`FREE_ANGLE_MIN_ERROR`).
+    Candidates: R(phi) = Q_A Rot_k(phi) W Q_B^T with Q_A, Q_B the eigenvectors, k the
+    distinct eigenvector, W = Q_A^T R0 Q_B (the Eq. 21 sign choice) or W with the signs of
+    axis k and one other flipped (R0 turned by pi about the third eigenvector: the two
+    families of Eq. (21) candidates not related by a rotation about axis k). J is searched
+    over phi on a grid of the full circle for both families, and polished. For symmetric
+    distributions J hardly distinguishes phi from phi + pi, so each family gives two
+    candidates, its minimum and the best phi at least a quarter turn away; among the four
+    the Eq. (17) rotation residual |R_MA R - R R_MB| decides, then (within ``tie_ratio``,
+    as in Eq. 21's choice) the Eq. (17) translation residual.
+
+    Returns None when no candidate lowers J by more than round-off (then Eq. (21)'s R0
+    stands: on exact data it already makes J zero) or when J is undefined.
+    """
+    lam_a, Q_a = np.linalg.eigh(cov_a[:3, :3])
+    lam_b, Q_b = np.linalg.eigh(cov_b[:3, :3])
+    k = 0 if _closest_pair(lam_a[None], lam_b[None])[0] else 2  # the distinct eigenvector
+    other = 0 if k == 2 else 1
+    axis = np.zeros(3)
+    axis[k] = 1.0
+    W0 = Q_a.T @ R0 @ Q_b  # the Eq. (21) sign choice: R(0) = R0
+    flip = np.ones(3)
+    flip[[k, other]] = -1.0
+    families = np.stack([W0, W0 * flip])  # (2, 3, 3); the second is R0 turned by pi
+
+    def rotations(phi: np.ndarray) -> np.ndarray:  # phi (2, n) -> R (2, n, 3, 3)
+        turn = se3.so3_exp(phi.reshape(-1, 1) * axis).reshape(*phi.shape, 3, 3)
+        return Q_a @ turn @ families[:, None] @ Q_b.T
+
+    step = 2.0 * np.pi / FREE_ANGLE_STEPS
+    grid = np.broadcast_to(np.arange(FREE_ANGLE_STEPS) * step - np.pi, (2, FREE_ANGLE_STEPS))
+    _, J = _profile(rotations(grid).reshape(-1, 3, 3), cov_a, cov_b)
+    J = J.reshape(2, FREE_ANGLE_STEPS)
+    if not np.isfinite(J).all():
+        return None
+    best = np.argmin(J, axis=1)
+    # the best phi at least a quarter turn from each family's minimum
+    distance = np.abs((grid - grid[[0, 1], best][:, None] + np.pi) % (2 * np.pi) - np.pi)
+    opposite = np.argmin(np.where(distance > np.pi / 2, J, np.inf), axis=1)
+    centres = np.stack([grid[[0, 1], best], grid[[0, 1], opposite]], 1)  # (2, 2)
+    # polish: a finer grid of +-1 step around each, then a parabola through the best three
+    offsets = np.linspace(-step, step, FREE_ANGLE_POLISH_STEPS)
+    fine = centres[..., None] + offsets  # (2, 2, P)
+    _, J_fine = _profile(rotations(fine.reshape(2, -1)).reshape(-1, 3, 3), cov_a, cov_b)
+    J_fine = J_fine.reshape(2, 2, -1)
+    i = np.clip(np.argmin(J_fine, axis=2), 1, FREE_ANGLE_POLISH_STEPS - 2)
+    left, mid, right = (
+        np.take_along_axis(J_fine, (i + d)[..., None], 2)[..., 0] for d in (-1, 0, 1)
+    )
+    curvature = left - 2.0 * mid + right
+    h = offsets[1] - offsets[0]
+    shift = np.where(
+        curvature > 0, 0.5 * h * (left - right) / np.where(curvature > 0, curvature, 1.0), 0.0
+    )
+    phi = np.take_along_axis(fine, i[..., None], 2)[..., 0] + np.clip(shift, -h, h)
+    R = rotations(phi).reshape(4, 3, 3)
+    t, J_best = _profile(R, cov_a, cov_b)
+    _, J0 = _profile(R0[None], cov_a, cov_b)
+    if not np.isfinite(J_best).all() or not J0[0] - J_best.min() > 1e-9 * (1.0 + abs(J0[0])):
+        return None
+    # Eq. (17) decides between the candidates J cannot tell apart
+    X = se3.make_transform(R, t)
+    rot_cost = np.linalg.norm(mean_a[:3, :3] @ R - R @ mean_b[:3, :3], axis=(1, 2))
+    trans_cost = np.linalg.norm((mean_a @ X - X @ mean_b)[:, :3, 3], axis=1)
+    order = np.argsort(rot_cost, kind="stable")
+    pick = int(order[0])
+    if rot_cost[order[0]] > tie_ratio * rot_cost[order[1]]:
+        tied = [int(c) for c in order if rot_cost[c] <= rot_cost[order[0]] / tie_ratio]
+        pick = min(tied, key=lambda c: (trans_cost[c], J_best[c]))
+    moved = float(se3.rotation_angle((R0.T @ R[pick])[None])[0])
+    return FreeAngleFit(R[pick], t[pick], moved, float(J_best[pick]), float(J0[0]))

@@ -1,0 +1,159 @@
+"""t_X from the covariances: the Gaussian likelihood of Eq. (18) against Eq. (20b).
+
+Independent expectations: exactness on conjugate data, the minimiser of the divergence
+found numerically, the swap identity solve(B, A) = solve(A, B)^-1, unit equivariance, the
+fallback on a singular covariance, lower error than Eq. (20b) on simulated recordings and
+agreement with the time-aligned answer on the shared real recording.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+from test_realdata_pipeline import realistic_recording
+
+from axxb_cli.core import motions, robust, se3, simulate, sync
+from axxb_cli.core.likelihood import translation_eq20b, translation_likelihood
+from axxb_cli.core.metrics import transform_difference
+from axxb_cli.core.solvers import solve
+from axxb_cli.errors import AxxbError
+
+ETH_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "eth-hand-eye"
+
+
+def _spd(rng: np.random.Generator, scale: np.ndarray) -> np.ndarray:
+    M = rng.normal(size=(6, 6)) * scale[:, None]
+    return M @ M.T + 0.1 * np.diag(scale**2)
+
+
+def _divergence(t: np.ndarray, R: np.ndarray, cov_a: np.ndarray, cov_b: np.ndarray) -> float:
+    """Jeffreys divergence of N(0, T Sigma_A T^T) and N(0, Ad(R) Sigma_B Ad(R)^T), by hand."""
+    T = np.eye(6)
+    T[3:, :3] = -se3.so3_hat(t)
+    Ad_R = np.zeros((6, 6))
+    Ad_R[:3, :3] = Ad_R[3:, 3:] = R
+    model = T @ cov_a @ T.T
+    target = Ad_R @ cov_b @ Ad_R.T
+    return float(
+        np.trace(np.linalg.solve(target, model)) + np.trace(np.linalg.solve(model, target)) - 12
+    )
+
+
+def test_likelihood_is_the_numerical_minimiser_of_the_divergence() -> None:
+    rng = np.random.default_rng(4)
+    scale = np.array([0.5, 0.4, 0.3, 0.08, 0.05, 0.1])
+    R = se3.so3_exp(rng.normal(size=(1, 3)))[0]
+    cov_a, cov_b = _spd(rng, scale), _spd(rng, scale)
+    t = translation_likelihood(R[None], cov_a[None], cov_b[None])[0]
+    numeric = minimize(_divergence, np.zeros(3), args=(R, cov_a, cov_b), tol=1e-14).x
+    np.testing.assert_allclose(t, numeric, atol=1e-6)
+    # and it is not Eq. (20b)'s answer on such (inconsistent) covariances
+    assert np.linalg.norm(t - translation_eq20b(R[None], cov_a[None], cov_b[None])[0]) > 1e-3
+
+
+@pytest.mark.parametrize("estimator", [translation_likelihood, translation_eq20b])
+def test_exact_on_conjugate_covariances(estimator) -> None:
+    """Sigma_B = Ad(X^-1) Sigma_A Ad(X^-1)^T exactly: both estimators give t_X to 1e-12."""
+    rng = np.random.default_rng(7)
+    X = simulate.random_transform(rng)
+    cov_a = _spd(rng, np.array([0.5, 0.4, 0.3, 0.2, 0.1, 0.3]))
+    Ad = se3.adjoint(se3.inverse(X[None]))[0]
+    cov_b = Ad @ cov_a @ Ad.T
+    t = estimator(X[None, :3, :3], cov_a[None], cov_b[None])[0]
+    np.testing.assert_allclose(t, X[:3, 3], atol=1e-12)
+
+
+def test_singular_covariance_falls_back_to_eq20b() -> None:
+    rng = np.random.default_rng(2)
+    R = se3.so3_exp(rng.normal(size=(2, 3)))
+    cov = np.stack([_spd(rng, np.ones(6)) for _ in range(4)])
+    cov[1, 5, :] = cov[1, :, 5] = 0.0  # no spread along v_z in the second A set
+    cov_a, cov_b = cov[:2], cov[2:]
+    t = translation_likelihood(R, cov_a, cov_b)
+    t_20b = translation_eq20b(R, cov_a, cov_b)
+    np.testing.assert_array_equal(t[1], t_20b[1])
+    assert np.linalg.norm(t[0] - t_20b[0]) > 1e-3  # the regular problem is not affected
+
+
+def _noisy_problem(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    X, B0 = simulate.random_transform(rng), simulate.random_transform(rng)
+    A, B = simulate.generate("eq44", 200, 0.9, X, B0, rng)
+    B = simulate.add_noise(B, 0.02, 0.01, rng)
+    return X, A, simulate.scramble(B, 1.0, rng)
+
+
+@pytest.mark.parametrize("method", ["batch", "batch1", "batch2"])
+def test_swapping_the_streams_inverts_x(method: str) -> None:
+    """Solving B X' = X' A gives X' = X^-1: the likelihood treats A and B alike."""
+    _, A, B = _noisy_problem(3)
+    forward = solve(A, B, method)
+    backward = solve(B, A, method)
+    assert forward.fit == backward.fit == "likelihood"
+    np.testing.assert_allclose(backward.X @ forward.X, np.eye(4), atol=1e-10)
+
+
+def test_eq20b_is_not_swap_symmetric_on_noisy_data() -> None:
+    """The identity above is a property of the estimator, not of every estimator."""
+    _, A, B = _noisy_problem(3)
+    product = solve(B, A, "batch", "paper").X @ solve(A, B, "batch", "paper").X
+    assert np.linalg.norm(product[:3, 3]) > 1e-4
+
+
+def test_translation_scales_with_the_length_unit() -> None:
+    _, A, B = _noisy_problem(5)
+    A_mm, B_mm = A.copy(), B.copy()
+    A_mm[:, :3, 3] *= 1000.0
+    B_mm[:, :3, 3] *= 1000.0
+    metres = solve(A, B, "batch").X
+    millimetres = solve(A_mm, B_mm, "batch").X
+    np.testing.assert_allclose(millimetres[:3, :3], metres[:3, :3], atol=1e-9)
+    np.testing.assert_allclose(millimetres[:3, 3], 1000.0 * metres[:3, 3], rtol=1e-8)
+
+
+def test_unknown_estimator_is_refused() -> None:
+    _, A, B = _noisy_problem(1)
+    with pytest.raises(AxxbError, match="unknown fit 'eq20c'"):
+        solve(A, B, "batch", "eq20c")
+
+
+def test_kronecker_reports_no_batch_estimator() -> None:
+    _, A, B = _noisy_problem(0)
+    assert solve(A, B, "kronecker").fit is None
+
+
+def test_likelihood_beats_eq20b_on_simulated_recordings() -> None:
+    """Camera-like noise (0.6 deg, 8 mm per pose): 30 recordings, same R_X for both."""
+    errors = {"likelihood": [], "paper": []}
+    for seed in range(30):
+        a, b, X, _, _ = realistic_recording(seed, rot_noise_deg=0.6, trans_noise=0.008)
+        a, _ = robust.reject_temporal_outliers(a)
+        b, _ = robust.reject_temporal_outliers(b)
+        offset = sync.refine_offset(a, b, sync.estimate_offset(a, b)).offset
+        sets = motions.build_motions(a, sync.shift_stream(b, offset))
+        for estimator, found in errors.items():
+            found.append(transform_difference(solve(sets.A, sets.B, "batch", estimator).X, X)[1])
+    # measured: mean 3.7 mm against 4.3 mm (20 seeds: 4.0 against 4.3)
+    assert np.mean(errors["likelihood"]) < 0.92 * np.mean(errors["paper"])
+
+
+@pytest.mark.skipif(not ETH_DIR.is_dir(), reason=f"ETH recordings not present at {ETH_DIR}")
+def test_primesense_recording_within_half_a_degree_and_10_mm_of_time_aligned() -> None:
+    """Issue 7's goal on the shared hand-held camera recording (measured 0.04 deg, 3 mm)."""
+    from axxb_cli.io.reader import read_stream
+
+    hand = read_stream(ETH_DIR / "2017-04-09-18-14-38_vicon_prime_sense.csv")
+    eye = read_stream(ETH_DIR / "2017-04-09-18-14-38_W_camera_rgb_image_raw.csv")
+    hand, _ = robust.reject_temporal_outliers(hand)
+    eye, _ = robust.reject_temporal_outliers(eye)
+    aligned = sync.time_aligned_solution(hand, eye)
+    sets = motions.build_motions(hand, sync.shift_stream(eye, aligned.offset.offset))
+    rotation, distance = transform_difference(solve(sets.A, sets.B, "batch").X, aligned.result.X)
+    assert np.degrees(rotation) < 0.5 and distance < 0.010
+    _, distance_20b = transform_difference(
+        solve(sets.A, sets.B, "batch", "paper").X, aligned.result.X
+    )
+    assert distance_20b > 0.012  # the paper's Eq. (20b) alone: 15.7 mm
