@@ -157,3 +157,86 @@ def test_primesense_recording_within_half_a_degree_and_10_mm_of_time_aligned() -
         solve(sets.A, sets.B, "batch", "paper").X, aligned.result.X
     )
     assert distance_20b > 0.012  # the paper's Eq. (20b) alone: 15.7 mm
+
+
+# ------------------------------------------------------------------ the free angle
+
+
+def _yaw_dominated(seed: int, n: int = 400) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Motions rotating mostly about one axis (std 0.8 rad; 0.05 rad about the others),
+    with anisotropic translations, A and B drawn independently, B noisy: the two small
+    eigenvalues of the rotation covariance coincide up to sampling noise."""
+    rng = np.random.default_rng(100 + seed)
+    X = simulate.random_transform(rng, 1.0)
+    spread = np.array([0.05, 0.05, 0.8, 0.15, 0.05, 0.1])
+    twists = rng.normal(size=(n, 6)) * spread
+    frame = simulate.random_transform(rng, 2.0)
+    frame[:3, 3] = 0.0
+    mean = simulate.random_transform(rng, 1.0)
+    A = mean @ frame @ se3.exp(twists) @ se3.inverse(frame[None])
+    A_other = mean @ frame @ se3.exp(rng.normal(size=(n, 6)) * spread) @ se3.inverse(frame[None])
+    B = simulate.add_noise(se3.inverse(X[None]) @ A_other @ X, 0.005, 0.003, rng)
+    return X, A, B
+
+
+def test_free_angle_fitted_where_eq21_cannot_fix_it() -> None:
+    """12 yaw-dominated problems: Eq. (21) alone is off by 8-180 deg (its eigenvectors in
+    the degenerate plane are noise); with the free angle fitted, batch is within 2 deg."""
+    paper, fitted = [], []
+    for seed in range(12):
+        X, A, B = _yaw_dominated(seed)
+        result = solve(A, B, "batch")
+        assert result.metrics["eigengap_a"] < 1e-2
+        assert result.metrics["free_angle_rad"] > 0.0
+        assert any("fitted by the likelihood" in w for w in result.warnings)
+        fitted.append(np.degrees(transform_difference(result.X, X)[0]))
+        paper.append(np.degrees(transform_difference(solve(A, B, "batch", "paper").X, X)[0]))
+    # measured: max 1.7 deg (mean 1.1) against a mean of 73 deg
+    assert max(fitted) < 2.5, fitted
+    assert np.mean(paper) > 30.0 and min(paper) > 1.0, paper
+
+
+def test_free_angle_left_alone_on_exact_data() -> None:
+    """Exactly conjugate sets with a degenerate spectrum: Eq. (21) is exact, J is zero,
+    nothing is refined and X stays exact."""
+    X, A, _ = _yaw_dominated(0)
+    B = se3.inverse(X[None]) @ A @ X
+    result = solve(A, B, "batch")
+    assert result.metrics["eigengap_a"] < 1e-2
+    assert result.metrics["free_angle_rad"] == 0.0
+    rotation, distance = transform_difference(result.X, X)
+    assert rotation < 1e-9 and distance < 1e-9
+
+
+def test_free_angle_error_is_the_first_order_eigenvector_error() -> None:
+    from axxb_cli.core.likelihood import free_angle_error
+
+    lam = np.array([[1.0, 1.1, 5.0]])
+    assert free_angle_error(lam, lam)[0] == 0.0
+    noisy = lam + np.array([[0.01, -0.01, 0.0]])
+    # mismatch 0.01 over the pair's gap of (0.1 + 0.08) / 2
+    assert free_angle_error(lam, noisy)[0] == pytest.approx(0.01 / 0.09)
+    # the closest pair may be the upper one
+    upper = np.array([[0.2, 3.0, 3.05]])
+    shifted = upper + np.array([[0.0, 0.0, 0.005]])
+    assert free_angle_error(upper, shifted)[0] == pytest.approx(0.005 / 0.0525)
+
+
+@pytest.mark.skipif(not ETH_DIR.is_dir(), reason=f"ETH recordings not present at {ETH_DIR}")
+def test_falcon_recording_free_angle() -> None:
+    """falcon, camera d: a multicopter yawing (relative eigen-gap 1e-3). Eq. (21) alone
+    lands 9.6 deg from the time-aligned answer; with the free angle fitted 1.4 deg / 8 mm."""
+    from axxb_cli.io.reader import read_stream
+
+    hand = read_stream(ETH_DIR / "5_falcon_merged_vicon_falcon-2017-04-07-12-36-38.csv")
+    eye = read_stream(ETH_DIR / "5_falcon_merged-2017-04-07-12-36-38_W_d.csv")
+    hand, _ = robust.reject_temporal_outliers(hand)
+    eye, _ = robust.reject_temporal_outliers(eye)
+    aligned = sync.time_aligned_solution(hand, eye)
+    sets = motions.build_motions(hand, sync.shift_stream(eye, aligned.offset.offset))
+    rotation, distance = transform_difference(solve(sets.A, sets.B, "batch").X, aligned.result.X)
+    assert np.degrees(rotation) < 2.0 and distance < 0.010
+    rotation_paper, _ = transform_difference(
+        solve(sets.A, sets.B, "batch", "paper").X, aligned.result.X
+    )
+    assert np.degrees(rotation_paper) > 5.0

@@ -16,6 +16,7 @@ does not depend on the sets stacked with it.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -101,20 +102,45 @@ for _block_row, _block_col, _offset in ((0, 0, 0), (1, 1, 0), (1, 0, 3)):
     for _row, _col, _k, _sign in se3.HAT_ENTRIES:
         _AD_MAP[_offset + _k, 6 * (3 * _block_row + _row) + 3 * _block_col + _col] = _sign
 
-# ad(xi)^2 = sum_pq xi_p xi_q E_p E_q (E_p = ad(e_p)) = sum over the 21 pairs p <= q of
-# xi_p xi_q (E_p E_q + E_q E_p) (once for p = q): the quadratic and quartic terms of
-# J_l^-1 averaged over samples are contractions of the samples' weighted second and
-# fourth moments with these constants.
-_AD_BASIS = _AD_MAP.reshape(6, 6, 6)
-_PAIR_P, _PAIR_Q = np.triu_indices(6)
-_AD_SQUARE_BASIS = np.einsum("pij,qjk->pqik", _AD_BASIS, _AD_BASIS)
-_AD_SQUARE_BASIS = (
-    _AD_SQUARE_BASIS + np.swapaxes(_AD_SQUARE_BASIS, 0, 1) * (1.0 - np.eye(6))[:, :, None, None]
-)[_PAIR_P, _PAIR_Q]  # (21, 6, 6)
-_QUADRATIC_MAP = _AD_SQUARE_BASIS.reshape(21, 36)
-_QUARTIC_MAP = np.einsum("aij,bjk->abik", _AD_SQUARE_BASIS, _AD_SQUARE_BASIS).reshape(441, 36)
 _EYE6 = np.eye(6)
-#: Samples per block in the moment sums (bounds the (S, 21, block) temporaries).
+
+
+def _jacobian_map() -> np.ndarray:
+    """(42, 36): vec(H - I) = [vec(G) / n, mean twist] @ this, for the Jacobian of Eq. (14a).
+
+    Used by :meth:`_NewtonPieces.mean_jacobian`.
+
+    G (6 x 6) holds the weighted moments: P = G[:3, :3] = sum_i beta_i w_i w_i^T,
+    X = G[:3, 3:] = sum_i beta_i w_i v_i^T and Y = G[3:, :3] = -2 sum_i alpha_2,i p_i w_i w_i^T;
+    H's diagonal blocks are (P - tr(P) I) / n, its lower-left block
+    (X + X^T + Y - (2 tr X + tr Y) I) / n, and -ad(mean twist) / 2 is added (row-major vec).
+    """
+    out = np.zeros((42, 36))
+
+    def g(row: int, col: int) -> int:
+        return 6 * row + col
+
+    for a, b in itertools.product(range(3), range(3)):
+        for offset in (0, 3):  # top-left and bottom-right blocks: P - tr(P) I
+            h = g(offset + a, offset + b)
+            out[g(a, b), h] += 1.0
+            if a == b:
+                for k in range(3):
+                    out[g(k, k), h] -= 1.0
+        h = g(3 + a, b)  # lower-left block: X + X^T + Y - (2 tr X + tr Y) I
+        out[g(a, 3 + b), h] += 1.0
+        out[g(b, 3 + a), h] += 1.0
+        out[g(3 + a, b), h] += 1.0
+        if a == b:
+            for k in range(3):
+                out[g(k, 3 + k), h] -= 2.0
+                out[g(3 + k, k), h] -= 1.0
+    out[36:] = -0.5 * _AD_MAP
+    return out
+
+
+_JACOBIAN_MAP = _jacobian_map()
+#: Samples per block in the moment sums of the Jacobian (bounds the (S, 6, block) temporaries).
 MOMENT_BLOCK = 1 << 14
 
 
@@ -150,68 +176,82 @@ class _NewtonPieces:
     """J_l^-1 coefficients of every sample of a stack, for the Newton step of Eq. (14a)."""
 
     twists: np.ndarray  # (S, 6, n)
+    theta: np.ndarray  # (S, n) rotation angles
     alpha_1: np.ndarray  # (S, n)
     alpha_2: np.ndarray
-    _pairs: np.ndarray | None = None
-
-    def _blocks(self):
-        """Yield (lo, hi, twists block, pair products xi_p xi_q (S, 21, block))."""
-        S, _, n = self.twists.shape
-        step = max(1, MOMENT_BLOCK // max(1, S))
-        if n <= step:
-            if self._pairs is None:
-                self._pairs = self.twists[:, _PAIR_P] * self.twists[:, _PAIR_Q]
-            yield 0, n, self.twists, self._pairs
-            return
-        for lo in range(0, n, step):
-            hi = min(n, lo + step)
-            block = self.twists[:, :, lo:hi]
-            yield lo, hi, block, block[:, _PAIR_P] * block[:, _PAIR_Q]
 
     def mean_jacobian(self, mean_twist: np.ndarray) -> np.ndarray:
-        """(S, 6, 6): 1/n sum_i J_l^-1(xi_i), ``mean_twist`` = 1/n sum_i xi_i.
+        """(S, 6, 6): 1/n sum_i J_l^-1(xi_i), ``mean_twist`` = 1/n sum_i xi_i, in closed form.
 
-        1/n sum_i (alpha_1 ad_i^2 + alpha_2 ad_i^4) from the alpha-weighted second and
-        fourth moments of the twists (sums over samples done as matrix products).
-        """
-        S, n = self.alpha_1.shape
-        second = fourth = None
-        for lo, hi, _, pairs in self._blocks():
-            part_2 = (pairs @ self.alpha_1[:, lo:hi, None])[:, :, 0]
-            part_4 = (pairs * self.alpha_2[:, None, lo:hi]) @ np.swapaxes(pairs, 1, 2)
-            if second is None:  # 0 + x == x: the same sums as accumulating from zeros
-                second, fourth = part_2, part_4
-            else:
-                second += part_2
-                fourth += part_4
-        terms = second @ _QUADRATIC_MAP + fourth.reshape(S, 441) @ _QUARTIC_MAP
-        mean_ad = (mean_twist @ _AD_MAP).reshape(S, 6, 6)
-        return _EYE6 - 0.5 * mean_ad + terms.reshape(S, 6, 6) / n
-
-    def apply(self, delta: np.ndarray) -> np.ndarray:
-        """(S, 6, n): J_l^-1(xi_i) delta_s for every sample.
-
-        ad(xi) delta = -ad(delta) xi; ad(xi)^2 (6 x 6 per sample) from the pair products;
-        ad(xi)^4 delta = ad(xi)^2 (ad(xi)^2 delta).
+        With ad(xi) = [[W, 0], [V, W]] (W = hat(w), V = hat(v), xi = (w, v)) and
+        hat(a) hat(b) = b a^T - (a . b) I: W^2 = w w^T - theta^2 I, W^4 = -theta^2 W^2, and
+        C = V W + W V = w v^T + v w^T - 2 p I with p = w . v, so ad^2 = [[W^2, 0], [C, W^2]],
+        ad^4 = [[W^4, 0], [C W^2 + W^2 C, W^4]] with
+        C W^2 + W^2 C = -2 p w w^T - theta^2 (w v^T + v w^T) + 4 p theta^2 I. Hence
+        alpha_1 ad^2 + alpha_2 ad^4 has diagonal blocks beta (w w^T - theta^2 I),
+        beta = alpha_1 - alpha_2 theta^2, and lower-left block
+        beta (w v^T + v w^T) - 2 alpha_2 p w w^T - 2 p (alpha_1 - 2 alpha_2 theta^2) I:
+        all sums over the samples come from one matrix product of the weighted rotation
+        parts with the twists (the moments G of :func:`_jacobian_map`; theta^2 = |w|^2
+        gives sum beta theta^2 = tr P and sum p (alpha_1 - 2 alpha_2 theta^2) = tr X + tr Y / 2).
         """
         S, _, n = self.twists.shape
-        out = np.empty((S, 6, n))
-        minus_ad_delta = -(delta @ _AD_MAP).reshape(S, 6, 6)
-        for lo, hi, block, pairs in self._blocks():
-            ad2 = (np.swapaxes(pairs, 1, 2) @ _QUADRATIC_MAP).reshape(S, hi - lo, 6, 6)
-            u2 = (ad2.reshape(S, -1, 6) @ delta[:, :, None]).reshape(S, hi - lo, 6, 1)
-            u4 = (ad2 @ u2)[..., 0]
-            res = np.swapaxes(u2[..., 0] * self.alpha_1[:, lo:hi, None], 1, 2)
-            res += np.swapaxes(u4 * self.alpha_2[:, lo:hi, None], 1, 2)
-            res -= 0.5 * (minus_ad_delta @ block)
-            res += delta[:, :, None]
-            out[:, :, lo:hi] = res
+        step = max(1, MOMENT_BLOCK // max(1, S))
+        moments = None
+        for lo in range(0, n, step):
+            hi = min(n, lo + step)
+            twists = self.twists[:, :, lo:hi]
+            omega, theta = twists[:, :3], self.theta[:, lo:hi]
+            alpha_1, alpha_2 = self.alpha_1[:, lo:hi], self.alpha_2[:, lo:hi]
+            weights = np.empty((S, 2, 1, hi - lo))
+            np.subtract(alpha_1, alpha_2 * theta * theta, out=weights[:, 0, 0])
+            p = np.einsum("sin,sin->sn", omega, twists[:, 3:])
+            np.multiply(alpha_2, -2.0 * p, out=weights[:, 1, 0])
+            part = (weights * omega[:, None]).reshape(S, 6, -1) @ np.swapaxes(twists, 1, 2)
+            moments = part if moments is None else moments + part
+        flat = np.concatenate([moments.reshape(S, 36) / n, mean_twist], axis=1) @ _JACOBIAN_MAP
+        return flat.reshape(S, 6, 6) + _EYE6
+
+    def apply(self, delta: np.ndarray) -> np.ndarray:
+        """(S, 6, n): J_l^-1(xi_i) delta_s for every sample, in closed form.
+
+        -ad(xi) delta / 2 = ad(delta) xi / 2 (one product per set); with delta = (a, b) and
+        the blocks of :meth:`mean_jacobian`, (alpha_1 ad^2 + alpha_2 ad^4) delta has
+        rotation part beta (w (w . a) - theta^2 a) and translation part
+        beta (w (v . a) + v (w . a) + w (w . b) - theta^2 b) - 2 alpha_2 p (w . a) w
+        - 2 p (alpha_1 - 2 alpha_2 theta^2) a, from the dot products w . a, v . a, w . b.
+        """
+        S = self.twists.shape[0]
+        omega, v = self.twists[:, :3], self.twists[:, 3:]
+        a, b = delta[:, :3, None], delta[:, 3:, None]
+        dots = (delta @ _APPLY_DOTS_MAP).reshape(S, 3, 6) @ self.twists  # w.a, v.a, w.b
+        theta_sq = self.theta * self.theta
+        alpha_2_theta_sq = self.alpha_2 * theta_sq
+        beta = self.alpha_1 - alpha_2_theta_sq
+        p = np.einsum("sin,sin->sn", omega, v)
+        beta_wa = beta * dots[:, 0]
+        beta_theta_sq = (beta * theta_sq)[:, None]
+        out = 0.5 * ((delta @ _AD_MAP).reshape(S, 6, 6) @ self.twists)
+        out += delta[:, :, None]
+        out[:, :3] += omega * beta_wa[:, None] - a * beta_theta_sq
+        w_coefficient = beta * (dots[:, 1] + dots[:, 2]) - 2.0 * self.alpha_2 * p * dots[:, 0]
+        out[:, 3:] += omega * w_coefficient[:, None] + v * beta_wa[:, None]
+        out[:, 3:] -= a * (2.0 * p * (beta - alpha_2_theta_sq))[:, None] + b * beta_theta_sq
         return out
+
+
+#: delta @ map = rows (a, 0), (0, a), (b, 0) of a (3, 6) matrix, delta = (a, b): times the
+#: twists (w, v) it gives the dot products w . a, v . a and w . b.
+_APPLY_DOTS_MAP = np.zeros((6, 18))
+for _k in range(3):
+    _APPLY_DOTS_MAP[_k, _k] = 1.0
+    _APPLY_DOTS_MAP[_k, 6 + 3 + _k] = 1.0
+    _APPLY_DOTS_MAP[3 + _k, 12 + _k] = 1.0
 
 
 def _newton_pieces(twists: np.ndarray, angles: np.ndarray) -> _NewtonPieces:
     alpha_1, alpha_2 = _inverse_jacobian_coefficients(angles)
-    return _NewtonPieces(twists, alpha_1, alpha_2)
+    return _NewtonPieces(twists, angles, alpha_1, alpha_2)
 
 
 def mean_inverse_left_jacobian(twists: np.ndarray, angles: np.ndarray) -> np.ndarray:
@@ -310,7 +350,12 @@ def batch_mean_stack(
             part = (
                 pieces
                 if len(short) == len(idx)
-                else _NewtonPieces(pieces.twists[rows], pieces.alpha_1[rows], pieces.alpha_2[rows])
+                else _NewtonPieces(
+                    pieces.twists[rows],
+                    pieces.theta[rows],
+                    pieces.alpha_1[rows],
+                    pieces.alpha_2[rows],
+                )
             )
             twists_new = part.twists - part.apply(step[rows])
             F_new = _sample_mean(twists_new)
@@ -444,6 +489,11 @@ def second_order_sums(poses: np.ndarray) -> np.ndarray:
     return np.swapaxes(flat, 1, 2) @ flat
 
 
+def _every(mask: np.ndarray) -> bool:
+    """``mask.all()`` for the small (S,) masks of the iterations, without numpy's reduction."""
+    return False not in mask.tolist()
+
+
 def second_order_mean_stack(
     poses: np.ndarray,
     initial: np.ndarray | None = None,
@@ -471,7 +521,8 @@ def second_order_mean_stack(
     threshold = tolerance * scale
     K5 = (second_order_sums(poses) / (2.0 * n)).reshape(S, 4, 4, 4, 4)  # [i, j, k, l]
     Q = K5.transpose(0, 1, 4, 2, 3).reshape(S, 16, 16)  # [(i, l), (j, k)]
-    K_top = np.ascontiguousarray(K5[:, :3, :3])  # [i, d, m, l] for i, d < 3
+    # [(i, l, d), m] = K[i, d, m, l] for i, d < 3: times M^-1^T gives J[(i, l), (d, c)].
+    K_top = np.ascontiguousarray(K5[:, :3, :3].transpose(0, 1, 4, 2, 3)).reshape(S, 36, 4)
     twice_mean = 2.0 * mean_matrix
 
     def residual_of(M_s: np.ndarray, sel: slice | np.ndarray):
@@ -487,29 +538,33 @@ def second_order_mean_stack(
     iterations = np.zeros(S, dtype=np.int64)
     active = np.ones(S, dtype=bool)
     for iteration in range(1, max_iterations + 1):
-        done = active & (res_norm <= threshold)
-        iterations[done] = iteration - 1
-        active &= ~done
-        idx = np.flatnonzero(active)
-        if idx.size == 0:
-            break
-        sel = everything if idx.size == S else idx
+        # A set that has converged stops; it keeps the count of its last iteration.
+        active &= ~(res_norm <= threshold)
+        if _every(active):  # the common case: no index arrays
+            sel = idx = everything
+        else:
+            idx = np.flatnonzero(active)
+            if idx.size == 0:
+                break
+            sel = idx
         iterations[sel] = iteration
         M_act = M[sel]
-        # [i, d, c, l] = sum_m M^-1[c, m] K[i, d, m, l]  ->  J[(i, l), (d, c)]
-        J = (M_inv[sel][:, None, None] @ K_top[sel]).transpose(0, 1, 4, 2, 3).reshape(-1, 12, 12)
-        J -= 1.5 * (M_act[:, :3, :3].reshape(-1, 9) @ _KRON_I4_MAP).reshape(-1, 12, 12)
-        b = -F[sel][:, :3, :].reshape(-1, 12, 1)
-        omega_top = se3.stack_solve(J, b)  # NaN for a singular J: the set stops below
-        # M (I + Omega) = M + M[:, :3] Omega[:3, :]; Omega[d, c] = omega[4d + c].
-        M_new = M_act + M_act[:, :, :3] @ omega_top.reshape(-1, 3, 4)
-        usable = np.isfinite(M_new).all(axis=(1, 2))
-        if usable.all():
+        # J[(i, l), (d, c)] = sum_m K[i, d, m, l] M^-1[c, m] - 3/2 M[i, d] delta_lc
+        J = (K_top[sel] @ np.swapaxes(M_inv[sel], 1, 2)).reshape(-1, 144)
+        J -= (1.5 * M_act[:, :3, :3]).reshape(-1, 9) @ _KRON_I4_MAP
+        # J omega = -F[:3] with Omega[d, c] = omega[4d + c], solved as J (-omega) = F[:3]
+        # (the same numbers negated); NaN where J is singular (the set stops below).
+        minus_omega = se3.stack_solve(J.reshape(-1, 12, 12), F[sel][:, :3, :].reshape(-1, 12, 1))
+        # M (I + Omega) = M + M[:, :3] Omega[:3, :]
+        M_new = M_act - M_act[:, :, :3] @ minus_omega.reshape(-1, 3, 4)
+        if np.isfinite(np.add.reduce(M_new, axis=None)):  # inf/NaN anywhere makes it non-finite
             usable = np.abs(se3.stack_det(M_new)) >= 1e-12
         else:
+            usable = np.isfinite(M_new).all(axis=(1, 2))
             usable[usable] = np.abs(se3.stack_det(M_new[usable])) >= 1e-12
-        usable &= active[idx]
-        if not usable.all():
+        if not _every(usable):
+            if isinstance(idx, slice):
+                idx = np.arange(S)
             active[idx[~usable]] = False
             if not usable.any():
                 continue
@@ -523,14 +578,17 @@ def second_order_mean_stack(
             M[sel] = M_new
             F_new, M_inv_new, norm_new = residual_of(M_new, sel)
             F[sel], M_inv[sel], res_norm[sel] = F_new, M_inv_new, norm_new
-        finite = np.isfinite(norm_new)
-        if not finite.all():
-            active[idx[~finite]] = False
-        better = finite & (norm_new < best_norm[sel])
-        if better.all():
+        better = norm_new < best_norm[sel]  # False where the norm is NaN
+        if _every(better):
             best_norm[sel] = norm_new
             best_M[sel] = M_new
-        elif better.any():
+            continue
+        if isinstance(idx, slice):
+            idx = np.arange(S)
+        finite = np.isfinite(norm_new)
+        if not _every(finite):
+            active[idx[~finite]] = False
+        if True in better.tolist():
             chosen = idx[better]
             best_norm[chosen] = norm_new[better]
             best_M[chosen] = M_new[better]
