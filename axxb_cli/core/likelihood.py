@@ -59,9 +59,6 @@ FREE_ANGLE_POLISH_STEPS = 33
 _BASIS_HATS = se3.so3_hat(np.eye(3))  # (3, 3, 3): hat(e_k)
 _EYE3 = np.eye(3)
 _DIAG = np.arange(6)
-#: vee(W)_x = W[2, 1], vee(W)_y = W[0, 2], vee(W)_z = W[1, 0] for skew W.
-_VEE_ROWS = np.array([2, 0, 1])
-_VEE_COLS = np.array([1, 2, 0])
 
 
 def translation_eq20b(R: np.ndarray, cov_a: np.ndarray, cov_b: np.ndarray) -> np.ndarray:
@@ -77,33 +74,51 @@ def translation_eq20b(R: np.ndarray, cov_a: np.ndarray, cov_b: np.ndarray) -> np
     return se3.stack_solve(normal, (np.swapaxes(system, -1, -2) @ rhs[..., None]))[..., 0]
 
 
-def _quadratic_terms(
-    P2: np.ndarray, P3: np.ndarray, S1: np.ndarray, S2: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """(G, h) with tr(P U S U^T) = const + t^T G t + 2 s h^T t for U = [[I, 0], [s hat(t), I]].
+def _quadratic_map() -> np.ndarray:
+    """(324, 12): [vec G, h] = vec(outer([P^2, P^3], [S^1, S^2])) @ this (:func:`_quadratic_terms`).
 
-    P, S symmetric 6 x 6 in (omega, v) blocks; only P^2, P^3, S^1, S^2 enter:
-    G_kl = tr(P^3 hat(e_k) S^1 hat(e_l)^T)
-         = (tr P^3 tr S^1 - tr P^3 S^1) I - tr(P^3) S^1 - tr(S^1) P^3 + P^3 S^1 + S^1 P^3,
-    h_k = tr(P^2 hat(e_k) S^1) + tr(P^3 hat(e_k) S^2) = vee(M^T - M)_k, M = S^1 P^2 + S^2 P^3.
-    t^T G t = |P3^(1/2) hat(t) S1^(1/2)|_F^2, so G is positive definite with P^3 and S^1.
+    G_kl = tr(P^3 hat(e_k) S^1 hat(e_l)^T) = sum P^3_ij S^1_lq hat(e_k)_jl hat(e_l)_iq and
+    h_k = tr(P^2 hat(e_k) S^1) + tr(P^3 hat(e_k) S^2) = sum P_ij S_li hat(e_k)_jl.
+    Rows: (P block, i, j, S block, l, q) with P blocks (P^2, P^3), S blocks (S^1, S^2).
     """
-    tr_p = np.trace(P3, axis1=-2, axis2=-1)[:, None, None]
-    tr_s = np.trace(S1, axis1=-2, axis2=-1)[:, None, None]
-    PS = P3 @ S1
-    sym = PS + np.swapaxes(PS, -1, -2)  # P S + S P (both symmetric)
-    tr_ps = 0.5 * np.trace(sym, axis1=-2, axis2=-1)[:, None, None]
-    G = sym - tr_p * S1 - tr_s * P3
-    G += (tr_p * tr_s - tr_ps) * _EYE3
-    M = S1 @ P2 + S2 @ P3
-    skew = np.swapaxes(M, -1, -2) - M
-    h = skew[:, _VEE_ROWS, _VEE_COLS]
-    return G, h
+    out = np.zeros((2, 3, 3, 2, 3, 3, 12))
+    H = _BASIS_HATS
+    eye = np.eye(3)
+    # G from (P^3, S^1): hat(e_k)[j, l] hat(e_n)[i, q]
+    out[1, :, :, 0, :, :, :9] = np.einsum("kjl,niq->ijlqkn", H, H).reshape(3, 3, 3, 3, 9)
+    # h from (P^2, S^1) and (P^3, S^2): hat(e_k)[j, l] delta(q, i)
+    h_part = np.einsum("kjl,qi->ijlqk", H, eye)
+    out[0, :, :, 0, :, :, 9:] = h_part
+    out[1, :, :, 1, :, :, 9:] = h_part
+    return out.reshape(324, 12)
 
 
-def _blocks(cov: np.ndarray) -> np.ndarray:
-    """A view (..., 2, 2, 3, 3) of (..., 6, 6): [..., i, j, :, :] is block (i, j), (omega, v)."""
-    return cov.reshape((*cov.shape[:-2], 2, 3, 2, 3)).swapaxes(-3, -2)
+_QUADRATIC_MAP = _quadratic_map()
+
+
+def _quadratic_terms(P: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """(m, 12) = [vec G, h] with tr(P U S U^T) = const + t^T G t + 2 s h^T t.
+
+    U = [[I, 0], [s hat(t), I]] and P, S symmetric 6 x 6 in (omega, v) blocks, of which
+    only P^2, P^3, S^1, S^2 enter: given as P (m, 2, 3, 3) = [P^2, P^3] and
+    S (m, 2, 3, 3) = [S^1, S^2]. G_kl = tr(P^3 hat(e_k) S^1 hat(e_l)^T) and
+    h_k = tr(P^2 hat(e_k) S^1) + tr(P^3 hat(e_k) S^2), contracted with one constant map
+    (:func:`_quadratic_map`). t^T G t = |P3^(1/2) hat(t) S1^(1/2)|_F^2, so G is positive
+    definite with P^3 and S^1.
+    """
+    m = P.shape[0]
+    outer = P.reshape(m, 18, 1) * S.reshape(m, 1, 18)
+    return outer.reshape(m, 324) @ _QUADRATIC_MAP
+
+
+def _v_columns(cov: np.ndarray) -> np.ndarray:
+    """[C^2, C^3] (m, 2, 3, 3): the v columns of (m, 6, 6) in (omega, v) order."""
+    return cov[:, :, 3:].reshape(-1, 2, 3, 3)
+
+
+def _omega_rows(cov: np.ndarray) -> np.ndarray:
+    """[C^1, C^2] (m, 2, 3, 3): the omega rows of (m, 6, 6) in (omega, v) order."""
+    return cov[:, :3, :].reshape(-1, 3, 2, 3).swapaxes(1, 2)
 
 
 def translation_likelihood(R: np.ndarray, cov_a: np.ndarray, cov_b: np.ndarray) -> np.ndarray:
@@ -130,16 +145,22 @@ def likelihood_with_fallback(
     if not ok.any():
         return t_fallback, ok
     inv_a, inv_b = inverses[:m], inverses[m:]
-    # The B blocks rotated into A's frame: Ad(R) S Ad(R)^T = [[R S_ij R^T]], both at once.
-    rotations = R[:, None, None, None]  # against (m, 2, 2, 2, 3, 3)
-    rotated = rotations @ _blocks(np.stack([inv_b, cov_b], 1)) @ np.swapaxes(rotations, -1, -2)
+    # Only [P^2; P^3] (the v columns of P) and [S^1, S^2] (the omega rows of S) enter. The B
+    # ones rotated into A's frame: Ad(R) S Ad(R)^T has blocks R S_ij R^T, all four at once.
+    b_parts = np.concatenate([_v_columns(inv_b), _omega_rows(cov_b)], 1)  # (m, 4, 3, 3)
+    b_parts = R[:, None] @ b_parts @ np.swapaxes(R, -1, -2)[:, None]
     # forward: P = Sigma'_B^-1, S = Sigma_A, U = T (s = -1);
     # reverse: P = Sigma_A^-1, S = Sigma'_B, U = T^-1 (s = +1). Both terms in one stack.
-    P = np.concatenate([rotated[:, 0], _blocks(inv_a)])
-    S = np.concatenate([_blocks(cov_a), rotated[:, 1]])
-    G, h = _quadratic_terms(P[:, 0, 1], P[:, 1, 1], S[:, 0, 0], S[:, 0, 1])
-    normal = np.where(ok[:, None, None], G[:m] + G[m:], _EYE3)
-    t = se3.stack_solve(normal, (h[:m] - h[m:])[..., None])[..., 0]
+    P = np.concatenate([b_parts[:, :2], _v_columns(inv_a)])
+    S = np.concatenate([_omega_rows(cov_a), b_parts[:, 2:]])
+    terms = _quadratic_terms(P, S)  # (2m, 12): forward terms, then reverse ones
+    normal = (terms[:m, :9] + terms[m:, :9]).reshape(m, 3, 3)
+    rhs = (terms[:m, 9:] - terms[m:, 9:])[..., None]
+    if ok.all():  # the common case
+        t = se3.stack_solve(normal, rhs)[..., 0]
+        if np.isfinite(t).all():
+            return t, ok
+    t = se3.stack_solve(np.where(ok[:, None, None], normal, _EYE3), rhs)[..., 0]
     ok &= np.isfinite(t).all(axis=1)
     return np.where(ok[:, None], t, t_fallback), ok
 

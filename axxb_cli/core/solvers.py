@@ -416,11 +416,16 @@ def _solve_key_equations_stack(
     if fit == "likelihood":  # the candidate stays the one Eq. (17) chose
         t, used = likelihood_with_fallback(R, cov_a, cov_b, t)
         estimators = ["likelihood" if u else "paper" for u in used.tolist()]
-        degenerate = np.minimum(gaps_a, gaps_b) < EIGENGAP_WARN
-        degenerate &= free_angle_error(lam_a, lam_b) > FREE_ANGLE_MIN_ERROR
-        for p in np.flatnonzero(degenerate & used).tolist():
-            if errors[p] is not None:
-                continue
+        # gaps below EIGENGAP_WARN (and so its warning) with Eq. (21) noisy in the pair
+        candidates = [
+            p
+            for p, (gap_a, gap_b) in enumerate(zip(gaps_a.tolist(), gaps_b.tolist(), strict=True))
+            if min(gap_a, gap_b) < EIGENGAP_WARN and errors[p] is None and used[p]
+        ]
+        if candidates:
+            noisy = free_angle_error(lam_a[candidates], lam_b[candidates]) > FREE_ANGLE_MIN_ERROR
+            candidates = [p for p, keep in zip(candidates, noisy.tolist(), strict=True) if keep]
+        for p in candidates:
             refined = refine_free_angle(
                 R[p], mean_a[p], cov_a[p], mean_b[p], cov_b[p], CANDIDATE_TIE_RATIO
             )
