@@ -1,7 +1,8 @@
-"""The solvers give the same X through numpy's public API as through its LAPACK gufuncs.
+"""The solvers give the same X through numpy's public API as through its private entries.
 
-se3 calls numpy.linalg's private gufuncs for speed and falls back to the public API on
-a numpy where they are missing or behave differently; both paths must agree.
+se3 calls numpy.linalg's private LAPACK gufuncs and numpy's C einsum for speed and falls
+back to the public API on a numpy where they are missing or behave differently; both
+paths must agree.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ def test_public_api_fallback_matches(method: str, monkeypatch: pytest.MonkeyPatc
     fast = solve(A, B, method)
     monkeypatch.setattr(se3, "_lapack", None)
     monkeypatch.setattr(se3, "_EXTOBJ_VAR", None)
+    monkeypatch.setattr(se3, "einsum", np.einsum)
     public = solve(A, B, method)
     assert np.abs(fast.X - public.X).max() < 1e-12
     assert fast.warnings == public.warnings

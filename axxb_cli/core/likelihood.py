@@ -69,7 +69,7 @@ def translation_eq20b(R: np.ndarray, cov_a: np.ndarray, cov_b: np.ndarray) -> np
     """
     cross_b = R @ cov_b[:, :3, 3:] @ np.swapaxes(R, -1, -2)
     rhs = np.swapaxes(cross_b - cov_a[:, :3, 3:], -1, -2).reshape(-1, 9)  # columns stacked
-    system = -np.einsum("mij,kjl->mkil", cov_a[:, :3, :3], _BASIS_HATS).reshape(-1, 9, 3)
+    system = -se3.einsum("mij,kjl->mkil", cov_a[:, :3, :3], _BASIS_HATS).reshape(-1, 9, 3)
     normal = np.swapaxes(system, -1, -2) @ system
     return se3.stack_solve(normal, (np.swapaxes(system, -1, -2) @ rhs[..., None]))[..., 0]
 
@@ -85,9 +85,9 @@ def _quadratic_map() -> np.ndarray:
     H = _BASIS_HATS
     eye = np.eye(3)
     # G from (P^3, S^1): hat(e_k)[j, l] hat(e_n)[i, q]
-    out[1, :, :, 0, :, :, :9] = np.einsum("kjl,niq->ijlqkn", H, H).reshape(3, 3, 3, 3, 9)
+    out[1, :, :, 0, :, :, :9] = se3.einsum("kjl,niq->ijlqkn", H, H).reshape(3, 3, 3, 3, 9)
     # h from (P^2, S^1) and (P^3, S^2): hat(e_k)[j, l] delta(q, i)
-    h_part = np.einsum("kjl,qi->ijlqk", H, eye)
+    h_part = se3.einsum("kjl,qi->ijlqk", H, eye)
     out[0, :, :, 0, :, :, 9:] = h_part
     out[1, :, :, 1, :, :, 9:] = h_part
     return out.reshape(324, 12)
@@ -134,31 +134,42 @@ def likelihood_with_fallback(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(t, used): the likelihood translation, and ``t_fallback`` where ``used`` is False
     (a covariance with condition number above :data:`LIKELIHOOD_MAX_CONDITION`)."""
+    return likelihood_with_fallback_joint(R, np.concatenate([cov_a, cov_b]), t_fallback)
+
+
+def _well_conditioned(covs: np.ndarray, inverses: np.ndarray) -> np.ndarray:
+    """cond_F = |S|_F |S^-1|_F (>= the 2-norm condition number) below the limit; False
+    where it is NaN or inf (singular)."""
+    norms = se3.einsum("kij,kij->k", covs, covs) * se3.einsum("kij,kij->k", inverses, inverses)
+    return norms < LIKELIHOOD_MAX_CONDITION**2
+
+
+def likelihood_with_fallback_joint(
+    R: np.ndarray, covs: np.ndarray, t_fallback: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`likelihood_with_fallback` with ``covs`` (2m, 6, 6) = [Sigma_A; Sigma_B]."""
     m = R.shape[0]
-    both = np.concatenate([cov_a, cov_b])
-    inverses = se3.stack_inv(both)
-    # cond_F = |S|_F |S^-1|_F >= the 2-norm condition number; NaN/inf where singular.
-    norms = np.einsum("kij,kij->k", both, both) * np.einsum("kij,kij->k", inverses, inverses)
-    with np.errstate(invalid="ignore"):
-        well = norms < LIKELIHOOD_MAX_CONDITION**2
+    inverses = se3.stack_inv(covs)
+    well = se3._quiet_call(_well_conditioned, covs, inverses)
     ok = well[:m] & well[m:]
-    if not ok.any():
+    ok_list = ok.tolist()
+    if True not in ok_list:
         return t_fallback, ok
-    inv_a, inv_b = inverses[:m], inverses[m:]
-    # Only [P^2; P^3] (the v columns of P) and [S^1, S^2] (the omega rows of S) enter. The B
-    # ones rotated into A's frame: Ad(R) S Ad(R)^T has blocks R S_ij R^T, all four at once.
-    b_parts = np.concatenate([_v_columns(inv_b), _omega_rows(cov_b)], 1)  # (m, 4, 3, 3)
-    b_parts = R[:, None] @ b_parts @ np.swapaxes(R, -1, -2)[:, None]
+    # Only [P^2; P^3] (the v columns of P) and [S^1, S^2] (the omega rows of S) enter:
+    # parts[:, :2] = those of Sigma^-1, parts[:, 2:] = those of Sigma, for every set. The
+    # B ones rotated into A's frame: Ad(R) S Ad(R)^T has blocks R S_ij R^T, all four at once.
+    parts = np.concatenate([_v_columns(inverses), _omega_rows(covs)], 1)  # (2m, 4, 3, 3)
+    parts[m:] = R[:, None] @ parts[m:] @ R.transpose(0, 2, 1)[:, None]
     # forward: P = Sigma'_B^-1, S = Sigma_A, U = T (s = -1);
-    # reverse: P = Sigma_A^-1, S = Sigma'_B, U = T^-1 (s = +1). Both terms in one stack.
-    P = np.concatenate([b_parts[:, :2], _v_columns(inv_a)])
-    S = np.concatenate([_omega_rows(cov_a), b_parts[:, 2:]])
-    terms = _quadratic_terms(P, S)  # (2m, 12): forward terms, then reverse ones
-    normal = (terms[:m, :9] + terms[m:, :9]).reshape(m, 3, 3)
-    rhs = (terms[:m, 9:] - terms[m:, 9:])[..., None]
-    if ok.all():  # the common case
+    # reverse: P = Sigma_A^-1, S = Sigma'_B, U = T^-1 (s = +1). Both terms in one stack:
+    # the reverse ones first (P of the A sets), then the forward ones.
+    S = parts[:, 2:].reshape(2, m, 2, 3, 3)[::-1].reshape(2 * m, 2, 3, 3)
+    terms = _quadratic_terms(parts[:, :2], S)  # (2m, 12)
+    normal = (terms[m:, :9] + terms[:m, :9]).reshape(m, 3, 3)
+    rhs = (terms[m:, 9:] - terms[:m, 9:])[..., None]
+    if False not in ok_list:  # the common case
         t = se3.stack_solve(normal, rhs)[..., 0]
-        if np.isfinite(t).all():
+        if np.isfinite(np.add.reduce(t, axis=None)):
             return t, ok
     t = se3.stack_solve(np.where(ok[:, None, None], normal, _EYE3), rhs)[..., 0]
     ok &= np.isfinite(t).all(axis=1)

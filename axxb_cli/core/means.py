@@ -163,8 +163,8 @@ def _inverse_jacobian_coefficients(theta: np.ndarray) -> tuple[np.ndarray, np.nd
     rest = 1.0 - G - G_slope * t2
     alpha_2 = rest / (t2 * t2)
     alpha_1 = (rest + 1.0 - G) / t2
-    small = theta < 0.1
-    if small.any():
+    if theta.size and theta.min() < 0.1:
+        small = theta < 0.1
         s2 = theta[small] ** 2
         alpha_1[small] = 1.0 / 12.0 - s2 * s2 / 30240.0
         alpha_2[small] = -1.0 / 720.0 - s2 / 15120.0
@@ -205,9 +205,9 @@ class _NewtonPieces:
             alpha_1, alpha_2 = self.alpha_1[:, lo:hi], self.alpha_2[:, lo:hi]
             weights = np.empty((S, 2, 1, hi - lo))
             np.subtract(alpha_1, alpha_2 * theta * theta, out=weights[:, 0, 0])
-            p = np.einsum("sin,sin->sn", omega, twists[:, 3:])
+            p = se3.einsum("sin,sin->sn", omega, twists[:, 3:])
             np.multiply(alpha_2, -2.0 * p, out=weights[:, 1, 0])
-            part = (weights * omega[:, None]).reshape(S, 6, -1) @ np.swapaxes(twists, 1, 2)
+            part = (weights * omega[:, None]).reshape(S, 6, -1) @ twists.swapaxes(1, 2)
             moments = part if moments is None else moments + part
         flat = np.concatenate([moments.reshape(S, 36) / n, mean_twist], axis=1) @ _JACOBIAN_MAP
         return flat.reshape(S, 6, 6) + _EYE6
@@ -228,7 +228,7 @@ class _NewtonPieces:
         theta_sq = self.theta * self.theta
         alpha_2_theta_sq = self.alpha_2 * theta_sq
         beta = self.alpha_1 - alpha_2_theta_sq
-        p = np.einsum("sin,sin->sn", omega, v)
+        p = se3.einsum("sin,sin->sn", omega, v)
         beta_wa = beta * dots[:, 0]
         beta_theta_sq = (beta * theta_sq)[:, None]
         out = 0.5 * ((delta @ _AD_MAP).reshape(S, 6, 6) @ self.twists)
@@ -310,7 +310,7 @@ def batch_mean_stack(
     F = _sample_mean(twists)
     # Per-set bookkeeping in Python lists: S is small, and numpy calls on tiny arrays
     # would cost more than the arithmetic.
-    residual = np.sqrt(np.einsum("si,si->s", F, F)).tolist()
+    residual = np.sqrt(se3.einsum("si,si->s", F, F)).tolist()
     iterations = [1] * S
     best = list(residual)
     stalled = [0] * S
@@ -334,14 +334,15 @@ def batch_mean_stack(
                 rows = np.array(idx)[sub]
                 H = mean_inverse_left_jacobian(twists[rows], angles[rows])
                 step[sub] = se3.stack_solve(H, F_act[sub][:, :, None])[:, :, 0]
-        if not np.isfinite(step).all():  # H singular: fixed-point steps for those sets
+        # H singular: fixed-point steps for those sets (a sum that overflows checks rows)
+        if not np.isfinite(np.add.reduce(step, axis=None)):
             for j in np.flatnonzero(~np.isfinite(step).all(axis=1)).tolist():
                 step[j] = F_act[j]
                 fixed_point[idx[j]] = True
                 newton[j] = False
             pieces = None
         M_new = M[sel] @ se3.exp_polynomial(step)
-        step_sq = np.einsum("si,si->s", step, step).tolist()
+        step_sq = se3.einsum("si,si->s", step, step).tolist()
         # A final Newton step (shorter than LINEARISED_FINAL_STEP) needs no new
         # logarithms: the twists move by their linearisation.
         short = [j for j in range(len(idx)) if pieces is not None and step_sq[j] < _LINEARISED_SQ]
@@ -361,7 +362,7 @@ def batch_mean_stack(
             F_new = _sample_mean(twists_new)
             targets = np.array(idx)[rows] if len(short) < len(idx) else sel
             M[targets], twists[targets], F[targets] = M_new[rows], twists_new, F_new
-            new_res = np.sqrt(np.einsum("si,si->s", F_new, F_new)).tolist()
+            new_res = np.sqrt(se3.einsum("si,si->s", F_new, F_new)).tolist()
             for j, r in zip(short, new_res, strict=True):
                 residual[idx[j]] = r
                 active[idx[j]] = False
@@ -373,7 +374,7 @@ def batch_mean_stack(
             M_new, newton = M_new[keep], [newton[j] for j in keep]
         tw_new, ang_new = relative_twists(poses[sel], M_new)
         F_new = _sample_mean(tw_new)
-        res_new = np.sqrt(np.einsum("si,si->s", F_new, F_new)).tolist()
+        res_new = np.sqrt(se3.einsum("si,si->s", F_new, F_new)).tolist()
         accepted = []
         for j, s in enumerate(idx):
             iterations[s] += 1
@@ -445,7 +446,7 @@ def second_order_residual(M: np.ndarray, poses: np.ndarray) -> np.ndarray:
     M_inv = np.linalg.inv(M)
     return (
         2.0 * poses.mean(axis=0)
-        - 0.5 * np.einsum("nij,jk,nkl->il", poses, M_inv, poses) / poses.shape[0]
+        - 0.5 * se3.einsum("nij,jk,nkl->il", poses, M_inv, poses) / poses.shape[0]
         - 1.5 * M
     )
 
@@ -465,7 +466,7 @@ def second_order_jacobian(M: np.ndarray, poses: np.ndarray) -> np.ndarray:
     n = poses.shape[0]
     left = np.linalg.inv(M) @ poses  # (n, 4, 4): M^-1 A_i
     # sum_i kron(L_i^T, A_i)[4a+b, 4c+d] = sum_i L_i[c, a] A_i[b, d]
-    kron_sum = np.einsum("nca,nbd->abcd", left, poses).reshape(16, 16)
+    kron_sum = se3.einsum("nca,nbd->abcd", left, poses).reshape(16, 16)
     return kron_sum / (2.0 * n) - 1.5 * np.kron(np.eye(4), M)
 
 
@@ -486,7 +487,7 @@ def second_order_sums(poses: np.ndarray) -> np.ndarray:
     """
     S, n = poses.shape[:2]
     flat = poses.reshape(S, n, 16)
-    return np.swapaxes(flat, 1, 2) @ flat
+    return flat.swapaxes(1, 2) @ flat
 
 
 def _every(mask: np.ndarray) -> bool:
@@ -517,7 +518,7 @@ def second_order_mean_stack(
         M = se3.make_transform(se3.project_to_so3(mean_matrix[:, :3, :3]), mean_matrix[:, :3, 3])
     else:
         M = np.array(initial, dtype=np.float64)
-    scale = np.maximum(1.0, np.sqrt(np.einsum("sij,sij->s", mean_matrix, mean_matrix)))
+    scale = np.maximum(1.0, np.sqrt(se3.einsum("sij,sij->s", mean_matrix, mean_matrix)))
     threshold = tolerance * scale
     K5 = (second_order_sums(poses) / (2.0 * n)).reshape(S, 4, 4, 4, 4)  # [i, j, k, l]
     Q = K5.transpose(0, 1, 4, 2, 3).reshape(S, 16, 16)  # [(i, l), (j, k)]
@@ -529,7 +530,7 @@ def second_order_mean_stack(
         M_inv = se3.stack_inv(M_s)
         F = twice_mean[sel] - (Q[sel] @ M_inv.reshape(-1, 16, 1)).reshape(-1, 4, 4)
         F -= 1.5 * M_s
-        return F, M_inv, np.sqrt(np.einsum("sij,sij->s", F, F))
+        return F, M_inv, np.sqrt(se3.einsum("sij,sij->s", F, F))
 
     everything = slice(None)
     F, M_inv, res_norm = residual_of(M, everything)
@@ -550,7 +551,7 @@ def second_order_mean_stack(
         iterations[sel] = iteration
         M_act = M[sel]
         # J[(i, l), (d, c)] = sum_m K[i, d, m, l] M^-1[c, m] - 3/2 M[i, d] delta_lc
-        J = (K_top[sel] @ np.swapaxes(M_inv[sel], 1, 2)).reshape(-1, 144)
+        J = (K_top[sel] @ M_inv[sel].swapaxes(1, 2)).reshape(-1, 144)
         J -= (1.5 * M_act[:, :3, :3]).reshape(-1, 9) @ _KRON_I4_MAP
         # J omega = -F[:3] with Omega[d, c] = omega[4d + c], solved as J (-omega) = F[:3]
         # (the same numbers negated); NaN where J is singular (the set stops below).
@@ -622,7 +623,7 @@ def second_order_mean(
 
 def covariance_from_twists(twists: np.ndarray) -> np.ndarray:
     """Eq. (14b) from the twists xi_i = log^v(M^-1 A_i) as rows: (..., 6, n) -> (..., 6, 6)."""
-    return twists @ np.swapaxes(twists, -1, -2) / twists.shape[-1]
+    return twists @ twists.swapaxes(-1, -2) / twists.shape[-1]
 
 
 def covariance(poses: np.ndarray, mean: np.ndarray) -> np.ndarray:

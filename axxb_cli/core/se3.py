@@ -34,6 +34,18 @@ except Exception:  # pragma: no cover - other numpy layouts
 
 _SMALL_ANGLE = 1e-2
 
+try:  # numpy.einsum without its Python wrapper: with optimize=False (its default) the
+    # wrapper only forwards to this C function, so the results are identical.
+    from numpy._core.multiarray import c_einsum as _c_einsum
+
+    _probe_x = np.arange(6.0).reshape(2, 3)
+    if not np.array_equal(_c_einsum("ij,ij->i", _probe_x, _probe_x), [5.0, 50.0]):
+        raise ImportError("numpy._core.multiarray.c_einsum behaves differently")
+    einsum = _c_einsum
+except Exception:  # pragma: no cover - other numpy layouts
+    einsum = np.einsum
+
+
 try:  # np.errstate(invalid/divide/over="ignore") without building its state on every call
     from numpy._core import _ufunc_config
 
@@ -254,41 +266,43 @@ def _rotation_log_parts(parts: np.ndarray, omega: np.ndarray) -> np.ndarray:
     """
     s = parts[0:3]
     cos_theta = parts[3] - 0.5
-    sin_theta = np.sqrt(np.einsum("ij,ij->j", s, s))
+    sin_theta = np.sqrt(einsum("ij,ij->j", s, s))
     theta = np.arctan2(sin_theta, cos_theta)
     np.multiply(s, theta / np.maximum(sin_theta, 1e-300), out=omega)
     if cos_theta.size and cos_theta.min() < _NEAR_PI_COS:
         near_pi = np.flatnonzero(cos_theta < _NEAR_PI_COS)
         rows = parts[:, near_pi]
         s_pi, cos_pi = rows[0:3], rows[3] - 0.5
-        axis = np.einsum("kim,km->im", rows[7:16].reshape(3, 3, -1), s_pi) - cos_pi * s_pi
-        norm = np.sqrt(np.einsum("im,im->m", axis, axis))
+        axis = einsum("kim,km->im", rows[7:16].reshape(3, 3, -1), s_pi) - cos_pi * s_pi
+        norm = np.sqrt(einsum("im,im->m", axis, axis))
         exact_pi = norm < 1e-300
         if exact_pi.any():
             columns = rows[7:16, exact_pi].reshape(3, 3, -1)  # [k, i, m]
-            k = np.argmax(np.einsum("kkm->km", columns), axis=0)
+            k = np.argmax(einsum("kkm->km", columns), axis=0)
             index = np.arange(k.size)
             column = columns[k, :, index].T
             column[k, index] -= cos_pi[exact_pi]
             axis[:, exact_pi] = column
-            norm[exact_pi] = np.sqrt(np.einsum("im,im->m", column, column))
+            norm[exact_pi] = np.sqrt(einsum("im,im->m", column, column))
         omega[:, near_pi] = axis * (theta[near_pi] / norm)
     return theta
 
 
-_CROSS_NEXT = np.array([1, 2, 0])
-_CROSS_PREV = np.array([2, 0, 1])
+#: Components 1, 2, 0, 1 of a vector: rows 0-2 are a[i+1], rows 1-3 are a[i+2] (mod 3).
+_CROSS_CYCLE = np.array([1, 2, 0, 1])
 
 
 def _cross(a: np.ndarray, b: np.ndarray, axis: int = 0) -> np.ndarray:
     """Cross products of vectors whose components run along ``axis`` (default: rows (3, ...)).
 
-    Component i is a[i+1] b[i+2] - a[i+2] b[i+1] (indices mod 3).
+    Component i is a[i+1] b[i+2] - a[i+2] b[i+1] (indices mod 3), from one gather of each
+    operand's cyclic components.
     """
-    return np.subtract(
-        a.take(_CROSS_NEXT, axis) * b.take(_CROSS_PREV, axis),
-        a.take(_CROSS_PREV, axis) * b.take(_CROSS_NEXT, axis),
-    )
+    a_cyc = a.take(_CROSS_CYCLE, axis)
+    b_cyc = b.take(_CROSS_CYCLE, axis)
+    lo = (slice(None),) * (axis % a.ndim)
+    next_, prev = (*lo, slice(0, 3)), (*lo, slice(1, 4))
+    return np.subtract(a_cyc[next_] * b_cyc[prev], a_cyc[prev] * b_cyc[next_])
 
 
 def _twists_from_parts(parts: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -348,7 +362,7 @@ def exp(xi: np.ndarray) -> np.ndarray:
     out = np.zeros((*xi.shape[:-1], 4, 4))
     out[..., :3, :3] = eye + a[..., None, None] * W + b[..., None, None] * W2
     V = eye + b[..., None, None] * W + c[..., None, None] * W2
-    out[..., :3, 3] = np.einsum("...ij,...j->...i", V, v)
+    out[..., :3, 3] = einsum("...ij,...j->...i", V, v)
     out[..., 3, 3] = 1.0
     return out
 
@@ -358,8 +372,7 @@ _HAT4_MAP = np.zeros((6, 16))
 _HAT4_MAP[:3, [0, 1, 2, 4, 5, 6, 8, 9, 10]] = _HAT_MAP
 _HAT4_MAP[[3, 4, 5], [3, 7, 11]] = 1.0
 _EYE4 = np.eye(4)
-#: kron(P, I_4)[4i+k, 4j+l] = P[i, j] I[k, l], as the broadcast factor of P[:, i, None, j, None].
-_EYE4_KRON = _EYE4[:, None, :]
+_INVERSE_BOTTOM = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 def exp_polynomial(xi: np.ndarray) -> np.ndarray:
@@ -375,7 +388,7 @@ def exp_polynomial(xi: np.ndarray) -> np.ndarray:
     X = (xi @ _HAT4_MAP).reshape(-1, 4, 4)
     X2 = X @ X
     omega = xi[:, :3]
-    t = np.maximum(np.sqrt(np.einsum("ij,ij->i", omega, omega)), 1e-5)
+    t = np.maximum(np.sqrt(einsum("ij,ij->i", omega, omega)), 1e-5)
     half_sin = np.sin(0.5 * t)
     t2 = t * t
     b = 2.0 * half_sin * half_sin / t2
@@ -416,6 +429,24 @@ def log(g: np.ndarray) -> np.ndarray:
     return log_with_angle(g)[0]
 
 
+def _relative_parts_map() -> np.ndarray:
+    """(16, 256): _PARTS_4 kron(M^-1, I_4) = (vec(E) @ this).reshape(16, 16) (row-major).
+
+    E is M^-1 = [[R^T, -R^T t], [0, 1]] with R^T t in place of -R^T t (the map carries the
+    sign). Each entry of the product is a single product of an entry of E with 0, +-1/2
+    or 1, so it equals the explicit kron product exactly.
+    """
+    out = np.zeros((16, 16, 16))
+    for entry in range(16):
+        unit = np.zeros(16)
+        unit[entry] = -1.0 if entry in (3, 7, 11) else 1.0
+        out[entry] = _PARTS_4 @ np.kron(unit.reshape(4, 4), _EYE4)
+    return out.reshape(16, 256)
+
+
+_RELATIVE_PARTS_MAP = _relative_parts_map()
+
+
 def relative_twists_soa(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """log^v(M_s^-1 A_si) as (S, 6, n) and the angles (S, n), for stacks (S, n, 4, 4).
 
@@ -425,34 +456,24 @@ def relative_twists_soa(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarra
     about :data:`LOG_BLOCK` matrices, so the temporaries stay small however large n is.
     """
     S, n = poses.shape[:2]
-    kron = (_rigid_inverse(means)[:, :, None, :, None] * _EYE4_KRON).reshape(S, 16, 16)
-    maps = _PARTS_4 @ kron
+    R_t = means[:, :3, :3].transpose(0, 2, 1)
+    entries = np.empty((S, 4, 4))  # M^-1 with R^T t in place of -R^T t
+    entries[:, :3, :3] = R_t
+    entries[:, :3, 3] = einsum("...ij,...j->...i", R_t, means[:, :3, 3])
+    entries[:, 3] = _INVERSE_BOTTOM
+    maps = (entries.reshape(S, 16) @ _RELATIVE_PARTS_MAP).reshape(S, 16, 16)
     flat = poses.reshape(S, n, 16)
     twists = np.empty((S, 6, n))
     theta = np.empty((S, n))
     step = max(1, LOG_BLOCK // max(1, S))
     for lo in range(0, n, step):
         hi = min(n, lo + step)
-        parts = (maps @ np.swapaxes(flat[:, lo:hi], 1, 2)).transpose(1, 0, 2)
+        parts = (maps @ flat[:, lo:hi].swapaxes(1, 2)).transpose(1, 0, 2)
         block = np.empty((6, S * (hi - lo)))
         angles = _twists_from_parts(parts.reshape(16, -1), block)
         twists[:, :, lo:hi] = block.reshape(6, S, hi - lo).transpose(1, 0, 2)
         theta[:, lo:hi] = angles.reshape(S, hi - lo)
     return twists, theta
-
-
-_INVERSE_BOTTOM = np.array([0.0, 0.0, 0.0, 1.0])
-
-
-def _rigid_inverse(g: np.ndarray) -> np.ndarray:
-    """:func:`inverse` of a float64 stack (S, 4, 4), the same numbers with fewer calls."""
-    R_t = np.swapaxes(g[:, :3, :3], -1, -2)
-    out = np.empty_like(g)
-    out[:, :3, :3] = R_t
-    out[:, :3, 3] = np.einsum("...ij,...j->...i", R_t, g[:, :3, 3])
-    np.negative(out[:, :3, 3], out=out[:, :3, 3])
-    out[:, 3] = _INVERSE_BOTTOM
-    return out
 
 
 def inverse(g: np.ndarray) -> np.ndarray:
@@ -461,7 +482,7 @@ def inverse(g: np.ndarray) -> np.ndarray:
     R_t = np.swapaxes(g[..., :3, :3], -1, -2)
     out = np.zeros_like(g)
     out[..., :3, :3] = R_t
-    out[..., :3, 3] = -np.einsum("...ij,...j->...i", R_t, g[..., :3, 3])
+    out[..., :3, 3] = -einsum("...ij,...j->...i", R_t, g[..., :3, 3])
     out[..., 3, 3] = 1.0
     return out
 
@@ -493,15 +514,19 @@ def project_to_so3(M: np.ndarray) -> np.ndarray:
     return U @ Vt
 
 
+#: vec(R) @ this = [vee(R - R^T) / 2, tr(R) / 2] (the first four parts of _PARTS_3).
+_ANGLE_PARTS = np.ascontiguousarray(_PARTS_3[:4].T)
+
+
 def rotation_angle(R: np.ndarray) -> np.ndarray:
     """Rotation angles ``(...)`` in [0, pi] of rotation matrices ``(..., 3, 3)``.
 
     theta = atan2(|vee(R - R^T)| / 2, (tr R - 1) / 2), accurate over all of [0, pi].
     """
     R = np.asarray(R, dtype=np.float64)
-    parts = R.reshape(*R.shape[:-2], 9) @ _PARTS_3[:4].T
+    parts = R.reshape(*R.shape[:-2], 9) @ _ANGLE_PARTS
     s = parts[..., :3]
-    return np.arctan2(np.sqrt(np.einsum("...i,...i->...", s, s)), parts[..., 3] - 0.5)
+    return np.arctan2(np.sqrt(einsum("...i,...i->...", s, s)), parts[..., 3] - 0.5)
 
 
 def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -30,7 +30,7 @@ from axxb_cli.core.likelihood import (
     FITS,
     FREE_ANGLE_MIN_ERROR,
     free_angle_error,
-    likelihood_with_fallback,
+    likelihood_with_fallback_joint,
     refine_free_angle,
 )
 from axxb_cli.core.means import (
@@ -131,7 +131,7 @@ def _rigid_defects(
     """|R^T R - I|_F, det R, bottom-row deviation and the flag of each matrix (..., 4, 4)."""
     R = arr[..., :3, :3]
     gram = np.swapaxes(R, -1, -2) @ R - _EYE3
-    ortho = np.sqrt(np.einsum("...ij,...ij->...", gram, gram))
+    ortho = np.sqrt(se3.einsum("...ij,...ij->...", gram, gram))
     det = se3.stack_det(R)
     bottom = np.abs(arr[..., 3, :] - _BOTTOM_ROW).max(axis=-1)
     bad = (ortho > RIGID_TOLERANCE) | (det <= 0) | (bottom > RIGID_TOLERANCE)
@@ -140,6 +140,7 @@ def _rigid_defects(
 
 _BOTTOM_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 _EYE3 = np.eye(3)
+_EYE4 = np.eye(4)
 _EYE9 = np.eye(9)
 
 
@@ -159,14 +160,14 @@ def _all_rigid(arr: np.ndarray) -> bool:
     tol2 = RIGID_TOLERANCE**2
     for lo in range(0, flat.shape[0], _VALIDATE_BLOCK):
         e = np.ascontiguousarray(flat[lo : lo + _VALIDATE_BLOCK].T)
-        if not np.isfinite(e).all():
-            return False
+        if not np.isfinite(np.add.reduce(e, axis=None)):  # (an overflow only costs the
+            return False  # slow path of _validate_stack, which then accepts)
         rows = e[:12].reshape(3, 4, -1)[:, :3]  # rows[r, c] = R[r, c] of every matrix
-        gram = np.einsum("rcm,scm->rsm", rows, rows)  # R R^T
+        gram = se3.einsum("rcm,scm->rsm", rows, rows)  # R R^T
         gram -= _EYE3[:, :, None]
-        if np.einsum("rsm,rsm->m", gram, gram).max() > tol2:
+        if se3.einsum("rsm,rsm->m", gram, gram).max() > tol2:
             return False
-        det = np.einsum("cm,cm->m", rows[0], se3._cross(rows[1], rows[2]))
+        det = se3.einsum("cm,cm->m", rows[0], se3._cross(rows[1], rows[2]))
         if det.min() <= 0:
             return False
         bottom = np.abs(e[12:16] - _BOTTOM_ROW[:, None]).max()
@@ -231,9 +232,9 @@ def _relative_eigengaps(lam: np.ndarray) -> np.ndarray:
     """:func:`relative_eigengap` of each row of ascending eigenvalues (k, 3)."""
     top = lam[:, 2]
     gaps = np.minimum(lam[:, 1] - lam[:, 0], top - lam[:, 1])
-    positive = top > 0
-    if positive.all():
+    if top.min() > 0:
         return gaps / top
+    positive = top > 0
     return np.where(positive, gaps / np.where(positive, top, 1.0), 0.0)
 
 
@@ -244,8 +245,8 @@ def spectrum_mismatch(lambda_a: np.ndarray, lambda_b: np.ndarray) -> float:
 
 def _spectrum_mismatches(lam_a: np.ndarray, lam_b: np.ndarray) -> np.ndarray:
     diff = lam_a - lam_b
-    norm_a = np.sqrt(np.einsum("ki,ki->k", lam_a, lam_a))
-    return np.sqrt(np.einsum("ki,ki->k", diff, diff)) / np.maximum(norm_a, 1e-300)
+    norm_a = np.sqrt(se3.einsum("ki,ki->k", lam_a, lam_a))
+    return np.sqrt(se3.einsum("ki,ki->k", diff, diff)) / np.maximum(norm_a, 1e-300)
 
 
 #: The sign choices D = diag(s) of Eq. (21), in the order of itertools.product, split by
@@ -257,20 +258,27 @@ _SIGNS_NEG = _SIGNS[np.prod(_SIGNS, axis=1) < 0]
 #: d_i d_j of each candidate (4, 3, 3).
 _SIGN_OUTER_POS = _SIGNS_POS[:, :, None] * _SIGNS_POS[:, None, :]
 _SIGN_OUTER_NEG = _SIGNS_NEG[:, :, None] * _SIGNS_NEG[:, None, :]
-#: Component x of vee(Y - Y^T) is Y[2, 1] - Y[1, 2], and cyclically.
+#: Component x of vee(Y - Y^T) is Y[2, 1] - Y[1, 2], and cyclically: (i, j) = (2, 1),
+#: (0, 2), (1, 0), and the entries Y[i, j] / Y[j, i] of a row-major flattened 3 x 3.
 _CYCLE_I = np.array([2, 0, 1])
 _CYCLE_J = np.array([1, 2, 0])
+_FLAT_IJ = 3 * _CYCLE_I + _CYCLE_J
+_FLAT_JI = 3 * _CYCLE_J + _CYCLE_I
 
 
-def _inverse_adjoints(X: np.ndarray) -> np.ndarray:
-    """Ad(X^-1) (k, 6, 6) of Eq. (16): [[R^T, 0], [hat(-R^T t) R^T, R^T]]."""
-    R_t = np.swapaxes(X[:, :3, :3], -1, -2)
-    p = -(R_t @ X[:, :3, 3:])[..., 0]
-    out = np.zeros((X.shape[0], 6, 6))
+def _inverse_adjoints_rt(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Ad(X^-1) (k, 6, 6) of Eq. (16), [[R^T, 0], [hat(-R^T t) R^T, R^T]], for X = (R, t)
+    given as R (k, 3, 3) and t (k, 3, 1)."""
+    R_t = R.transpose(0, 2, 1)
+    p = R_t @ t
+    out = np.zeros((R.shape[0], 6, 6))
     out[:, :3, :3] = R_t
     out[:, 3:, 3:] = R_t
-    out[:, 3:, :3] = (p @ se3._HAT_MAP).reshape(-1, 3, 3) @ R_t
+    out[:, 3:, :3] = (p[..., 0] @ _MINUS_HAT_MAP).reshape(-1, 3, 3) @ R_t  # hat(-p) R^T
     return out
+
+
+_MINUS_HAT_MAP = -se3._HAT_MAP
 
 
 @dataclass
@@ -296,21 +304,41 @@ def _solve_key_equations_stack(
     Problems that must be refused get an error message instead of raising, so that one
     degenerate problem does not stop the others; their X is meaningless.
     """
-    k = mean_a.shape[0]
-    lam, Q = se3.stack_eigh(np.concatenate([cov_a[:, :3, :3], cov_b[:, :3, :3]]))
-    lam_a, lam_b, Q_a, Q_b = lam[:k], lam[k:], Q[:k], Q[k:]
+    return _solve_key_equations_joint(
+        np.concatenate([mean_a, mean_b]), np.concatenate([cov_a, cov_b]), fit
+    )
+
+
+def _solve_key_equations_joint(
+    means: np.ndarray, covs: np.ndarray, fit: str = DEFAULT_FIT
+) -> _KeySolution:
+    """:func:`_solve_key_equations_stack` with A and B in one stack each.
+
+    ``means`` (2k, 4, 4) and ``covs`` (2k, 6, 6) hold the k A problems, then the k B
+    problems, so that every step of Eqs. (17)-(21) treats both sides with one numpy call.
+    """
+    k = means.shape[0] // 2
+    lam, Q = se3.stack_eigh(covs[:, :3, :3])
+    lam_a, lam_b, Q_a = lam[:k], lam[k:], Q[:k]
     gaps = _relative_eigengaps(lam)
-    gaps_a, gaps_b = gaps[:k], gaps[k:]
+    gaps_a, gaps_b = gaps[:k].tolist(), gaps[k:].tolist()
     mismatches = _spectrum_mismatches(lam_a, lam_b)
     det_q = se3.stack_det(Q)
-    same_det = det_q[:k] * det_q[k:] > 0
-    if same_det.all() or not same_det.any():  # one sign table for every problem
-        pos = bool(same_det[0])
-        signs = np.broadcast_to(_SIGNS_POS if pos else _SIGNS_NEG, (k, 4, 3))
-        sign_outer = np.broadcast_to(_SIGN_OUTER_POS if pos else _SIGN_OUTER_NEG, (k, 4, 3, 3))
+    det_b = det_q[k:]
+    same_det = det_q[:k] * det_b > 0
+    same = same_det.tolist()
+    uniform = all(same) or not any(same)
+    if uniform:  # one sign table (4, 3) for every problem, broadcast over them
+        signs = _SIGNS_POS if same[0] else _SIGNS_NEG
+        sign_outer = _SIGN_OUTER_POS if same[0] else _SIGN_OUTER_NEG
     else:
-        signs = np.where(same_det[:, None, None], _SIGNS_POS, _SIGNS_NEG)
+        signs = np.where(same_det[:, None, None], _SIGNS_POS, _SIGNS_NEG)  # (k, 4, 3)
         sign_outer = signs[:, :, :, None] * signs[:, :, None, :]  # (k, 4, 3, 3): d_i d_j
+
+    def sign_choice(p: int | np.ndarray, c: int | np.ndarray) -> np.ndarray:
+        """The signs d of candidate(s) c of problem(s) p."""
+        return signs[c] if uniform else signs[p, c]
+
     # Everything below works in the eigenbases: with R = Q_A D Q_B^T (Eq. 21) and
     # Sigma_A^1 = Q_A Lambda_A Q_A^T, Eq. (20b) in B's eigenbasis (u' = Q_B^T R^T t) reads
     # Lambda_A hat(u') = C' with C' = Q_B^T Sigma_B^2 Q_B - D (Q_A^T Sigma_A^2 Q_A) D, whose
@@ -320,39 +348,34 @@ def _solve_key_equations_stack(
     # t = Q_A D u'.
     # The Eq. (17) costs are rotation invariant: |R_MA R - R R_MB| = |P D - D P'| with
     # P = Q_A^T R_MA Q_A, P' = Q_B^T R_MB Q_B, and likewise for the translation.
-    Qa_t, Qb_t = np.swapaxes(Q_a, 1, 2), np.swapaxes(Q_b, 1, 2)
-    K = Qa_t @ cov_a[:, :3, 3:] @ Q_a
-    G = Qb_t @ cov_b[:, :3, 3:] @ Q_b
-    C = G[:, None] - sign_outer * K[:, None]  # (k, 4, 3, 3)
-    lam_i, lam_j = lam_a[:, None, _CYCLE_I], lam_a[:, None, _CYCLE_J]
-    u = (lam_i * C[..., _CYCLE_I, _CYCLE_J] - lam_j * C[..., _CYCLE_J, _CYCLE_I]) / np.maximum(
+    # Q^T [R_M, Sigma^2, t_M] for both sides in one product, then the two 3 x 3 blocks
+    # times Q in another: blocks[:, 0] = Q^T R_M Q (P, P'), blocks[:, 1] = Q^T Sigma^2 Q.
+    Q_t = Q.transpose(0, 2, 1)
+    rotated = Q_t @ np.concatenate([means[:, :3, :3], covs[:, :3, 3:], means[:, :3, 3:]], axis=2)
+    blocks = rotated[:, :, :6].reshape(-1, 3, 2, 3).transpose(0, 2, 1, 3) @ Q[:, None]
+    P, P_b = blocks[:k, 0], blocks[k:, 0]
+    C = blocks[k:, None, 1] - sign_outer * blocks[:k, None, 1]  # (k, 4, 3, 3)
+    C_flat = C.reshape(k, 4, 9)
+    lam_i, lam_j = lam_a.take(_CYCLE_I, 1)[:, None], lam_a.take(_CYCLE_J, 1)[:, None]
+    u = (lam_i * C_flat.take(_FLAT_IJ, 2) - lam_j * C_flat.take(_FLAT_JI, 2)) / np.maximum(
         lam_i * lam_i + lam_j * lam_j, 1e-300
     )  # (k, 4, 3); the floor only matters for refused (degenerate) problems
     # hat(Q^T u) = det(Q) Q^T hat(u) Q: eigh's Q_B may have det -1.
-    du = signs * (u * det_q[k:, None, None])  # D u'
-    P = Qa_t @ mean_a[:, :3, :3] @ Q_a
-    P_b = Qb_t @ mean_b[:, :3, :3] @ Q_b
+    du = signs * (u * det_b[:, None, None])  # D u'
     rot_gap = P[:, None] - sign_outer * P_b[:, None]  # (P D - D P')_ij = d_j (P - d_i d_j P')
-    rot_costs = np.sqrt(np.einsum("kcij,kcij->kc", rot_gap, rot_gap))
+    rot_costs = np.sqrt(se3.einsum("kcij,kcij->kc", rot_gap, rot_gap)).tolist()
     # Q_A^T (R_MA t + t_MA - R t_MB - t) = P D u' + Q_A^T t_MA - D Q_B^T t_MB - D u'.
-    trans_gap = (P[:, None] @ du[..., None])[..., 0] - du
-    trans_gap += (Qa_t @ mean_a[:, :3, 3:])[:, None, :, 0]
-    trans_gap -= signs * (Qb_t @ mean_b[:, :3, 3:])[:, None, :, 0]
-    trans_costs = np.sqrt(np.einsum("kci,kci->kc", trans_gap, trans_gap))
+    trans_gap = du @ P.transpose(0, 2, 1) - du
+    trans_gap += rotated[:k, None, :, 6]
+    trans_gap -= signs * rotated[k:, None, :, 6]
+    trans_costs = np.sqrt(se3.einsum("kci,kci->kc", trans_gap, trans_gap)).tolist()
 
-    chosen = np.zeros(k, dtype=np.int64)
-    ratios = np.zeros(k)
+    chosen: list[int] = []
+    ratios: list[float] = []
     warnings: list[list[str]] = []
     errors: list[str | None] = []
     for p, (gap_a, gap_b, mismatch, rots, transs) in enumerate(
-        zip(
-            gaps_a.tolist(),
-            gaps_b.tolist(),
-            mismatches.tolist(),
-            rot_costs.tolist(),
-            trans_costs.tolist(),
-            strict=True,
-        )
+        zip(gaps_a, gaps_b, mismatches.tolist(), rot_costs, trans_costs, strict=True)
     ):
         problem_warnings: list[str] = []
         warnings.append(problem_warnings)
@@ -375,6 +398,8 @@ def _solve_key_equations_stack(
                 )
         errors.append(error)
         if error is not None:
+            chosen.append(0)
+            ratios.append(0.0)
             continue
         if mismatch > SPECTRUM_MISMATCH_WARN:
             problem_warnings.append(
@@ -396,7 +421,7 @@ def _solve_key_equations_stack(
             trans_ratio = first_t / second_t if second_t > 0 else 1.0
             candidate_ratio = min(candidate_ratio, trans_ratio)
             if trans_ratio > CANDIDATE_TIE_RATIO:
-                R_tied = [Q_a[p] * signs[p, c] @ Qb_t[p] for c in tied[:2]]
+                R_tied = [Q_a[p] * sign_choice(p, c) @ Q_t[k + p] for c in tied[:2]]
                 angle = float(np.degrees(se3.rotation_angle(R_tied[0].T @ R_tied[1])))
                 problem_warnings.append(
                     "X is ambiguous: two sign choices in Eq. (21) satisfy Eq. (17) about "
@@ -404,30 +429,31 @@ def _solve_key_equations_stack(
                     "deg; the mean motions are too close to the identity or the data too "
                     "noisy"
                 )
-        chosen[p] = pick
-        ratios[p] = candidate_ratio
+        chosen.append(pick)
+        ratios.append(candidate_ratio)
 
     rows = np.arange(k)
-    d = signs[rows, chosen]
-    R = (Q_a * d[:, None, :]) @ Qb_t
-    t = (Q_a @ du[rows, chosen][:, :, None])[:, :, 0]  # Eq. (20b)
+    picks = np.array(chosen)
+    R = (Q_a * sign_choice(rows, picks)[:, None, :]) @ Q_t[k:]
+    t = (Q_a @ du[rows, picks][:, :, None])[:, :, 0]  # Eq. (20b)
     estimators = [fit] * k
-    free_angle = np.zeros(k)
+    free_angle = [0.0] * k
     if fit == "likelihood":  # the candidate stays the one Eq. (17) chose
-        t, used = likelihood_with_fallback(R, cov_a, cov_b, t)
-        estimators = ["likelihood" if u else "paper" for u in used.tolist()]
+        t, used = likelihood_with_fallback_joint(R, covs, t)
+        used_list = used.tolist()
+        estimators = ["likelihood" if u else "paper" for u in used_list]
         # gaps below EIGENGAP_WARN (and so its warning) with Eq. (21) noisy in the pair
         candidates = [
             p
-            for p, (gap_a, gap_b) in enumerate(zip(gaps_a.tolist(), gaps_b.tolist(), strict=True))
-            if min(gap_a, gap_b) < EIGENGAP_WARN and errors[p] is None and used[p]
+            for p in range(k)
+            if min(gaps_a[p], gaps_b[p]) < EIGENGAP_WARN and errors[p] is None and used_list[p]
         ]
         if candidates:
             noisy = free_angle_error(lam_a[candidates], lam_b[candidates]) > FREE_ANGLE_MIN_ERROR
             candidates = [p for p, keep in zip(candidates, noisy.tolist(), strict=True) if keep]
         for p in candidates:
             refined = refine_free_angle(
-                R[p], mean_a[p], cov_a[p], mean_b[p], cov_b[p], CANDIDATE_TIE_RATIO
+                R[p], means[p], covs[p], means[k + p], covs[k + p], CANDIDATE_TIE_RATIO
             )
             if refined is None:
                 continue
@@ -439,17 +465,20 @@ def _solve_key_equations_stack(
                 "(--fit paper keeps it)"
             )
     X = se3.make_transform(R, t)
-    lhs = mean_a @ X
-    rhs = X @ mean_b
-    rot_res = se3.rotation_angle(lhs[:, :3, :3] @ np.swapaxes(rhs[:, :3, :3], -1, -2))
+    # Eq. (17) residuals: M_A X - X M_B.
+    lhs = means[:k] @ X
+    rhs = X @ means[k:]
+    rot_res = se3.rotation_angle(lhs[:, :3, :3] @ rhs[:, :3, :3].transpose(0, 2, 1))
     trans_diff = lhs[:, :3, 3] - rhs[:, :3, 3]
-    trans_res = np.sqrt(np.einsum("ki,ki->k", trans_diff, trans_diff))
-    Ad = _inverse_adjoints(X)
-    cov_gap = Ad @ cov_a @ np.swapaxes(Ad, -1, -2)
+    trans_res = np.sqrt(se3.einsum("ki,ki->k", trans_diff, trans_diff))
+    # Eq. (18) residual: Ad(X^-1) Sigma_A Ad^T(X^-1) - Sigma_B, relative to |Sigma_B|.
+    Ad = _inverse_adjoints_rt(X[:, :3, :3], X[:, :3, 3:])
+    cov_a, cov_b = covs[:k], covs[k:]
+    cov_gap = Ad @ cov_a @ Ad.transpose(0, 2, 1)
     cov_gap -= cov_b
     cov_res = np.sqrt(
-        np.einsum("kij,kij->k", cov_gap, cov_gap)
-        / np.maximum(np.einsum("kij,kij->k", cov_b, cov_b), 1e-300)
+        se3.einsum("kij,kij->k", cov_gap, cov_gap)
+        / np.maximum(se3.einsum("kij,kij->k", cov_b, cov_b), 1e-300)
     )
     metrics = []
     for p, values in enumerate(
@@ -457,15 +486,16 @@ def _solve_key_equations_stack(
             rot_res.tolist(),
             trans_res.tolist(),
             cov_res.tolist(),
-            gaps_a.tolist(),
-            gaps_b.tolist(),
+            gaps_a,
+            gaps_b,
             mismatches.tolist(),
-            ratios.tolist(),
+            ratios,
             strict=True,
         )
     ):
-        metrics.append(dict(zip(_KEY_METRICS, values, strict=True)))
-        metrics[p]["free_angle_rad"] = float(free_angle[p])
+        metric = dict(zip(_KEY_METRICS, values, strict=True))
+        metric["free_angle_rad"] = float(free_angle[p])
+        metrics.append(metric)
         if errors[p] is None and values[0] > RESIDUAL_WARN_RAD:
             warnings[p].append(
                 "the key equation M_A X = X M_B (Eq. 17) is not satisfied: its rotation "
@@ -613,12 +643,11 @@ class _Sets:
             if self.joint is None:
                 self.joint = np.concatenate([A, B])
 
-    def first_order_means(self) -> tuple[np.ndarray, np.ndarray]:
-        """M^1 (Eqs. 31-34) of every A and B set, (k, 4, 4) each."""
+    def first_order_means(self) -> np.ndarray:
+        """M^1 (Eqs. 31-34) of every A set, then every B set: (2k, 4, 4)."""
         if self.joint is not None:
-            both = first_order_mean(self.joint)
-            return both[: self.k], both[self.k :]
-        return first_order_mean(self.A), first_order_mean(self.B)
+            return first_order_mean(self.joint)
+        return np.concatenate([first_order_mean(self.A), first_order_mean(self.B)])
 
     def iterate(self, engine: Callable[[np.ndarray], StackMeans]) -> tuple[StackMeans, ...]:
         """Run a stacked mean ``engine`` on A and B; returns (means_a, means_b)."""
@@ -627,12 +656,18 @@ class _Sets:
             return _split(both, self.k)
         return engine(self.A), engine(self.B)
 
-    def twists(self, mean_a: np.ndarray, mean_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """log^v(M^-1 A_i) for both sides at the given means (k, 4, 4)."""
+    def covariances(self, means: np.ndarray) -> np.ndarray:
+        """Eq. (14b) of every A set, then every B set, about ``means`` (2k, 4, 4) in that
+        order: log^v(M^-1 A_i) and their second moments, (2k, 6, 6)."""
         if self.joint is not None:
-            both = relative_twists(self.joint, np.concatenate([mean_a, mean_b]))[0]
-            return both[: self.k], both[self.k :]
-        return relative_twists(self.A, mean_a)[0], relative_twists(self.B, mean_b)[0]
+            return covariance_from_twists(relative_twists(self.joint, means)[0])
+        k = self.k
+        return np.concatenate(
+            [
+                covariance_from_twists(relative_twists(self.A, means[:k])[0]),
+                covariance_from_twists(relative_twists(self.B, means[k:])[0]),
+            ]
+        )
 
 
 def _split(means: StackMeans, k: int) -> tuple[StackMeans, StackMeans]:
@@ -648,16 +683,16 @@ def _split(means: StackMeans, k: int) -> tuple[StackMeans, StackMeans]:
 def _results(
     method: str,
     sets: _Sets,
-    mean_a: np.ndarray,
-    mean_b: np.ndarray,
-    twists_a: np.ndarray,
-    twists_b: np.ndarray,
+    means: np.ndarray,
+    covs: np.ndarray,
     convergence: Callable[[int], dict[str, Any]],
     fit: str,
 ) -> list[Result]:
-    cov_a, cov_b = covariance_from_twists(twists_a), covariance_from_twists(twists_b)
-    key = _solve_key_equations_stack(mean_a, cov_a, mean_b, cov_b, fit)
-    _raise_first(key.errors, sets.k)
+    """Solve the key equations for the means (2k, 4, 4) and covariances (2k, 6, 6) of the
+    k A sets then the k B sets, and assemble the k Results."""
+    key = _solve_key_equations_joint(means, covs, fit)
+    k = sets.k
+    _raise_first(key.errors, k)
     n_a, n_b = sets.A.shape[1], sets.B.shape[1]
     return [
         Result(
@@ -665,17 +700,24 @@ def _results(
             method=method,
             n_a=n_a,
             n_b=n_b,
-            mean_a=mean_a[p],
-            mean_b=mean_b[p],
-            cov_a=cov_a[p],
-            cov_b=cov_b[p],
+            mean_a=means[p],
+            mean_b=means[k + p],
+            cov_a=covs[p],
+            cov_b=covs[k + p],
             metrics=key.metrics[p],
             convergence=convergence(p),
             warnings=key.warnings[p],
             fit=key.fit[p],
         )
-        for p in range(sets.k)
+        for p in range(k)
     ]
+
+
+def _stack_covariances(means_a: StackMeans, means_b: StackMeans) -> np.ndarray:
+    """Eq. (14b) of the A sets then the B sets (2k, 6, 6) from the twists at their means."""
+    return np.concatenate(
+        [covariance_from_twists(means_a.twists), covariance_from_twists(means_b.twists)]
+    )
 
 
 def _many_batch(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> list[Result]:
@@ -684,36 +726,33 @@ def _many_batch(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> list[Re
     results = _results(
         "batch",
         sets,
-        means_a.mean,
-        means_b.mean,
-        means_a.twists,
-        means_b.twists,
+        np.concatenate([means_a.mean, means_b.mean]),
+        _stack_covariances(means_a, means_b),
         lambda p: {"a": _stack_entry(means_a, p), "b": _stack_entry(means_b, p)},
         fit,
     )
-    for p, result in enumerate(results):
-        for label, means in (("A", means_a), ("B", means_b)):
-            if not means.converged[p]:
-                result.warnings.append(
-                    f"batch: the Eq. (14a) mean of the {label} motions did not converge "
-                    f"(last step {means.residual[p]:.2e} after {means.iterations[p]} "
-                    "iterations); the motions may be too spread (rotations near 180 deg)"
-                )
+    converged = (means_a.converged.tolist(), means_b.converged.tolist())
+    if False in converged[0] or False in converged[1]:
+        for p, result in enumerate(results):
+            for label, means, flags in zip("AB", (means_a, means_b), converged, strict=True):
+                if not flags[p]:
+                    result.warnings.append(
+                        f"batch: the Eq. (14a) mean of the {label} motions did not converge "
+                        f"(last step {means.residual[p]:.2e} after {means.iterations[p]} "
+                        "iterations); the motions may be too spread (rotations near 180 deg)"
+                    )
     return results
 
 
 def _many_batch1(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> list[Result]:
     sets = _Sets(A, B)
-    mean_a, mean_b = sets.first_order_means()
-    twists_a, twists_b = sets.twists(mean_a, mean_b)
-    done = _convergence_entry(MeanResult(np.eye(4)))
+    means = sets.first_order_means()
+    done = _convergence_entry(MeanResult(_EYE4))
     return _results(
         "batch1",
         sets,
-        mean_a,
-        mean_b,
-        twists_a,
-        twists_b,
+        means,
+        sets.covariances(means),
         lambda p: {"a": dict(done), "b": dict(done)},
         fit,
     )
@@ -723,14 +762,11 @@ def _many_batch2(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> list[R
     sets = _Sets(A, B)
     means_a, means_b = sets.iterate(second_order_mean_stack)
     both = means_a.converged & means_b.converged
+    means = np.concatenate([means_a.mean, means_b.mean])
     # Where either set's Eq. (39) iteration failed, both sets use M^1 (the batch1 result).
-    if both.all():
-        mean_a, mean_b = means_a.mean, means_b.mean
-    else:
-        first_a, first_b = sets.first_order_means()
-        mean_a = np.where(both[:, None, None], means_a.mean, first_a)
-        mean_b = np.where(both[:, None, None], means_b.mean, first_b)
-    twists_a, twists_b = sets.twists(mean_a, mean_b)
+    if False in both.tolist():
+        fallback = np.concatenate([~both, ~both])
+        means[fallback] = sets.first_order_means()[fallback]
 
     def convergence(p: int) -> dict[str, Any]:
         entry = {"a": _stack_entry(means_a, p), "b": _stack_entry(means_b, p)}
@@ -738,7 +774,7 @@ def _many_batch2(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> list[R
             entry["fallback"] = "first_order_mean"
         return entry
 
-    results = _results("batch2", sets, mean_a, mean_b, twists_a, twists_b, convergence, fit)
+    results = _results("batch2", sets, means, sets.covariances(means), convergence, fit)
     for p in np.flatnonzero(~both).tolist():
         failed = [
             f"{label} (relative residual {m.residual[p]:.1e} after {m.iterations[p]} iterations)"
@@ -763,9 +799,9 @@ def _many_kronecker(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> lis
         )
     R_a, R_b = A[:, :, :3, :3], B[:, :, :3, :3]
     # sum_i R_A kron R_B, entry [3i+k, 3j+l] = sum_n R_A[n, i, j] R_B[n, k, l]: one GEMM.
-    outer = np.swapaxes(R_a.reshape(k, n, 9), 1, 2) @ R_b.reshape(k, n, 9)
+    outer = R_a.reshape(k, n, 9).swapaxes(1, 2) @ R_b.reshape(k, n, 9)
     kron_sum = outer.reshape(k, 3, 3, 3, 3).transpose(0, 1, 3, 2, 4).reshape(k, 9, 9)
-    normal = 2.0 * n * _EYE9 - kron_sum - np.swapaxes(kron_sum, 1, 2)
+    normal = 2.0 * n * _EYE9 - kron_sum - kron_sum.swapaxes(1, 2)
     eigenvalues, eigenvectors = se3.stack_eigh(normal)
     undetermined = eigenvalues[:, 1] <= 1e-10 * np.maximum(eigenvalues[:, -1], 1e-300)
     _raise_first(
@@ -783,9 +819,9 @@ def _many_kronecker(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> lis
     R_x = se3.project_to_so3(R_raw)
     C = R_a - _EYE3
     # rhs_i = R_X t_B,i - t_A,i for all pairs with one product per problem.
-    rhs = B[:, :, :3, 3] @ np.swapaxes(R_x, 1, 2) - A[:, :, :3, 3]
+    rhs = B[:, :, :3, 3] @ R_x.swapaxes(1, 2) - A[:, :, :3, 3]
     C_flat = C.reshape(k, 3 * n, 3)
-    C_flat_t = np.swapaxes(C_flat, 1, 2)
+    C_flat_t = C_flat.swapaxes(1, 2)
     normal_t = C_flat_t @ C_flat
     lam_t = se3.stack_eigvalsh(normal_t)
     _raise_first(
@@ -806,23 +842,24 @@ def _many_kronecker(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> lis
     # the rotations as rows over the pairs (each problem computed on its own).
     rows_a = np.ascontiguousarray(R_a.transpose(0, 2, 3, 1))  # [k, r, c, n] = R_A[k, n, r, c]
     rows_b = np.ascontiguousarray(R_b.transpose(0, 2, 3, 1))  # [k, c, j, n]
-    u = np.swapaxes(R_x, 1, 2)[:, None] @ rows_a  # [k, r, j, n]: rows of R_A R_X
+    u = R_x.swapaxes(1, 2)[:, None] @ rows_a  # [k, r, j, n]: rows of R_A R_X
     w = (R_x @ rows_b.reshape(k, 3, 3 * n)).reshape(k, 3, 3, n)  # rows of R_X R_B
     trace = (u * w).reshape(k, 9, n).sum(axis=1)
     vee = se3._cross(u[:, 0], w[:, 0], 1) + se3._cross(u[:, 1], w[:, 1], 1)
     vee += se3._cross(u[:, 2], w[:, 2], 1)
     res_rot = np.arctan2(0.5 * np.sqrt((vee * vee).sum(axis=1)), 0.5 * (trace - 1.0))
     res_t_vec = (C_flat @ t_x[:, :, None]).reshape(k, n, 3) - rhs
-    res_t2 = np.einsum("kni,kni->kn", res_t_vec, res_t_vec)
+    res_t2 = se3.einsum("kni,kni->kn", res_t_vec, res_t_vec)
     sets = _Sets(A, B)
-    mean_a, mean_b = sets.first_order_means()
-    cov_a, cov_b = (covariance_from_twists(tw) for tw in sets.twists(mean_a, mean_b))
-    lam = se3.stack_eigvalsh(np.concatenate([cov_a[:, :3, :3], cov_b[:, :3, :3]]))
+    means = sets.first_order_means()
+    covs = sets.covariances(means)
+    mean_a, mean_b, cov_a, cov_b = means[:k], means[k:], covs[:k], covs[k:]
+    lam = se3.stack_eigvalsh(covs[:, :3, :3])
     lam_a, lam_b = lam[:k], lam[k:]
-    Ad = _inverse_adjoints(X)
-    cov_gap = Ad @ cov_a @ np.swapaxes(Ad, -1, -2) - cov_b
-    cov_res = np.sqrt(np.einsum("kij,kij->k", cov_gap, cov_gap)) / np.maximum(
-        np.sqrt(np.einsum("kij,kij->k", cov_b, cov_b)), 1e-300
+    Ad = _inverse_adjoints_rt(R_x, t_x[:, :, None])
+    cov_gap = Ad @ cov_a @ Ad.transpose(0, 2, 1) - cov_b
+    cov_res = np.sqrt(se3.einsum("kij,kij->k", cov_gap, cov_gap)) / np.maximum(
+        np.sqrt(se3.einsum("kij,kij->k", cov_b, cov_b)), 1e-300
     )
     columns = (
         np.sqrt(np.mean(res_rot**2, axis=1)),
