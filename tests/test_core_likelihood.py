@@ -140,23 +140,33 @@ def test_likelihood_beats_eq20b_on_simulated_recordings() -> None:
     assert np.mean(errors["likelihood"]) < 0.92 * np.mean(errors["paper"])
 
 
+def _against_time_aligned(hand_file: str, eye_file: str) -> dict[str, tuple[float, float]]:
+    """The default pipeline on a shared recording: (rotation deg, distance) of batch from
+    the time-aligned kronecker answer, for each fit."""
+    from axxb_cli.io.reader import read_stream
+
+    hand, _ = robust.reject_temporal_outliers(read_stream(ETH_DIR / hand_file))
+    eye, _ = robust.reject_temporal_outliers(read_stream(ETH_DIR / eye_file))
+    aligned = sync.time_aligned_solution(hand, eye)
+    sets = motions.build_motions(hand, sync.shift_stream(eye, aligned.offset.offset))
+    out = {}
+    for fit in ("likelihood", "paper"):
+        rotation, distance = transform_difference(
+            solve(sets.A, sets.B, "batch", fit).X, aligned.result.X
+        )
+        out[fit] = (float(np.degrees(rotation)), float(distance))
+    return out
+
+
 @pytest.mark.skipif(not ETH_DIR.is_dir(), reason=f"ETH recordings not present at {ETH_DIR}")
 def test_primesense_recording_within_half_a_degree_and_10_mm_of_time_aligned() -> None:
     """Issue 7's goal on the shared hand-held camera recording (measured 0.04 deg, 3 mm)."""
-    from axxb_cli.io.reader import read_stream
-
-    hand = read_stream(ETH_DIR / "2017-04-09-18-14-38_vicon_prime_sense.csv")
-    eye = read_stream(ETH_DIR / "2017-04-09-18-14-38_W_camera_rgb_image_raw.csv")
-    hand, _ = robust.reject_temporal_outliers(hand)
-    eye, _ = robust.reject_temporal_outliers(eye)
-    aligned = sync.time_aligned_solution(hand, eye)
-    sets = motions.build_motions(hand, sync.shift_stream(eye, aligned.offset.offset))
-    rotation, distance = transform_difference(solve(sets.A, sets.B, "batch").X, aligned.result.X)
-    assert np.degrees(rotation) < 0.5 and distance < 0.010
-    _, distance_20b = transform_difference(
-        solve(sets.A, sets.B, "batch", "paper").X, aligned.result.X
+    found = _against_time_aligned(
+        "2017-04-09-18-14-38_vicon_prime_sense.csv",
+        "2017-04-09-18-14-38_W_camera_rgb_image_raw.csv",
     )
-    assert distance_20b > 0.012  # the paper's Eq. (20b) alone: 15.7 mm
+    assert found["likelihood"][0] < 0.5 and found["likelihood"][1] < 0.010
+    assert found["paper"][1] > 0.012  # the paper's Eq. (20b) alone: 15.7 mm
 
 
 # ------------------------------------------------------------------ the free angle
@@ -226,17 +236,9 @@ def test_free_angle_error_is_the_first_order_eigenvector_error() -> None:
 def test_falcon_recording_free_angle() -> None:
     """falcon, camera d: a multicopter yawing (relative eigen-gap 1e-3). Eq. (21) alone
     lands 9.6 deg from the time-aligned answer; with the free angle fitted 1.4 deg / 8 mm."""
-    from axxb_cli.io.reader import read_stream
-
-    hand = read_stream(ETH_DIR / "5_falcon_merged_vicon_falcon-2017-04-07-12-36-38.csv")
-    eye = read_stream(ETH_DIR / "5_falcon_merged-2017-04-07-12-36-38_W_d.csv")
-    hand, _ = robust.reject_temporal_outliers(hand)
-    eye, _ = robust.reject_temporal_outliers(eye)
-    aligned = sync.time_aligned_solution(hand, eye)
-    sets = motions.build_motions(hand, sync.shift_stream(eye, aligned.offset.offset))
-    rotation, distance = transform_difference(solve(sets.A, sets.B, "batch").X, aligned.result.X)
-    assert np.degrees(rotation) < 2.0 and distance < 0.010
-    rotation_paper, _ = transform_difference(
-        solve(sets.A, sets.B, "batch", "paper").X, aligned.result.X
+    found = _against_time_aligned(
+        "5_falcon_merged_vicon_falcon-2017-04-07-12-36-38.csv",
+        "5_falcon_merged-2017-04-07-12-36-38_W_d.csv",
     )
-    assert np.degrees(rotation_paper) > 5.0
+    assert found["likelihood"][0] < 2.0 and found["likelihood"][1] < 0.010
+    assert found["paper"][0] > 5.0
