@@ -242,3 +242,59 @@ def test_falcon_recording_free_angle() -> None:
     )
     assert found["likelihood"][0] < 2.0 and found["likelihood"][1] < 0.010
     assert found["paper"][0] > 5.0
+
+
+def test_fallback_decision_does_not_depend_on_the_length_unit() -> None:
+    """Translations in metres, millimetres or micrometres: the same fit and the same X."""
+    for seed in (2, 3):
+        _, A, B = _yaw_dominated(seed)
+        reference = solve(A, B, "batch")
+        for scale in (1e3, 1e6):
+            A_s, B_s = A.copy(), B.copy()
+            A_s[:, :3, 3] *= scale
+            B_s[:, :3, 3] *= scale
+            scaled = solve(A_s, B_s, "batch")
+            assert scaled.fit == reference.fit == "likelihood"
+            np.testing.assert_allclose(scaled.X[:3, :3], reference.X[:3, :3], atol=1e-8)
+            np.testing.assert_allclose(scaled.X[:3, 3], scale * reference.X[:3, 3], rtol=1e-7)
+
+
+def test_singular_covariance_falls_back_with_a_warning() -> None:
+    """Pure rotations as A (no translational spread): the likelihood is undefined, X comes
+    from Eqs. (20b)-(21), exactly as with fit="paper", and a warning says so."""
+    rng = np.random.default_rng(5)
+    X = simulate.random_transform(rng)
+    A = se3.exp(np.concatenate([rng.normal(0.0, [0.3, 0.5, 0.8], (60, 3)), np.zeros((60, 3))], 1))
+    B = simulate.scramble(se3.inverse(X[None]) @ A @ X, 1.0, rng)
+    result = solve(A, B, "batch")
+    assert result.fit == "paper"
+    assert any("likelihood fit of Eq. (18) is undefined" in w for w in result.warnings)
+    np.testing.assert_array_equal(result.X, solve(A, B, "batch", "paper").X)
+    assert transform_difference(result.X, X)[0] < 1e-9
+
+
+def test_free_angle_fit_never_increases_the_divergence() -> None:
+    """Near-degenerate covariances with unrelated means (Eq. 17 then prefers arbitrary
+    candidates): the refined R_X never fits Eq. (18) worse than Eq. (21)'s."""
+    from axxb_cli.core.likelihood import refine_free_angle
+
+    rng = np.random.default_rng(11)
+    refined = 0
+    for _ in range(60):
+        Q = se3.so3_exp(rng.normal(size=(1, 3)))[0]
+        cov_a = _spd(rng, np.array([0.3, 0.3, 0.3, 0.1, 0.1, 0.1]))
+        cov_a[:3, :3] = Q @ np.diag([0.05, 0.0501, 0.8]) @ Q.T
+        cov_b = cov_a + 1e-3 * _spd(rng, np.ones(6)) / 6.0
+        _, Q_a = np.linalg.eigh(cov_a[:3, :3])
+        _, Q_b = np.linalg.eigh(cov_b[:3, :3])
+        R0 = Q_a @ Q_b.T
+        if np.linalg.det(R0) < 0:
+            R0 = Q_a @ np.diag([1.0, 1.0, -1.0]) @ Q_b.T
+        mean_a, mean_b = simulate.random_transform(rng), simulate.random_transform(rng)
+        fit = refine_free_angle(R0, mean_a, cov_a, mean_b, cov_b)
+        if fit is not None:
+            refined += 1
+            assert fit.divergence <= fit.divergence_before
+            np.testing.assert_allclose(fit.R @ fit.R.T, np.eye(3), atol=1e-12)
+            assert np.linalg.det(fit.R) == pytest.approx(1.0)
+    assert refined > 10

@@ -41,7 +41,8 @@ import numpy as np
 
 from axxb_cli.core import se3
 
-#: Covariances whose condition number exceeds this fall back to Eq. (20b).
+#: Covariances whose scale-free condition number (of the correlation matrix) exceeds this
+#: fall back to the paper's Eqs. (20b) and (21).
 LIKELIHOOD_MAX_CONDITION = 1e12
 
 #: How the batch methods fit X to Eq. (18): ``likelihood`` (t_X and R_X's free angle by
@@ -138,9 +139,17 @@ def likelihood_with_fallback(
 
 
 def _well_conditioned(covs: np.ndarray, inverses: np.ndarray) -> np.ndarray:
-    """cond_F = |S|_F |S^-1|_F (>= the 2-norm condition number) below the limit; False
-    where it is NaN or inf (singular)."""
-    norms = se3.einsum("kij,kij->k", covs, covs) * se3.einsum("kij,kij->k", inverses, inverses)
+    """Whether each covariance's scale-free condition number is below the limit.
+
+    The condition number of the correlation matrix C = D^-1/2 S D^-1/2 (D = diag S), as
+    cond_F = |C|_F |C^-1|_F >= cond_2(C), with C^-1 = D^1/2 S^-1 D^1/2: unlike S's own, it
+    does not depend on the length unit (S mixes rad^2 and length^2). False where it is NaN
+    or inf (a singular S or a zero variance).
+    """
+    variances = covs[:, _DIAG, _DIAG]
+    scales = variances[:, :, None] * variances[:, None, :]  # D_ii D_jj
+    norms = se3.einsum("kij,kij->k", covs * covs, 1.0 / scales)
+    norms *= se3.einsum("kij,kij->k", inverses * inverses, scales)
     return norms < LIKELIHOOD_MAX_CONDITION**2
 
 
@@ -259,8 +268,9 @@ def refine_free_angle(
     over phi on a grid of the full circle for both families, and polished. For symmetric
     distributions J hardly distinguishes phi from phi + pi, so each family gives two
     candidates, its minimum and the best phi at least a quarter turn away; among the four
-    the Eq. (17) rotation residual |R_MA R - R R_MB| decides, then (within ``tie_ratio``,
-    as in Eq. 21's choice) the Eq. (17) translation residual.
+    those with J no larger than R0's are admissible, and among them the Eq. (17) rotation
+    residual |R_MA R - R R_MB| decides, then (within ``tie_ratio``, as in Eq. 21's choice)
+    the Eq. (17) translation residual. The result's J is never larger than R0's.
 
     Returns None when no candidate lowers J by more than round-off (then Eq. (21)'s R0
     stands: on exact data it already makes J zero) or when J is undefined.
@@ -311,13 +321,16 @@ def refine_free_angle(
     _, J0 = _profile(R0[None], cov_a, cov_b)
     if not np.isfinite(J_best).all() or not J0[0] - J_best.min() > 1e-9 * (1.0 + abs(J0[0])):
         return None
-    # Eq. (17) decides between the candidates J cannot tell apart
+    # Eq. (17) decides between the candidates J cannot tell apart; only candidates that fit
+    # Eq. (18) at least as well as R0 are admissible, so the result never has a larger J.
+    admissible = np.flatnonzero(J_best <= J0[0])
+    R, t, J_best = R[admissible], t[admissible], J_best[admissible]
     X = se3.make_transform(R, t)
     rot_cost = np.linalg.norm(mean_a[:3, :3] @ R - R @ mean_b[:3, :3], axis=(1, 2))
     trans_cost = np.linalg.norm((mean_a @ X - X @ mean_b)[:, :3, 3], axis=1)
     order = np.argsort(rot_cost, kind="stable")
     pick = int(order[0])
-    if rot_cost[order[0]] > tie_ratio * rot_cost[order[1]]:
+    if len(order) > 1 and rot_cost[order[0]] > tie_ratio * rot_cost[order[1]]:
         tied = [int(c) for c in order if rot_cost[c] <= rot_cost[order[0]] / tie_ratio]
         pick = min(tied, key=lambda c: (trans_cost[c], J_best[c]))
     moved = float(se3.rotation_angle((R0.T @ R[pick])[None])[0])

@@ -82,13 +82,29 @@ def _inv_gufunc(a: np.ndarray) -> np.ndarray:
     return _lapack.inv(a, signature="d->d")
 
 
+def _one_by_one(function, a: np.ndarray, *rest: np.ndarray) -> np.ndarray:
+    """Public-API fallback after a LinAlgError: ``function`` per matrix, NaN where singular,
+    so that one singular matrix does not spoil the others of its stack (as with the
+    gufuncs)."""
+    shape = np.broadcast_shapes(a.shape[:-2], *(r.shape[:-2] for r in rest))
+    a_all = np.broadcast_to(a, shape + a.shape[-2:]).reshape(-1, *a.shape[-2:])
+    rest_all = [np.broadcast_to(r, shape + r.shape[-2:]).reshape(-1, *r.shape[-2:]) for r in rest]
+    out = []
+    for index in range(a_all.shape[0]):
+        try:
+            out.append(function(a_all[index], *(r[index] for r in rest_all)))
+        except np.linalg.LinAlgError:
+            out.append(np.full(rest_all[0].shape[1:] if rest_all else a.shape[-2:], np.nan))
+    return np.array(out).reshape(shape + out[0].shape)
+
+
 def stack_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Solutions of a x = b for stacks a (..., m, m), b (..., m, k); NaN where singular."""
     if _lapack is None:  # pragma: no cover
         try:
             return np.linalg.solve(a, b)
         except np.linalg.LinAlgError:
-            return np.full(np.broadcast_shapes(a.shape[:-2], b.shape[:-2]) + b.shape[-2:], np.nan)
+            return _one_by_one(np.linalg.solve, a, b)
     return _quiet_call(_solve_gufunc, a, b)
 
 
@@ -98,7 +114,7 @@ def stack_inv(a: np.ndarray) -> np.ndarray:
         try:
             return np.linalg.inv(a)
         except np.linalg.LinAlgError:
-            return np.full(a.shape, np.nan)
+            return _one_by_one(np.linalg.inv, a)
     return _quiet_call(_inv_gufunc, a)
 
 

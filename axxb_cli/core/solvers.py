@@ -442,6 +442,13 @@ def _solve_key_equations_joint(
         t, used = likelihood_with_fallback_joint(R, covs, t)
         used_list = used.tolist()
         estimators = ["likelihood" if u else "paper" for u in used_list]
+        for p in range(k):
+            if not used_list[p] and errors[p] is None:
+                warnings[p].append(
+                    "the likelihood fit of Eq. (18) is undefined: a motion covariance is "
+                    "(nearly) singular (motions without spread in some direction), so X "
+                    "comes from the paper's Eqs. (20b)-(21) as with --fit paper"
+                )
         # gaps below EIGENGAP_WARN (and so its warning) with Eq. (21) noisy in the pair
         candidates = [
             p
