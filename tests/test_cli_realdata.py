@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from axxb_cli.cli import options
 from axxb_cli.cli.main import cli
-from axxb_cli.core import likelihood, motions, se3, uncertainty
+from axxb_cli.core import likelihood, motions, se3, simulate, uncertainty
 from axxb_cli.core.metrics import transform_difference
 from axxb_cli.core.stream import PoseStream
 from axxb_cli.core.sync import TRAJECTORY_GROWTH, trajectory_growth
@@ -362,6 +362,7 @@ def test_cli_constants_follow_the_core() -> None:
     assert set(options.BOOTSTRAP_SCHEMES) == set(uncertainty.SCHEMES)
     assert options.DEFAULT_BOOTSTRAP == uncertainty.DEFAULT_RESAMPLES
     assert options.FITS == likelihood.FITS
+    assert options.GENERATORS == simulate.GENERATORS
     assert options.DEFAULT_FIT == likelihood.DEFAULT_FIT
 
 

@@ -9,17 +9,19 @@ from typing import Any
 import click
 
 from axxb_cli.cli.options import (
+    GENERATORS,
     ChoiceListType,
     FloatListType,
     LazyDefaultOption,
     MethodListType,
     StreamOptions,
+    motions_per_set_option,
+    sigma_option,
     solver_names,
     stream_options,
 )
 from axxb_cli.errors import AxxbError
 
-GENERATORS = ("eq44", "eq45")
 EXPERIMENT_OPTIONS = ("generators", "rates", "trials", "n", "sigma", "seed", "plot")
 
 
@@ -54,21 +56,8 @@ EXPERIMENT_OPTIONS = ("generators", "rates", "trials", "n", "sigma", "seed", "pl
     show_default=True,
     help="Experiment: trials per generator and rate.",
 )
-@click.option(
-    "--n",
-    "n",
-    type=click.IntRange(min=3),
-    default=50,
-    show_default=True,
-    help="Experiment: motions per set.",
-)
-@click.option(
-    "--sigma",
-    type=click.FloatRange(min=0.0, min_open=True),
-    default=0.9,
-    show_default=True,
-    help="Experiment: spread of Eqs. (44)/(45).",
-)
+@motions_per_set_option("Experiment: motions per set.")
+@sigma_option("Experiment: spread of Eqs. (44)/(45).")
 @click.option(
     "--seed",
     type=click.IntRange(min=0),

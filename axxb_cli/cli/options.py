@@ -31,6 +31,8 @@ DEFAULT_FIT = "likelihood"
 #: kronecker's pairing tolerance on pose streams when --max-dt is not given (seconds).
 DEFAULT_MAX_DT = 0.05
 SYNC_MODES = ("off", "auto")
+#: The paper's generators, as ``core.simulate.GENERATORS`` (checked by the tests).
+GENERATORS = ("eq44", "eq45")
 #: Bootstrap schemes, as ``axxb_cli.core.uncertainty.SCHEMES`` (checked by the tests).
 BOOTSTRAP_SCHEMES = ("blocks", "independent")
 #: Default --bootstrap for pose streams (``core.uncertainty.DEFAULT_RESAMPLES``); motion
@@ -186,6 +188,24 @@ class StreamOptions:
         if "motions" in kwargs:
             values["construction"] = kwargs.pop("motions")
         return cls(**values)
+
+
+def motions_per_set_option(help_text: str) -> Callable[[F], F]:
+    """``--n``: motions per simulated set (simulate, the compare experiment)."""
+    return click.option(
+        "--n", "n", type=click.IntRange(min=3), default=50, show_default=True, help=help_text
+    )
+
+
+def sigma_option(help_text: str) -> Callable[[F], F]:
+    """``--sigma``: the spread of the paper's generators, Eqs. (44)/(45)."""
+    return click.option(
+        "--sigma",
+        type=click.FloatRange(min=0.0, min_open=True),
+        default=0.9,
+        show_default=True,
+        help=help_text,
+    )
 
 
 def stream_options(func: F) -> F:

@@ -8,6 +8,7 @@ from typing import Any
 
 import click
 
+from axxb_cli.cli.options import GENERATORS, motions_per_set_option, sigma_option
 from axxb_cli.errors import AxxbError
 
 SIM_FORMATS = ("csv", "bag", "ros2", "ros2-mcap", "mcap")
@@ -68,26 +69,13 @@ def parse_transform(value: str | None, what: str) -> Any:
 @click.command(short_help="Simulate motion sets with the paper's generators.")
 @click.option(
     "--generator",
-    type=click.Choice(["eq44", "eq45"]),
+    type=click.Choice(GENERATORS),
     default="eq44",
     show_default=True,
     help="eq44: translation then rotation noise (Eq. 44); eq45: Gaussian in se(3) (Eq. 45).",
 )
-@click.option(
-    "--n",
-    "n",
-    type=click.IntRange(min=3),
-    default=50,
-    show_default=True,
-    help="Number of motions per set.",
-)
-@click.option(
-    "--sigma",
-    type=click.FloatRange(min=0.0, min_open=True),
-    default=0.9,
-    show_default=True,
-    help="Spread sigma of Eqs. (44)/(45) (a variance in Eq. 45).",
-)
+@motions_per_set_option("Number of motions per set.")
+@sigma_option("Spread sigma of Eqs. (44)/(45) (a variance in Eq. 45).")
 @click.option(
     "--scramble",
     type=click.FloatRange(0.0, 1.0),
