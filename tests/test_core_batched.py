@@ -124,12 +124,15 @@ def test_blockwise_kernels_match_single_block(monkeypatch: pytest.MonkeyPatch) -
     M = means.first_order_mean(P)
     twists, angles = means.relative_twists(P, M)
     stacked = means.batch_mean_stack(P)
+    omega, theta = se3.relative_rotation_logs(P, M[:, :3, :3])
     full_log = se3.log(P)
     monkeypatch.setattr(se3, "LOG_BLOCK", 64)
-    monkeypatch.setattr(means, "MOMENT_BLOCK", 40)
     monkeypatch.setattr(solvers, "_VALIDATE_BLOCK", 50)
     small_twists, small_angles = means.relative_twists(P, M)
     assert np.array_equal(small_twists, twists) and np.array_equal(small_angles, angles)
+    small_omega, small_theta = se3.relative_rotation_logs(P, M[:, :3, :3])
+    assert np.array_equal(small_omega, omega) and np.array_equal(small_theta, theta)
+    assert np.array_equal(small_omega, twists[:, :3].transpose(1, 0, 2))
     assert np.array_equal(se3.log(P), full_log)
     blocked = means.batch_mean_stack(P)
     assert np.abs(blocked.mean - stacked.mean).max() < 1e-14
@@ -155,21 +158,49 @@ def test_newton_batch_mean_is_the_fixed_point_root() -> None:
     assert np.abs(twists - exact).max() < 1e-14
 
 
-def test_newton_jacobian_matches_finite_differences() -> None:
+def test_rotation_newton_jacobian_matches_finite_differences() -> None:
     _, A, _ = _problems(1, rate=0.0, seed=3)
     A = A[0]
-    M = means.first_order_mean(A)
-    twists, angles = means.relative_twists(A[None], M[None])
-    H = means.mean_inverse_left_jacobian(twists, angles)[0]
+    R = means.first_order_mean(A)[:3, :3]
+    omega, theta = se3.relative_rotation_logs(A[None], R[None])
+    d = se3._inverse_left_jacobian_coefficient(theta)
+    H = means.mean_inverse_jacobian(omega, theta, d, omega.mean(axis=2).T)[0]
     h = 1e-6
-    H_fd = np.zeros((6, 6))
-    for k in range(6):
-        step = np.zeros(6)
+    H_fd = np.zeros((3, 3))
+    for k in range(3):
+        step = np.zeros(3)
         step[k] = h
-        plus = se3.log(se3.inverse(M @ se3.exp(step)) @ A).mean(axis=0)
-        minus = se3.log(se3.inverse(M @ se3.exp(-step)) @ A).mean(axis=0)
+        plus = se3.so3_log((R @ se3.so3_exp(step)).T @ A[:, :3, :3]).mean(axis=0)
+        minus = se3.so3_log((R @ se3.so3_exp(-step)).T @ A[:, :3, :3]).mean(axis=0)
         H_fd[:, k] = -(plus - minus) / (2 * h)
     assert np.abs(H - H_fd).max() < 1e-8
+
+
+def test_inverse_jacobian_is_the_translation_part_of_the_logarithm() -> None:
+    """V^-1(omega) t (both forms) is the v of log(exp(omega), t), the closed form se3.log uses."""
+    rng = np.random.default_rng(4)
+    omega = rng.standard_normal((2, 40, 3)) * np.array([0.3, 1.5])[:, None, None]
+    norms = np.linalg.norm(omega, axis=2, keepdims=True)
+    omega *= np.minimum(1.0, 3.0 / norms)  # angles in [0, pi): log(exp(omega)) = omega
+    omega[1, :5] *= 3.1 / np.linalg.norm(omega[1, :5], axis=1, keepdims=True)  # near pi
+    t = rng.standard_normal((2, 40, 3))
+    g = se3.make_transform(se3.so3_exp(omega), t)
+    expected = se3.log(g)[..., 3:]  # (2, 40, 3)
+    w = omega.transpose(2, 0, 1)  # (3, S, n)
+    theta = np.linalg.norm(omega, axis=2)
+    d = se3._inverse_left_jacobian_coefficient(theta)
+    per_sample = means.apply_inverse_jacobian(w, theta, d, t.transpose(2, 0, 1))
+    assert np.abs(per_sample.transpose(1, 2, 0) - expected).max() < 1e-13
+    y = t[:, 0]  # one vector per set
+    per_set = means.apply_inverse_jacobian(w, theta, d, y)
+    full = np.broadcast_to(y[:, None], t.shape)
+    assert (
+        np.abs(per_set - means.apply_inverse_jacobian(w, theta, d, full.transpose(2, 0, 1))).max()
+        < 1e-14
+    )
+    # H = 1/n sum_i V^-1(omega_i), applied to y, is the mean of the per-sample products
+    H = means.mean_inverse_jacobian(w, theta, d, omega.mean(axis=1))
+    assert np.abs((H @ y[:, :, None])[:, :, 0] - per_set.mean(axis=2).T).max() < 1e-14
 
 
 def test_compare_sweep_deterministic_and_independent_of_workers() -> None:

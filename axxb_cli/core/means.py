@@ -16,7 +16,6 @@ does not depend on the sets stacked with it.
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -95,293 +94,163 @@ def relative_twists(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarray, n
 
 
 # ------------------------------------------------------------------ Eq. (14a), Newton
+#
+# Eq. (14a) splits into a rotation equation and a translation equation. With
+# M^-1 A_i = (R^T R_i, R^T (t_i - t)) the twist xi_i = (omega_i, v_i) has
+# omega_i = log^v(R^T R_i), which does not involve t, and v_i = V^-1(omega_i) R^T (t_i - t)
+# with V^-1(w) = I - W/2 + d(theta) W^2 (W = hat(w), se3's inverse left Jacobian of SO(3)).
+# So sum_i omega_i = 0 fixes R alone (the bi-invariant mean of the rotations), and then
+# sum_i v_i = 0 is linear in t: (sum_i V^-1(omega_i)) R^T t = sum_i V^-1(omega_i) R^T t_i.
+# The SE(3) Newton step has the block-triangular Jacobian [[H, 0], [*, H]] with
+# H = 1/n sum_i V^-1(omega_i), so its rotation part is exactly the SO(3) Newton step
+# below; solving for t in closed form at the end replaces the iterations' translation part.
 
-# ad(xi) = [[hat(omega), 0], [hat(v), hat(omega)]] as a linear map: ad(xi) = xi @ _AD_MAP.
-_AD_MAP = np.zeros((6, 36))
-for _block_row, _block_col, _offset in ((0, 0, 0), (1, 1, 0), (1, 0, 3)):
-    for _row, _col, _k, _sign in se3.HAT_ENTRIES:
-        _AD_MAP[_offset + _k, 6 * (3 * _block_row + _row) + 3 * _block_col + _col] = _sign
+#: [vec(G), mean omega, 1/n sum_i d_i theta_i^2] @ this = vec(H - I) for
+#: H = I - hat(mean omega) / 2 + G - (1/n sum_i d_i theta_i^2) I, G = 1/n sum_i d_i w_i w_i^T.
+_ROTATION_JACOBIAN_MAP = np.zeros((13, 9))
+_ROTATION_JACOBIAN_MAP[:9] = np.eye(9)
+_ROTATION_JACOBIAN_MAP[9:12] = -0.5 * se3._HAT_MAP
+_ROTATION_JACOBIAN_MAP[12, [0, 4, 8]] = -1.0
+_EYE3 = np.eye(3)
 
-_EYE6 = np.eye(6)
 
+def mean_inverse_jacobian(
+    omega: np.ndarray, theta: np.ndarray, d: np.ndarray, mean_omega: np.ndarray
+) -> np.ndarray:
+    """(S, 3, 3): H = 1/n sum_i V^-1(omega_si), the Jacobian of Eq. (14a)'s rotation part.
 
-def _jacobian_map() -> np.ndarray:
-    """(42, 36): vec(H - I) = [vec(G) / n, mean twist] @ this, for the Jacobian of Eq. (14a).
-
-    Used by :meth:`_NewtonPieces.mean_jacobian`.
-
-    G (6 x 6) holds the weighted moments: P = G[:3, :3] = sum_i beta_i w_i w_i^T,
-    X = G[:3, 3:] = sum_i beta_i w_i v_i^T and Y = G[3:, :3] = -2 sum_i alpha_2,i p_i w_i w_i^T;
-    H's diagonal blocks are (P - tr(P) I) / n, its lower-left block
-    (X + X^T + Y - (2 tr X + tr Y) I) / n, and -ad(mean twist) / 2 is added (row-major vec).
+    ``omega`` (3, S, n) rotation vectors, ``theta`` (S, n) their angles, ``d`` (S, n) the
+    coefficients of V^-1 = I - W/2 + d W^2, ``mean_omega`` (S, 3). For R <- R exp(delta):
+    log(exp(-delta) exp(w)) = w - V^-1(w) delta + O(delta^2), so 1/n sum_i omega_i changes
+    by -H delta. With W^2 = w w^T - theta^2 I, H = I - hat(mean omega) / 2
+    + 1/n sum_i d_i w_i w_i^T - (1/n sum_i d_i theta_i^2) I: one moment sum per set.
+    H is also the normal matrix of the translation equation (see the section comment).
     """
-    out = np.zeros((42, 36))
+    S, n = theta.shape
+    packed = np.empty((S, 13))
+    packed[:, :9] = se3.einsum("isn,jsn->sij", omega * d, omega).reshape(S, 9)
+    packed[:, 12] = se3.einsum("sn,sn->s", d, theta * theta)
+    packed[:, :9] /= n
+    packed[:, 12] /= n
+    packed[:, 9:12] = mean_omega
+    H = (packed @ _ROTATION_JACOBIAN_MAP).reshape(S, 3, 3)
+    H += _EYE3
+    return H
 
-    def g(row: int, col: int) -> int:
-        return 6 * row + col
 
-    for a, b in itertools.product(range(3), range(3)):
-        for offset in (0, 3):  # top-left and bottom-right blocks: P - tr(P) I
-            h = g(offset + a, offset + b)
-            out[g(a, b), h] += 1.0
-            if a == b:
-                for k in range(3):
-                    out[g(k, k), h] -= 1.0
-        h = g(3 + a, b)  # lower-left block: X + X^T + Y - (2 tr X + tr Y) I
-        out[g(a, 3 + b), h] += 1.0
-        out[g(b, 3 + a), h] += 1.0
-        out[g(3 + a, b), h] += 1.0
-        if a == b:
-            for k in range(3):
-                out[g(k, 3 + k), h] -= 2.0
-                out[g(3 + k, k), h] -= 1.0
-    out[36:] = -0.5 * _AD_MAP
+def apply_inverse_jacobian(
+    omega: np.ndarray, theta: np.ndarray, d: np.ndarray, x: np.ndarray
+) -> np.ndarray:
+    """V^-1(omega_si) x_si for every sample, (3, S, n): x - w x x / 2 + d (w (w . x) - theta^2 x).
+
+    ``x`` is (3, S, n) (one vector per sample) or (S, 3) (one vector per set).
+    """
+    if x.ndim == 2:  # w x y = -hat(y) w: one product per set
+        dots = se3.einsum("isn,si->sn", omega, x)
+        cross = se3.einsum("sij,jsn->isn", (x @ se3._HAT_MAP).reshape(-1, 3, 3), omega)
+        x = x.T[:, :, None]
+        out = 0.5 * cross + x
+    else:
+        dots = se3.einsum("isn,isn->sn", omega, x)
+        out = x - 0.5 * se3._cross(omega, x)
+    out += d * (omega * dots - (theta * theta) * x)
     return out
 
 
-_JACOBIAN_MAP = _jacobian_map()
-#: Samples per block in the moment sums of the Jacobian (bounds the (S, 6, block) temporaries).
-MOMENT_BLOCK = 1 << 14
+def _rotation_mean(omega: np.ndarray) -> np.ndarray:
+    """1/n sum_i omega_si as (S, 3) from (3, S, n)."""
+    return (np.add.reduce(omega, axis=2) / omega.shape[2]).T
 
 
-def _inverse_jacobian_coefficients(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """alpha_1, alpha_2 of J_l^-1(xi) = I - ad/2 + alpha_1 ad^2 + alpha_2 ad^4 on SE(3).
-
-    ad(xi) satisfies ad (ad^2 + theta^2)^2 = 0 (theta = |omega|), so the series
-    J_l^-1 = ad / (e^ad - I) = -ad/2 + g(ad^2), g(y) = (sqrt(y)/2) coth(sqrt(y)/2), is the
-    Hermite interpolant of g at y = 0 (value) and y = -theta^2 (value and slope):
-    with G = (theta/2) cot(theta/2) and G' = 1 / (8 sin^2(theta/2)) - cot(theta/2) / (4 theta),
-    alpha_2 = (1 - G - G' theta^2) / theta^4 and alpha_1 = (2 - 2G - G' theta^2) / theta^2;
-    series below theta = 0.1 (1/12 - theta^4/30240, -1/720 - theta^2/15120). Only the
-    Newton direction depends on them, not the root.
-    """
-    t = np.maximum(theta, 0.1)
-    half_tan = np.tan(0.5 * t)
-    t2 = t * t
-    G = 0.5 * t / half_tan
-    G_slope = (1.0 + half_tan * half_tan) / (8.0 * half_tan * half_tan) - 0.25 / (t * half_tan)
-    rest = 1.0 - G - G_slope * t2
-    alpha_2 = rest / (t2 * t2)
-    alpha_1 = (rest + 1.0 - G) / t2
-    if theta.size and theta.min() < 0.1:
-        small = theta < 0.1
-        s2 = theta[small] ** 2
-        alpha_1[small] = 1.0 / 12.0 - s2 * s2 / 30240.0
-        alpha_2[small] = -1.0 / 720.0 - s2 / 15120.0
-    return alpha_1, alpha_2
-
-
-@dataclass
-class _NewtonPieces:
-    """J_l^-1 coefficients of every sample of a stack, for the Newton step of Eq. (14a)."""
-
-    twists: np.ndarray  # (S, 6, n)
-    theta: np.ndarray  # (S, n) rotation angles
-    alpha_1: np.ndarray  # (S, n)
-    alpha_2: np.ndarray
-
-    def mean_jacobian(self, mean_twist: np.ndarray) -> np.ndarray:
-        """(S, 6, 6): 1/n sum_i J_l^-1(xi_i), ``mean_twist`` = 1/n sum_i xi_i, in closed form.
-
-        With ad(xi) = [[W, 0], [V, W]] (W = hat(w), V = hat(v), xi = (w, v)) and
-        hat(a) hat(b) = b a^T - (a . b) I: W^2 = w w^T - theta^2 I, W^4 = -theta^2 W^2, and
-        C = V W + W V = w v^T + v w^T - 2 p I with p = w . v, so ad^2 = [[W^2, 0], [C, W^2]],
-        ad^4 = [[W^4, 0], [C W^2 + W^2 C, W^4]] with
-        C W^2 + W^2 C = -2 p w w^T - theta^2 (w v^T + v w^T) + 4 p theta^2 I. Hence
-        alpha_1 ad^2 + alpha_2 ad^4 has diagonal blocks beta (w w^T - theta^2 I),
-        beta = alpha_1 - alpha_2 theta^2, and lower-left block
-        beta (w v^T + v w^T) - 2 alpha_2 p w w^T - 2 p (alpha_1 - 2 alpha_2 theta^2) I:
-        all sums over the samples come from one matrix product of the weighted rotation
-        parts with the twists (the moments G of :func:`_jacobian_map`; theta^2 = |w|^2
-        gives sum beta theta^2 = tr P and sum p (alpha_1 - 2 alpha_2 theta^2) = tr X + tr Y / 2).
-        """
-        S, _, n = self.twists.shape
-        step = max(1, MOMENT_BLOCK // max(1, S))
-        moments = None
-        for lo in range(0, n, step):
-            hi = min(n, lo + step)
-            twists = self.twists[:, :, lo:hi]
-            omega, theta = twists[:, :3], self.theta[:, lo:hi]
-            alpha_1, alpha_2 = self.alpha_1[:, lo:hi], self.alpha_2[:, lo:hi]
-            weights = np.empty((S, 2, 1, hi - lo))
-            np.subtract(alpha_1, alpha_2 * theta * theta, out=weights[:, 0, 0])
-            p = se3.einsum("sin,sin->sn", omega, twists[:, 3:])
-            np.multiply(alpha_2, -2.0 * p, out=weights[:, 1, 0])
-            part = (weights * omega[:, None]).reshape(S, 6, -1) @ twists.swapaxes(1, 2)
-            moments = part if moments is None else moments + part
-        flat = np.concatenate([moments.reshape(S, 36) / n, mean_twist], axis=1) @ _JACOBIAN_MAP
-        return flat.reshape(S, 6, 6) + _EYE6
-
-    def apply(self, delta: np.ndarray) -> np.ndarray:
-        """(S, 6, n): J_l^-1(xi_i) delta_s for every sample, in closed form.
-
-        -ad(xi) delta / 2 = ad(delta) xi / 2 (one product per set); with delta = (a, b) and
-        the blocks of :meth:`mean_jacobian`, (alpha_1 ad^2 + alpha_2 ad^4) delta has
-        rotation part beta (w (w . a) - theta^2 a) and translation part
-        beta (w (v . a) + v (w . a) + w (w . b) - theta^2 b) - 2 alpha_2 p (w . a) w
-        - 2 p (alpha_1 - 2 alpha_2 theta^2) a, from the dot products w . a, v . a, w . b.
-        """
-        S = self.twists.shape[0]
-        omega, v = self.twists[:, :3], self.twists[:, 3:]
-        a, b = delta[:, :3, None], delta[:, 3:, None]
-        dots = (delta @ _APPLY_DOTS_MAP).reshape(S, 3, 6) @ self.twists  # w.a, v.a, w.b
-        theta_sq = self.theta * self.theta
-        alpha_2_theta_sq = self.alpha_2 * theta_sq
-        beta = self.alpha_1 - alpha_2_theta_sq
-        p = se3.einsum("sin,sin->sn", omega, v)
-        beta_wa = beta * dots[:, 0]
-        beta_theta_sq = (beta * theta_sq)[:, None]
-        out = 0.5 * ((delta @ _AD_MAP).reshape(S, 6, 6) @ self.twists)
-        out += delta[:, :, None]
-        out[:, :3] += omega * beta_wa[:, None] - a * beta_theta_sq
-        w_coefficient = beta * (dots[:, 1] + dots[:, 2]) - 2.0 * self.alpha_2 * p * dots[:, 0]
-        out[:, 3:] += omega * w_coefficient[:, None] + v * beta_wa[:, None]
-        out[:, 3:] -= a * (2.0 * p * (beta - alpha_2_theta_sq))[:, None] + b * beta_theta_sq
-        return out
-
-
-#: delta @ map = rows (a, 0), (0, a), (b, 0) of a (3, 6) matrix, delta = (a, b): times the
-#: twists (w, v) it gives the dot products w . a, v . a and w . b.
-_APPLY_DOTS_MAP = np.zeros((6, 18))
-for _k in range(3):
-    _APPLY_DOTS_MAP[_k, _k] = 1.0
-    _APPLY_DOTS_MAP[_k, 6 + 3 + _k] = 1.0
-    _APPLY_DOTS_MAP[3 + _k, 12 + _k] = 1.0
-
-
-def _newton_pieces(twists: np.ndarray, angles: np.ndarray) -> _NewtonPieces:
-    alpha_1, alpha_2 = _inverse_jacobian_coefficients(angles)
-    return _NewtonPieces(twists, angles, alpha_1, alpha_2)
-
-
-def mean_inverse_left_jacobian(twists: np.ndarray, angles: np.ndarray) -> np.ndarray:
-    """(S, 6, 6): 1/n sum_i J_l^-1(xi_si), the Jacobian of Eq. (14a)'s left side.
-
-    ``twists`` (S, 6, n) and ``angles`` (S, n) as from :func:`relative_twists`. For
-    M <- M exp(delta): log(exp(-delta) exp(xi)) = xi - J_l^-1(xi) delta + O(delta^2), so
-    mean_i log(M^-1 A_i) changes by -H delta with H this matrix.
-    """
-    return _newton_pieces(twists, angles).mean_jacobian(twists.mean(axis=2))
-
-
-def _sample_mean(twists: np.ndarray) -> np.ndarray:
-    """twists.mean(axis=2) (the same sum and division) without np.mean's wrapper."""
-    return np.add.reduce(twists, axis=2) / twists.shape[2]
+def _norms(F: np.ndarray) -> list[float]:
+    return np.sqrt(se3.einsum("si,si->s", F, F)).tolist()
 
 
 #: Newton steps shorter than this are applied without re-evaluating the logarithms: the
-#: twists are updated by their linearisation, exact to O(|delta|^2) ~ 1e-17 (below round-off).
+#: rotation vectors are updated by their linearisation, exact to O(|delta|^2) ~ 1e-17
+#: (below round-off).
 LINEARISED_FINAL_STEP = 1e-8
 _LINEARISED_SQ = LINEARISED_FINAL_STEP**2
 
 
-def batch_mean_stack(
-    poses: np.ndarray,
-    initial: np.ndarray | None = None,
-    tolerance: float = BATCH_MEAN_TOLERANCE,
-    max_iterations: int = 200,
-) -> StackMeans:
-    """The mean of Eq. (14a) for S sets at once, ``poses`` (S, n, 4, 4).
+def _rotation_newton(
+    poses: np.ndarray, R: np.ndarray, tolerance: float, max_iterations: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
+    """Solve sum_i log^v(R_s^T R_si) = 0 for S sets by Newton's method from ``R`` (S, 3, 3).
 
-    Newton's method on F(M) = 1/n sum_i log^v(M^-1 A_i) = 0 with the update
-    M <- M exp(delta), H delta = F(M), H = 1/n sum_i J_l^-1(xi_i)
-    (:func:`mean_inverse_left_jacobian`); the paper's fixed-point iteration
-    M <- M exp(F(M)) is the same update with H replaced by I. Newton converges
-    quadratically: 3 evaluations of F from M^1 instead of 12-20. A final step shorter
-    than :data:`LINEARISED_FINAL_STEP` is applied with the twists updated by
-    xi_i <- xi_i - J_l^-1(xi_i) delta instead of new logarithms (the error, O(|delta|^2),
-    is below round-off). When a Newton step does not reduce |F| (far from the root),
-    the set continues with the fixed-point iteration from the previous M.
+    ``poses`` (S, n, 4, 4): only their rotations R_si enter. The update is
+    R <- R exp(delta), H delta = F(R) (:func:`mean_inverse_jacobian`); the paper's
+    fixed-point iteration R <- R exp(F) is the same with H replaced by I. A step shorter
+    than :data:`LINEARISED_FINAL_STEP` is applied with omega_i <- omega_i - V^-1(omega_i)
+    delta instead of new logarithms. When a Newton step does not reduce |F| (far from the
+    root) it is discarded and the set continues with fixed-point steps. A set stops when
+    |F| falls below ``tolerance`` or stops decreasing (round-off floor).
 
-    It starts from M^1 (Eqs. 31-34) unless ``initial`` (S, 4, 4) is given: M^1 is
-    equivariant under conjugation, so for B_j = X^-1 A_i X both sets converge to
-    corresponding means (Eq. 17); starting from a data element instead lets scrambled sets
-    converge to non-corresponding roots.
-
-    A set stops when |F| falls below ``tolerance`` or stops decreasing (round-off floor).
-    ``residual`` is |F| of the returned twists, ``converged`` means residual < 1e-10,
-    ``iterations`` counts evaluations of F, and ``twists`` are the xi_i at the returned
-    mean (what Eq. 14b needs).
+    Returns R (S, 3, 3), omega (3, S, n) and theta (S, n) at the returned R, and the
+    number of evaluations of F per set.
     """
-    poses = np.asarray(poses, dtype=np.float64)
-    S = poses.shape[0]
-    M = first_order_mean(poses) if initial is None else np.array(initial, dtype=np.float64)
-    twists, angles = relative_twists(poses, M)
-    F = _sample_mean(twists)
-    # Per-set bookkeeping in Python lists: S is small, and numpy calls on tiny arrays
-    # would cost more than the arithmetic.
-    residual = np.sqrt(se3.einsum("si,si->s", F, F)).tolist()
+    S = R.shape[0]
+    omega, theta = se3.relative_rotation_logs(poses, R)
+    F = _rotation_mean(omega)
+    residual = _norms(F)
     iterations = [1] * S
     best = list(residual)
     stalled = [0] * S
     fixed_point = [False] * S
     active = [r >= tolerance for r in residual]
+    # Per-set bookkeeping in Python lists: S is small, and numpy calls on tiny arrays
+    # would cost more than the arithmetic.
     while True:
         idx = [s for s in range(S) if active[s] and iterations[s] < max_iterations]
         if not idx:
             break
-        sel = slice(None) if len(idx) == S else np.array(idx)
-        F_act = F[sel]
+        everything = len(idx) == S
+        sel = slice(None) if everything else np.array(idx)
+        F_act, om, th = F[sel], omega[:, sel], theta[sel]
+        d = se3._inverse_left_jacobian_coefficient(th)
         newton = [not fixed_point[s] for s in idx]
-        pieces = None
-        if all(newton):
-            pieces = _newton_pieces(twists[sel], angles[sel])
-            step = se3.stack_solve(pieces.mean_jacobian(F_act), F_act[:, :, None])[:, :, 0]
-        else:
-            step = F_act.copy()
-            sub = [j for j, use in enumerate(newton) if use]
-            if sub:
-                rows = np.array(idx)[sub]
-                H = mean_inverse_left_jacobian(twists[rows], angles[rows])
-                step[sub] = se3.stack_solve(H, F_act[sub][:, :, None])[:, :, 0]
-        # H singular: fixed-point steps for those sets (a sum that overflows checks rows)
-        if not np.isfinite(np.add.reduce(step, axis=None)):
-            for j in np.flatnonzero(~np.isfinite(step).all(axis=1)).tolist():
-                step[j] = F_act[j]
-                fixed_point[idx[j]] = True
-                newton[j] = False
-            pieces = None
-        M_new = M[sel] @ se3.exp_polynomial(step)
+        H = mean_inverse_jacobian(om, th, d, F_act)
+        step = se3.stack_solve(H, F_act[:, :, None])[:, :, 0]
+        # fixed-point steps where asked for or where H is singular (a sum that
+        # overflows only costs the row check)
+        if False in newton or not np.isfinite(np.add.reduce(step, axis=None)):
+            finite = np.isfinite(step).all(axis=1).tolist()
+            for j, s in enumerate(idx):
+                if not finite[j]:
+                    fixed_point[s] = True
+                    newton[j] = False
+                if not newton[j]:
+                    step[j] = F_act[j]
+        R_new = R[sel] @ se3.so3_exp_polynomial(step)
         step_sq = se3.einsum("si,si->s", step, step).tolist()
-        # A final Newton step (shorter than LINEARISED_FINAL_STEP) needs no new
-        # logarithms: the twists move by their linearisation.
-        short = [j for j in range(len(idx)) if pieces is not None and step_sq[j] < _LINEARISED_SQ]
+        short = [j for j in range(len(idx)) if newton[j] and step_sq[j] < _LINEARISED_SQ]
         if short:
-            rows = short if len(short) < len(idx) else slice(None)
-            part = (
-                pieces
-                if len(short) == len(idx)
-                else _NewtonPieces(
-                    pieces.twists[rows],
-                    pieces.theta[rows],
-                    pieces.alpha_1[rows],
-                    pieces.alpha_2[rows],
-                )
-            )
-            twists_new = part.twists - part.apply(step[rows])
-            F_new = _sample_mean(twists_new)
-            targets = np.array(idx)[rows] if len(short) < len(idx) else sel
-            M[targets], twists[targets], F[targets] = M_new[rows], twists_new, F_new
-            new_res = np.sqrt(se3.einsum("si,si->s", F_new, F_new)).tolist()
-            for j, r in zip(short, new_res, strict=True):
+            all_short = len(short) == len(idx)
+            rows = slice(None) if all_short else np.array(short)
+            targets = sel if all_short else np.array(idx)[rows]
+            o = om[:, rows]
+            om_new = o - apply_inverse_jacobian(o, th[rows], d[rows], step[rows])
+            R[targets], omega[:, targets] = R_new[rows], om_new
+            theta[targets] = np.sqrt(se3.einsum("isn,isn->sn", om_new, om_new))
+            F_new = _rotation_mean(om_new)
+            F[targets] = F_new
+            for j, r in zip(short, _norms(F_new), strict=True):
                 residual[idx[j]] = r
                 active[idx[j]] = False
-            if len(short) == len(idx):
+            if all_short:
                 continue
             keep = [j for j in range(len(idx)) if j not in short]
-            idx = [idx[j] for j in keep]
+            idx, everything = [idx[j] for j in keep], False
             sel = np.array(idx)
-            M_new, newton = M_new[keep], [newton[j] for j in keep]
-        tw_new, ang_new = relative_twists(poses[sel], M_new)
-        F_new = _sample_mean(tw_new)
-        res_new = np.sqrt(se3.einsum("si,si->s", F_new, F_new)).tolist()
+            R_new, newton = R_new[keep], [newton[j] for j in keep]
+        om_new, th_new = se3.relative_rotation_logs(poses[sel], R_new)
+        F_new = _rotation_mean(om_new)
         accepted = []
-        for j, s in enumerate(idx):
+        for j, (s, r) in enumerate(zip(idx, _norms(F_new), strict=True)):
             iterations[s] += 1
-            r = res_new[j]
             if newton[j] and r >= residual[s]:
                 # A Newton step that does not reduce |F| (far from the root, or at the
-                # round-off floor): discard it, continue with fixed-point steps from M.
+                # round-off floor): discard it, continue with fixed-point steps from R.
                 fixed_point[s] = True
                 continue
             accepted.append(j)
@@ -395,26 +264,93 @@ def batch_mean_stack(
                 stalled[s] += 1
                 if stalled[s] >= 3 and r < 1e-10:
                     active[s] = False
-        if len(accepted) == len(idx):
-            if isinstance(sel, slice):  # every set: take the new arrays, no copies
-                M, twists, angles, F = M_new, tw_new, ang_new, F_new
-            else:
-                M[sel], twists[sel], angles[sel], F[sel] = M_new, tw_new, ang_new, F_new
+        if everything and len(accepted) == S:  # every set: take the new arrays, no copies
+            R, omega, theta, F = R_new, om_new, th_new, F_new
         elif accepted:
             targets = np.array(idx)[accepted]
-            M[targets], twists[targets] = M_new[accepted], tw_new[accepted]
-            angles[targets], F[targets] = ang_new[accepted], F_new[accepted]
+            R[targets], omega[:, targets] = R_new[accepted], om_new[:, accepted]
+            theta[targets], F[targets] = th_new[accepted], F_new[accepted]
     # Many fixed-point products accumulate round-off in R; re-orthonormalise those.
     long_runs = [s for s in range(S) if iterations[s] > 10]
     if long_runs:
-        M[long_runs] = se3.make_transform(
-            se3.project_to_so3(M[long_runs, :3, :3]), M[long_runs, :3, 3]
+        R[long_runs] = se3.project_to_so3(R[long_runs])
+        omega[:, long_runs], theta[long_runs] = se3.relative_rotation_logs(
+            poses[long_runs], R[long_runs]
         )
-        twists[long_runs] = relative_twists(poses[long_runs], M[long_runs])[0]
-    residual_arr = np.array(residual)
-    return StackMeans(
-        M, np.array(iterations, dtype=np.int64), residual_arr < 1e-10, residual_arr, twists
+    return R, omega, theta, iterations
+
+
+#: Flat indices of G = sum_i w_i u_i^T whose differences give sum_i w_i x u_i:
+#: (G[1, 2] - G[2, 1], G[2, 0] - G[0, 2], G[0, 1] - G[1, 0]).
+_CROSS_PLUS = np.array([5, 6, 1])
+_CROSS_MINUS = np.array([7, 2, 3])
+
+
+def _translation_part(
+    poses: np.ndarray, R: np.ndarray, omega: np.ndarray, theta: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (14a)'s translation part for the rotation means R (S, 3, 3), in closed form.
+
+    With u_i = R^T t_i and y = R^T t, v_i = V^-1(omega_i) (u_i - y), and sum_i v_i = 0 is
+    H y = 1/n sum_i V^-1(omega_i) u_i (H from :func:`mean_inverse_jacobian`). The right
+    side comes from sums, without forming V^-1(omega_i) u_i:
+    1/n sum_i [u_i - w_i x u_i / 2 + d_i (w_i . u_i) w_i - d_i theta_i^2 u_i], the cross
+    products from the moments sum_i w_i u_i^T. Returns y (S, 3) and the v_i (3, S, n).
+    """
+    S, n = theta.shape
+    d = se3._inverse_left_jacobian_coefficient(theta)
+    u = np.empty((3, S, n))
+    np.matmul(R.transpose(0, 2, 1), poses[:, :, :3, 3].swapaxes(1, 2), out=u.transpose(1, 0, 2))
+    moments = se3.einsum("isn,jsn->sij", omega, u).reshape(S, 9)
+    cross_sum = moments[:, _CROSS_PLUS] - moments[:, _CROSS_MINUS]
+    dots = se3.einsum("isn,isn->sn", omega, u)
+    rhs = np.add.reduce(u, axis=2).T - 0.5 * cross_sum
+    rhs += se3.einsum("isn,sn->si", omega, d * dots)
+    rhs -= se3.einsum("isn,sn->si", u, d * (theta * theta))
+    rhs /= n
+    H = mean_inverse_jacobian(omega, theta, d, _rotation_mean(omega))
+    y = se3.stack_solve(H, rhs[:, :, None])[:, :, 0]
+    u -= y.T[:, :, None]
+    return y, apply_inverse_jacobian(omega, theta, d, u)
+
+
+def batch_mean_stack(
+    poses: np.ndarray,
+    initial: np.ndarray | None = None,
+    tolerance: float = BATCH_MEAN_TOLERANCE,
+    max_iterations: int = 200,
+) -> StackMeans:
+    """The mean of Eq. (14a) for S sets at once, ``poses`` (S, n, 4, 4).
+
+    Eq. (14a), F(M) = 1/n sum_i log^v(M^-1 A_i) = 0, in two parts (see the section
+    comment): its rotation part by Newton's method (:func:`_rotation_newton`; quadratic
+    convergence, 2-3 evaluations from M^1 instead of the paper's 12-20 fixed-point
+    steps), then its translation part, linear in t, in closed form:
+    t = R H^-1 (1/n sum_i V^-1(omega_i) R^T t_i) with H from :func:`mean_inverse_jacobian`.
+
+    It starts from M^1 (Eqs. 31-34) unless ``initial`` (S, 4, 4) is given (only its
+    rotation is used): M^1 is equivariant under conjugation, so for B_j = X^-1 A_i X both
+    sets converge to corresponding means (Eq. 17); starting from a data element instead
+    lets scrambled sets converge to non-corresponding roots.
+
+    ``residual`` is |F| of the returned twists, ``converged`` means residual < 1e-10,
+    ``iterations`` counts evaluations of the rotation logarithms, and ``twists``
+    (S, 6, n) are the xi_i at the returned mean (what Eq. 14b needs).
+    """
+    poses = np.asarray(poses, dtype=np.float64)
+    S, n = poses.shape[:2]
+    start = first_order_mean(poses) if initial is None else np.asarray(initial, dtype=np.float64)
+    R, omega, theta, iterations = _rotation_newton(
+        poses, start[:, :3, :3].copy(), tolerance, max_iterations
     )
+    y, v = _translation_part(poses, R, omega, theta)
+    twists = np.empty((S, 6, n))
+    twists[:, :3] = omega.transpose(1, 0, 2)
+    twists[:, 3:] = v.transpose(1, 0, 2)
+    M = se3.make_transform(R, (R @ y[:, :, None])[:, :, 0])
+    F = np.add.reduce(twists, axis=2) / n
+    residual = np.sqrt(se3.einsum("si,si->s", F, F))
+    return StackMeans(M, np.array(iterations, dtype=np.int64), residual < 1e-10, residual, twists)
 
 
 def batch_mean(

@@ -388,6 +388,7 @@ _HAT4_MAP = np.zeros((6, 16))
 _HAT4_MAP[:3, [0, 1, 2, 4, 5, 6, 8, 9, 10]] = _HAT_MAP
 _HAT4_MAP[[3, 4, 5], [3, 7, 11]] = 1.0
 _EYE4 = np.eye(4)
+_EYE3 = np.eye(3)
 _INVERSE_BOTTOM = np.array([0.0, 0.0, 0.0, 1.0])
 
 
@@ -490,6 +491,75 @@ def relative_twists_soa(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarra
         twists[:, :, lo:hi] = block.reshape(6, S, hi - lo).transpose(1, 0, 2)
         theta[:, lo:hi] = angles.reshape(S, hi - lo)
     return twists, theta
+
+
+def _relative_rotation_parts_map() -> np.ndarray:
+    """(9, 256): the rotation parts of R^T R_i from a flattened 4x4 A_i = (R_i, t_i).
+
+    (vec(R^T) @ this).reshape(16, 16) @ vec(A_i) = _PARTS_3 kron(R^T, I_3) vec(R_i)
+    (row-major vec: vec(R^T R_i) = kron(R^T, I_3) vec(R_i)); the columns of t_i and rows
+    4-6 (translation parts) are zero. Entries are single products of an entry of R^T with
+    0, +-1/2 or 1 (exact).
+    """
+    out = np.zeros((9, 16, 16))
+    for entry in range(9):
+        unit = np.zeros(9)
+        unit[entry] = 1.0
+        out[entry][:, ROTATION_ENTRIES] = _PARTS_3 @ np.kron(unit.reshape(3, 3), np.eye(3))
+    return out.reshape(9, 256)
+
+
+#: Row-major indices of R's and of t's entries in a flattened 4x4 transform.
+ROTATION_ENTRIES = np.array([0, 1, 2, 4, 5, 6, 8, 9, 10])
+TRANSLATION_ENTRIES = np.array([3, 7, 11])
+_RELATIVE_ROTATION_PARTS_MAP = _relative_rotation_parts_map()
+
+
+def relative_rotation_logs(poses: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """log^v(R_s^T R_si) as (3, S, n) and the angles (S, n), for stacks (S, n, 4, 4).
+
+    Only the rotations R_si of the poses and the R_s (S, 3, 3) enter. As in
+    :func:`relative_twists_soa`, the parts of every R_s^T R_si are one matrix product with
+    a constant map (no per-matrix products), written straight into the components-first
+    layout that :func:`_rotation_log_parts` works on, in blocks of about
+    :data:`LOG_BLOCK` matrices.
+    """
+    S, n = poses.shape[:2]
+    flat = poses.reshape(S, n, 16)
+    maps = (R.transpose(0, 2, 1).reshape(S, 9) @ _RELATIVE_ROTATION_PARTS_MAP).reshape(S, 16, 16)
+    step = max(1, LOG_BLOCK // max(1, S))
+    if n <= step:  # one block: no copies
+        parts = np.empty((16, S, n))
+        np.matmul(maps, flat.swapaxes(1, 2), out=parts.transpose(1, 0, 2))
+        omega = np.empty((3, S * n))
+        theta = _rotation_log_parts(parts.reshape(16, S * n), omega)
+        return omega.reshape(3, S, n), theta.reshape(S, n)
+    omega = np.empty((3, S, n))
+    theta = np.empty((S, n))
+    for lo in range(0, n, step):
+        hi = min(n, lo + step)
+        parts = np.empty((16, S, hi - lo))
+        np.matmul(maps, flat[:, lo:hi].swapaxes(1, 2), out=parts.transpose(1, 0, 2))
+        block = np.empty((3, S * (hi - lo)))
+        angles = _rotation_log_parts(parts.reshape(16, -1), block)
+        omega[:, :, lo:hi] = block.reshape(3, S, hi - lo)
+        theta[:, lo:hi] = angles.reshape(S, hi - lo)
+    return omega, theta
+
+
+def so3_exp_polynomial(omega: np.ndarray) -> np.ndarray:
+    """:func:`so3_exp` for rotation vectors (N, 3) with fewer array operations.
+
+    Rodrigues' formula I + a W + b W^2 with a = sin t / t and b = 2 sin^2(t/2) / t^2 at
+    t = max(theta, 1e-100): neither has a cancellation, so no series is needed.
+    """
+    W = (omega @ _HAT_MAP).reshape(-1, 3, 3)
+    t = np.maximum(np.sqrt(einsum("ij,ij->i", omega, omega)), 1e-100)
+    half_sin = np.sin(0.5 * t)
+    out = (np.sin(t) / t)[:, None, None] * W
+    out += (2.0 * half_sin * half_sin / (t * t))[:, None, None] * (W @ W)
+    out += _EYE3
+    return out
 
 
 def inverse(g: np.ndarray) -> np.ndarray:
