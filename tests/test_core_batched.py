@@ -158,6 +158,30 @@ def test_newton_batch_mean_is_the_fixed_point_root() -> None:
     assert np.abs(twists - exact).max() < 1e-14
 
 
+def test_a_rejected_newton_step_costs_one_fixed_point_step() -> None:
+    """Where a sample's angle crosses pi, the first Newton step raises |F|; the set takes
+    one fixed-point step and then Newton again (staying with fixed-point steps took 20
+    evaluations here), and still reaches the paper's fixed-point root."""
+    rng = np.random.default_rng([17, 5, 7])
+    X, B0 = simulate.random_transform(rng), simulate.random_transform(rng)
+    A, _ = simulate.generate("eq45", 50, 0.9, X, B0, rng)
+
+    def residual(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        omega, theta = se3.relative_rotation_logs(A[None], R[None])
+        return omega, theta, omega.mean(axis=2).T, se3._inverse_left_jacobian_coefficient(theta)
+
+    R0 = means.first_order_mean(A)[:3, :3]
+    omega, theta, F0, d = residual(R0)
+    step = np.linalg.solve(means.mean_inverse_jacobian(omega, theta, d, F0)[0], F0[0])
+    assert np.linalg.norm(residual(R0 @ se3.so3_exp(step))[2]) > np.linalg.norm(F0)
+    result = means.batch_mean(A)
+    assert result.converged and result.iterations <= 6
+    M = means.first_order_mean(A)
+    for _ in range(100):  # the paper's iteration
+        M = M @ se3.exp(se3.log(se3.inverse(M) @ A).mean(axis=0))
+    assert np.abs(result.mean - M).max() < 1e-13
+
+
 def test_rotation_newton_jacobian_matches_finite_differences() -> None:
     _, A, _ = _problems(1, rate=0.0, seed=3)
     A = A[0]
