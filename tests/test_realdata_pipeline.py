@@ -293,14 +293,14 @@ def test_weighted_statistics_match_means_module_for_unit_weights() -> None:
     rng = np.random.default_rng(5)
     A = se3.exp(rng.normal(0.0, 0.4, (120, 6)))
     means, covs = uncertainty.weighted_statistics(A, np.ones((2, 120)), "batch", batch_mean(A).mean)
-    np.testing.assert_allclose(means[1], batch_mean(A).mean, atol=1e-10)
-    np.testing.assert_allclose(covs[0], covariance(A, batch_mean(A).mean), atol=1e-12)
+    np.testing.assert_allclose(means[1], batch_mean(A).mean, atol=1e-13)
+    np.testing.assert_allclose(covs[0], covariance(A, batch_mean(A).mean), atol=1e-13)
     # integer weights equal repeating the motions
     w = rng.integers(0, 3, 120).astype(float)
     repeated = np.repeat(A, w.astype(int), axis=0)
     means, covs = uncertainty.weighted_statistics(A, w[None], "batch", batch_mean(A).mean)
-    np.testing.assert_allclose(means[0], batch_mean(repeated).mean, atol=1e-8)
-    np.testing.assert_allclose(covs[0], covariance(repeated, batch_mean(repeated).mean), atol=1e-9)
+    np.testing.assert_allclose(means[0], batch_mean(repeated).mean, atol=1e-13)
+    np.testing.assert_allclose(covs[0], covariance(repeated, batch_mean(repeated).mean), atol=1e-13)
 
 
 def test_bootstrap_is_seeded_and_reports_spread() -> None:

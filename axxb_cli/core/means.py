@@ -115,7 +115,11 @@ _EYE3 = np.eye(3)
 
 
 def mean_inverse_jacobian(
-    omega: np.ndarray, theta: np.ndarray, d: np.ndarray, mean_omega: np.ndarray
+    omega: np.ndarray,
+    theta: np.ndarray,
+    d: np.ndarray,
+    mean_omega: np.ndarray,
+    weights: np.ndarray | None = None,
 ) -> np.ndarray:
     """(S, 3, 3): H = 1/n sum_i V^-1(omega_si), the Jacobian of Eq. (14a)'s rotation part.
 
@@ -125,13 +129,16 @@ def mean_inverse_jacobian(
     by -H delta. With W^2 = w w^T - theta^2 I, H = I - hat(mean omega) / 2
     + 1/n sum_i d_i w_i w_i^T - (1/n sum_i d_i theta_i^2) I: one moment sum per set.
     H is also the normal matrix of the translation equation (see the section comment).
+    With ``weights`` (S, n), normalised to sum 1 per set, the means are weighted.
     """
     S, n = theta.shape
     packed = np.empty((S, 13))
-    packed[:, :9] = se3.einsum("isn,jsn->sij", omega * d, omega).reshape(S, 9)
-    packed[:, 12] = se3.einsum("sn,sn->s", d, theta * theta)
-    packed[:, :9] /= n
-    packed[:, 12] /= n
+    dw = d if weights is None else d * weights
+    packed[:, :9] = se3.einsum("isn,jsn->sij", omega * dw, omega).reshape(S, 9)
+    packed[:, 12] = se3.einsum("sn,sn->s", dw, theta * theta)
+    if weights is None:
+        packed[:, :9] /= n
+        packed[:, 12] /= n
     packed[:, 9:12] = mean_omega
     H = (packed @ _ROTATION_JACOBIAN_MAP).reshape(S, 3, 3)
     H += _EYE3
@@ -157,9 +164,11 @@ def apply_inverse_jacobian(
     return out
 
 
-def _rotation_mean(omega: np.ndarray) -> np.ndarray:
-    """1/n sum_i omega_si as (S, 3) from (3, S, n)."""
-    return (np.add.reduce(omega, axis=2) / omega.shape[2]).T
+def _rotation_mean(omega: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """1/n sum_i omega_si (or sum_i w_si omega_si) as (S, 3) from (3, S, n)."""
+    if weights is None:
+        return (np.add.reduce(omega, axis=2) / omega.shape[2]).T
+    return se3.einsum("isn,sn->si", omega, weights)
 
 
 def _norms(F: np.ndarray) -> list[float]:
@@ -174,11 +183,16 @@ _LINEARISED_SQ = LINEARISED_FINAL_STEP**2
 
 
 def _rotation_newton(
-    poses: np.ndarray, R: np.ndarray, tolerance: float, max_iterations: int
+    poses: np.ndarray,
+    R: np.ndarray,
+    tolerance: float,
+    max_iterations: int,
+    weights: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
     """Solve sum_i log^v(R_s^T R_si) = 0 for S sets by Newton's method from ``R`` (S, 3, 3).
 
-    ``poses`` (S, n, 4, 4): only their rotations R_si enter. The update is
+    ``poses`` (S, n, 4, 4), or (1, n, 4, 4) shared by all sets: only their rotations R_si
+    enter; ``weights`` as for :func:`batch_mean_stack`. The update is
     R <- R exp(delta), H delta = F(R) (:func:`mean_inverse_jacobian`); the paper's
     fixed-point iteration R <- R exp(F) is the same with H replaced by I. A step shorter
     than :data:`LINEARISED_FINAL_STEP` is applied with omega_i <- omega_i - V^-1(omega_i)
@@ -193,8 +207,14 @@ def _rotation_newton(
     number of evaluations of F per set.
     """
     S = R.shape[0]
+    shared = poses.shape[0] == 1
+
+    def subset(sel: slice | np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        w = None if weights is None else weights[sel]
+        return (poses if shared else poses[sel]), w
+
     omega, theta = se3.relative_rotation_logs(poses, R)
-    F = _rotation_mean(omega)
+    F = _rotation_mean(omega, weights)
     residual = _norms(F)
     iterations = [1] * S
     best = list(residual)
@@ -210,9 +230,10 @@ def _rotation_newton(
         everything = len(idx) == S
         sel = slice(None) if everything else np.array(idx)
         F_act, om, th = F[sel], omega[:, sel], theta[sel]
+        sub_poses, w = subset(sel)
         d = se3._inverse_left_jacobian_coefficient(th)
         newton = [not fixed_point[s] for s in idx]
-        H = mean_inverse_jacobian(om, th, d, F_act)
+        H = mean_inverse_jacobian(om, th, d, F_act, w)
         step = se3.stack_solve(H, F_act[:, :, None])[:, :, 0]
         # fixed-point steps where asked for or where H is singular (a sum that
         # overflows only costs the row check)
@@ -235,7 +256,7 @@ def _rotation_newton(
             om_new = o - apply_inverse_jacobian(o, th[rows], d[rows], step[rows])
             R[targets], omega[:, targets] = R_new[rows], om_new
             theta[targets] = np.sqrt(se3.einsum("isn,isn->sn", om_new, om_new))
-            F_new = _rotation_mean(om_new)
+            F_new = _rotation_mean(om_new, None if w is None else w[rows])
             F[targets] = F_new
             for j, r in zip(short, _norms(F_new), strict=True):
                 residual[idx[j]] = r
@@ -246,8 +267,9 @@ def _rotation_newton(
             idx, everything = [idx[j] for j in keep], False
             sel = np.array(idx)
             R_new, newton = R_new[keep], [newton[j] for j in keep]
-        om_new, th_new = se3.relative_rotation_logs(poses[sel], R_new)
-        F_new = _rotation_mean(om_new)
+            sub_poses, w = subset(sel)
+        om_new, th_new = se3.relative_rotation_logs(sub_poses, R_new)
+        F_new = _rotation_mean(om_new, w)
         accepted = []
         for j, (s, r) in enumerate(zip(idx, _norms(F_new), strict=True)):
             iterations[s] += 1
@@ -280,7 +302,7 @@ def _rotation_newton(
     if long_runs:
         R[long_runs] = se3.project_to_so3(R[long_runs])
         omega[:, long_runs], theta[long_runs] = se3.relative_rotation_logs(
-            poses[long_runs], R[long_runs]
+            subset(np.array(long_runs))[0], R[long_runs]
         )
     return R, omega, theta, iterations
 
@@ -292,7 +314,11 @@ _CROSS_MINUS = np.array([7, 2, 3])
 
 
 def _translation_part(
-    poses: np.ndarray, R: np.ndarray, omega: np.ndarray, theta: np.ndarray
+    poses: np.ndarray,
+    R: np.ndarray,
+    omega: np.ndarray,
+    theta: np.ndarray,
+    weights: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Eq. (14a)'s translation part for the rotation means R (S, 3, 3), in closed form.
 
@@ -301,19 +327,30 @@ def _translation_part(
     side comes from sums, without forming V^-1(omega_i) u_i:
     1/n sum_i [u_i - w_i x u_i / 2 + d_i (w_i . u_i) w_i - d_i theta_i^2 u_i], the cross
     products from the moments sum_i w_i u_i^T. Returns y (S, 3) and the v_i (3, S, n).
+    With ``weights`` (S, n) (normalised), every 1/n sum_i becomes sum_i w_si.
     """
     S, n = theta.shape
     d = se3._inverse_left_jacobian_coefficient(theta)
     u = np.empty((3, S, n))
     np.matmul(R.transpose(0, 2, 1), poses[:, :, :3, 3].swapaxes(1, 2), out=u.transpose(1, 0, 2))
-    moments = se3.einsum("isn,jsn->sij", omega, u).reshape(S, 9)
+    weighted = omega if weights is None else omega * weights
+    moments = se3.einsum("isn,jsn->sij", weighted, u).reshape(S, 9)
     cross_sum = moments[:, _CROSS_PLUS] - moments[:, _CROSS_MINUS]
-    dots = se3.einsum("isn,isn->sn", omega, u)
-    rhs = np.add.reduce(u, axis=2).T - 0.5 * cross_sum
-    rhs += se3.einsum("isn,sn->si", omega, d * dots)
-    rhs -= se3.einsum("isn,sn->si", u, d * (theta * theta))
-    rhs /= n
-    H = mean_inverse_jacobian(omega, theta, d, _rotation_mean(omega))
+    coefficient = se3.einsum("isn,isn->sn", omega, u)  # w_i . u_i
+    coefficient *= d
+    coefficient_u = d * (theta * theta)
+    if weights is None:
+        rhs = np.add.reduce(u, axis=2).T
+    else:
+        rhs = se3.einsum("isn,sn->si", u, weights)
+        coefficient *= weights
+        coefficient_u *= weights
+    rhs -= 0.5 * cross_sum
+    rhs += se3.einsum("isn,sn->si", omega, coefficient)
+    rhs -= se3.einsum("isn,sn->si", u, coefficient_u)
+    if weights is None:
+        rhs /= n
+    H = mean_inverse_jacobian(omega, theta, d, _rotation_mean(omega, weights), weights)
     y = se3.stack_solve(H, rhs[:, :, None])[:, :, 0]
     u -= y.T[:, :, None]
     return y, apply_inverse_jacobian(omega, theta, d, u)
@@ -324,6 +361,7 @@ def batch_mean_stack(
     initial: np.ndarray | None = None,
     tolerance: float = BATCH_MEAN_TOLERANCE,
     max_iterations: int = 200,
+    weights: np.ndarray | None = None,
 ) -> StackMeans:
     """The mean of Eq. (14a) for S sets at once, ``poses`` (S, n, 4, 4).
 
@@ -341,19 +379,36 @@ def batch_mean_stack(
     ``residual`` is |F| of the returned twists, ``converged`` means residual < 1e-10,
     ``iterations`` counts evaluations of the rotation logarithms, and ``twists``
     (S, 6, n) are the xi_i at the returned mean (what Eq. 14b needs).
+
+    ``weights`` (S, n), non-negative with a positive sum per set: the weighted mean,
+    sum_i w_si log^v(M_s^-1 A_i) = 0 (a bootstrap replicate's multiplicities). Then
+    ``poses`` may be (1, n, 4, 4), shared by the S sets, and M^1 is weighted too.
     """
     poses = np.asarray(poses, dtype=np.float64)
-    S, n = poses.shape[:2]
-    start = first_order_mean(poses) if initial is None else np.asarray(initial, dtype=np.float64)
+    n = poses.shape[1]
+    if weights is not None:
+        weights = np.asarray(weights, dtype=np.float64)
+        weights = weights / np.add.reduce(weights, axis=1)[:, None]
+    S = poses.shape[0] if weights is None else weights.shape[0]
+    if initial is not None:
+        start = np.asarray(initial, dtype=np.float64)
+    elif weights is None:
+        start = first_order_mean(poses)
+    else:  # the weighted M^1
+        raw = se3.einsum("sn,snij->sij", weights, np.broadcast_to(poses, (S, *poses.shape[1:])))
+        start = se3.make_transform(se3.project_to_so3(raw[:, :3, :3]), raw[:, :3, 3])
     R, omega, theta, iterations = _rotation_newton(
-        poses, start[:, :3, :3].copy(), tolerance, max_iterations
+        poses, start[:, :3, :3].copy(), tolerance, max_iterations, weights
     )
-    y, v = _translation_part(poses, R, omega, theta)
+    y, v = _translation_part(poses, R, omega, theta, weights)
     twists = np.empty((S, 6, n))
     twists[:, :3] = omega.transpose(1, 0, 2)
     twists[:, 3:] = v.transpose(1, 0, 2)
     M = se3.make_transform(R, (R @ y[:, :, None])[:, :, 0])
-    F = np.add.reduce(twists, axis=2) / n
+    if weights is None:
+        F = np.add.reduce(twists, axis=2) / n
+    else:
+        F = se3.einsum("sin,sn->si", twists, weights)
     residual = np.sqrt(se3.einsum("si,si->s", F, F))
     return StackMeans(M, np.array(iterations, dtype=np.int64), residual < 1e-10, residual, twists)
 

@@ -518,14 +518,15 @@ _RELATIVE_ROTATION_PARTS_MAP = _relative_rotation_parts_map()
 def relative_rotation_logs(poses: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """log^v(R_s^T R_si) as (3, S, n) and the angles (S, n), for stacks (S, n, 4, 4).
 
-    Only the rotations R_si of the poses and the R_s (S, 3, 3) enter. As in
+    Only the rotations R_si of the poses and the R_s (S, 3, 3) enter; ``poses`` may be
+    (1, n, 4, 4), shared by all S sets. As in
     :func:`relative_twists_soa`, the parts of every R_s^T R_si are one matrix product with
     a constant map (no per-matrix products), written straight into the components-first
     layout that :func:`_rotation_log_parts` works on, in blocks of about
     :data:`LOG_BLOCK` matrices.
     """
-    S, n = poses.shape[:2]
-    flat = poses.reshape(S, n, 16)
+    S, n = R.shape[0], poses.shape[1]
+    flat = poses.reshape(poses.shape[0], n, 16)
     maps = (R.transpose(0, 2, 1).reshape(S, 9) @ _RELATIVE_ROTATION_PARTS_MAP).reshape(S, 16, 16)
     step = max(1, LOG_BLOCK // max(1, S))
     if n <= step:  # one block: no copies

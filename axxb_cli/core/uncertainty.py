@@ -36,6 +36,7 @@ import numpy as np
 
 from axxb_cli.core import se3
 from axxb_cli.core.likelihood import DEFAULT_FIT
+from axxb_cli.core.means import batch_mean, batch_mean_stack
 from axxb_cli.core.solvers import solve, solve_key_equations
 from axxb_cli.errors import AxxbError
 
@@ -43,9 +44,6 @@ SCHEMES = ("independent", "blocks")
 DEFAULT_RESAMPLES = 200
 #: Replicates x motions per chunk of the batched mean / covariance computation.
 CHUNK_ELEMENTS = 400_000
-#: Step norm at which the replicates' Eq. (14a) iteration stops (radians / length units).
-MEAN_TOLERANCE = 1e-8
-MEAN_MAX_ITERATIONS = 50
 #: Default number of blocks of the time-block scheme (block = support / this).
 DEFAULT_BLOCKS = 20
 PERCENTILES = (50.0, 90.0, 95.0, 99.0)
@@ -156,18 +154,15 @@ def _first_order_means(motions: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return se3.make_transform(se3.project_to_so3(raw[:, :3, :3]), raw[:, :3, 3])
 
 
-def _log_about(means: np.ndarray, motions: np.ndarray) -> np.ndarray:
-    """log^v(M_r^-1 A_i) for all replicates r and motions i: (N, n, 6)."""
-    return se3.log(se3.inverse(means)[:, None] @ motions[None])
-
-
 def weighted_statistics(
     motions: np.ndarray, weights: np.ndarray, method: str, start: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Weighted means and Eq. (14b) covariances for each replicate (row of ``weights``).
 
-    ``method`` "batch": the weighted Eq. (14a) mean, iterated from ``start`` (default
-    the weighted M^1); "batch1": the weighted M^1. Returns (N, 4, 4), (N, 6, 6).
+    ``method`` "batch": the weighted Eq. (14a) mean (:func:`means.batch_mean_stack` with
+    weights: Newton's method on the rotations, the translation in closed form), started
+    from ``start`` (default the weighted M^1); "batch1": the weighted M^1. Returns
+    (N, 4, 4), (N, 6, 6).
     """
     n_rep, n = weights.shape
     chunk = max(1, CHUNK_ELEMENTS // max(n, 1))
@@ -175,21 +170,16 @@ def weighted_statistics(
     covs = np.empty((n_rep, 6, 6))
     for lo in range(0, n_rep, chunk):
         w = weights[lo : lo + chunk]
-        total = w.sum(axis=1)
-        if start is None or method == "batch1":
-            M = _first_order_means(motions, w)
-        else:
-            M = np.broadcast_to(start, (w.shape[0], 4, 4)).copy()
-        xi = _log_about(M, motions)
+        w = w / w.sum(axis=1)[:, None]
         if method == "batch":
-            for _ in range(MEAN_MAX_ITERATIONS):
-                step = np.einsum("rn,rni->ri", w, xi) / total[:, None]
-                M = M @ se3.exp(step)
-                xi = _log_about(M, motions)
-                if np.abs(step).max() < MEAN_TOLERANCE:
-                    break
+            initial = None if start is None else np.broadcast_to(start, (w.shape[0], 4, 4))
+            result = batch_mean_stack(motions[None], initial, weights=w)
+            M, twists = result.mean, result.twists
+        else:
+            M = _first_order_means(motions, w)
+            twists = se3.log(se3.inverse(M)[:, None] @ motions[None]).transpose(0, 2, 1)
         means[lo : lo + chunk] = M
-        covs[lo : lo + chunk] = np.einsum("rn,rni,rnj->rij", w, xi, xi) / total[:, None, None]
+        covs[lo : lo + chunk] = (twists * w[:, None, :]) @ twists.transpose(0, 2, 1)
     return means, covs
 
 
@@ -359,12 +349,8 @@ def bootstrap(
     if method in ("batch", "batch1"):
         start_a = start_b = None
         if method == "batch":
-            from axxb_cli.core.means import batch_mean
-
             start_a, start_b = batch_mean(A).mean, batch_mean(B).mean
         if max(A.shape[0], B.shape[0]) * wa.shape[0] > LINEARIZE_ABOVE:
-            from axxb_cli.core.means import batch_mean
-
             center_a = start_a if start_a is not None else batch_mean(A).mean
             center_b = start_b if start_b is not None else batch_mean(B).mean
             means_a, covs_a = linearized_weighted_statistics(A, wa, method, center_a)
