@@ -94,3 +94,35 @@ def test_covariance_eq14b_and_conjugation_eq18() -> None:
     assert np.allclose(S_a, xi.T @ xi / len(A))
     Ad = se3.adjoint(se3.inverse(X))
     assert np.allclose(Ad @ S_a @ Ad.T, S_b, atol=1e-11)
+
+
+def test_weighted_batch_mean_equals_the_mean_of_the_repeated_motions() -> None:
+    """Integer weights (a bootstrap replicate's multiplicities, zeros included) give the
+    Eq. (14a) mean of the motions repeated that often, for weight rows over one shared
+    set (poses (1, n, 4, 4)) and for separate sets, both started from the weighted M^1.
+    These rotations are spread widely enough for Eq. (14a) to have several roots: started
+    from the full set's mean instead, some replicates settle on another root (with a
+    larger sum of squared distances), which is why the bootstrap starts each replicate
+    from its own M^1, as the estimator does."""
+    rng = np.random.default_rng(8)
+    X, B0 = simulate.random_transform(rng), simulate.random_transform(rng)
+    A, _ = simulate.generate("eq45", 60, 0.9, X, B0, rng)
+    W = rng.multinomial(60, np.full(60, 1 / 60), size=4).astype(float)
+    assert (W == 0).any()
+    shared = means.batch_mean_stack(A[None], weights=W)
+    separate = means.batch_mean_stack(np.stack([A] * 4), weights=W / 7.0)
+    started = means.batch_mean_stack(
+        A[None], initial=np.broadcast_to(means.batch_mean(A).mean, (4, 4, 4)), weights=W
+    )
+    moved = 0
+    for r in range(4):
+        repeated = np.repeat(A, W[r].astype(int), axis=0)
+        expected = means.batch_mean(repeated).mean
+        for result in (shared, separate):
+            assert result.converged[r] and result.residual[r] < 1e-14
+            assert np.abs(result.mean[r] - expected).max() < 1e-13
+        exact = se3.log(se3.inverse(shared.mean[r]) @ A)
+        assert np.abs(shared.twists[r].T - exact).max() < 1e-13
+        assert started.converged[r]
+        moved += np.abs(started.mean[r] - expected).max() > 1e-3
+    assert moved >= 1

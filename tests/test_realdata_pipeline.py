@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from axxb_cli.core import motions, robust, se3, sync, uncertainty
+from axxb_cli.core import motions, robust, se3, simulate, sync, uncertainty
 from axxb_cli.core.means import batch_mean, covariance
 from axxb_cli.core.metrics import transform_difference
 from axxb_cli.core.solvers import solve
@@ -301,6 +301,38 @@ def test_weighted_statistics_match_means_module_for_unit_weights() -> None:
     means, covs = uncertainty.weighted_statistics(A, w[None], "batch", batch_mean(A).mean)
     np.testing.assert_allclose(means[0], batch_mean(repeated).mean, atol=1e-13)
     np.testing.assert_allclose(covs[0], covariance(repeated, batch_mean(repeated).mean), atol=1e-13)
+
+
+def test_bootstrap_replicate_means_are_the_estimators_means() -> None:
+    """Each replicate's batch mean is what batch_mean gives on the resampled motions, also
+    where Eq. (14a) has several roots (widely spread rotations, see test_core_means)."""
+    rng = np.random.default_rng(8)
+    X, B0 = simulate.random_transform(rng), simulate.random_transform(rng)
+    A, _ = simulate.generate("eq45", 60, 0.9, X, B0, rng)
+    w = rng.multinomial(60, np.full(60, 1 / 60), size=4).astype(float)
+    means, covs = uncertainty.weighted_statistics(A, w, "batch")
+    for r in range(4):
+        repeated = np.repeat(A, w[r].astype(int), axis=0)
+        expected = batch_mean(repeated).mean
+        np.testing.assert_allclose(means[r], expected, atol=1e-13)
+        np.testing.assert_allclose(covs[r], covariance(repeated, expected), atol=1e-13)
+    # and the bootstrap itself hands the key equations these means
+    seen: list[np.ndarray] = []
+    original = uncertainty.solve_key_equations
+
+    def spy(mean_a, cov_a, mean_b, cov_b, fit):  # type: ignore[no-untyped-def]
+        seen.append(mean_a)
+        return original(mean_a, cov_a, mean_b, cov_b, fit)
+
+    B = np.linalg.inv(X) @ A @ X
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(uncertainty, "solve_key_equations", spy)
+        uncertainty.bootstrap(A, B, X, "batch", n_resamples=6, seed=3, scheme="independent")
+    weights = uncertainty.independent_weights(60, 6, np.random.default_rng(3))
+    assert len(seen) == 6
+    for r in range(6):
+        repeated = np.repeat(A, weights[r].astype(int), axis=0)
+        np.testing.assert_allclose(seen[r], batch_mean(repeated).mean, atol=1e-13)
 
 
 def test_bootstrap_is_seeded_and_reports_spread() -> None:

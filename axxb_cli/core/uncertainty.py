@@ -161,8 +161,10 @@ def weighted_statistics(
 
     ``method`` "batch": the weighted Eq. (14a) mean (:func:`means.batch_mean_stack` with
     weights: Newton's method on the rotations, the translation in closed form), started
-    from ``start`` (default the weighted M^1); "batch1": the weighted M^1. Returns
-    (N, 4, 4), (N, 6, 6).
+    from ``start`` or, by default, from the weighted M^1 as the estimator starts from
+    M^1: where Eq. (14a) has several roots (widely spread rotations), a replicate started
+    from the full-data mean can settle on another root than its own M^1 leads to.
+    "batch1": the weighted M^1. Returns (N, 4, 4), (N, 6, 6).
     """
     n_rep, n = weights.shape
     chunk = max(1, CHUNK_ELEMENTS // max(n, 1))
@@ -347,17 +349,13 @@ def bootstrap(
     failed += int((~usable).sum())
     wa, wb = wa[usable], wb[usable]
     if method in ("batch", "batch1"):
-        start_a = start_b = None
-        if method == "batch":
-            start_a, start_b = batch_mean(A).mean, batch_mean(B).mean
         if max(A.shape[0], B.shape[0]) * wa.shape[0] > LINEARIZE_ABOVE:
-            center_a = start_a if start_a is not None else batch_mean(A).mean
-            center_b = start_b if start_b is not None else batch_mean(B).mean
+            center_a, center_b = batch_mean(A).mean, batch_mean(B).mean
             means_a, covs_a = linearized_weighted_statistics(A, wa, method, center_a)
             means_b, covs_b = linearized_weighted_statistics(B, wb, method, center_b)
-        else:
-            means_a, covs_a = weighted_statistics(A, wa, method, start_a)
-            means_b, covs_b = weighted_statistics(B, wb, method, start_b)
+        else:  # each replicate's mean as the estimator computes it, from its own M^1
+            means_a, covs_a = weighted_statistics(A, wa, method)
+            means_b, covs_b = weighted_statistics(B, wb, method)
         for r in range(wa.shape[0]):
             try:
                 samples.append(
