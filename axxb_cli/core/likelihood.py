@@ -35,6 +35,7 @@ Every function works on stacks: R (m, 3, 3), covariances (m, 6, 6); returns t (m
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -146,7 +147,7 @@ def _well_conditioned(covs: np.ndarray, inverses: np.ndarray) -> np.ndarray:
     does not depend on the length unit (S mixes rad^2 and length^2). False where it is NaN
     or inf (a singular S or a zero variance).
     """
-    variances = covs[:, _DIAG, _DIAG]
+    variances = covs.reshape(-1, 36)[:, ::7]  # the diagonals
     scales = variances[:, :, None] * variances[:, None, :]  # D_ii D_jj
     norms = se3.einsum("kij,kij->k", covs * covs, 1.0 / scales)
     norms *= se3.einsum("kij,kij->k", inverses * inverses, scales)
@@ -157,17 +158,35 @@ def likelihood_with_fallback_joint(
     R: np.ndarray, covs: np.ndarray, t_fallback: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`likelihood_with_fallback` with ``covs`` (2m, 6, 6) = [Sigma_A; Sigma_B]."""
+    t, ok_list = likelihood_joint(R, covs)
+    ok = np.array(ok_list, dtype=bool)
+    if t is None:
+        return t_fallback, ok
+    if False not in ok_list:
+        return t, ok
+    return np.where(ok[:, None], t, t_fallback), ok
+
+
+def likelihood_joint(R: np.ndarray, covs: np.ndarray) -> tuple[np.ndarray | None, list[bool]]:
+    """(t, ok): the likelihood translations (m, 3) where ``ok`` (m booleans), meaningless
+    elsewhere (:func:`likelihood_with_fallback_joint` puts the fallback there); t is None
+    when no problem is ok. ``covs`` (2m, 6, 6) = [Sigma_A; Sigma_B]."""
     m = R.shape[0]
     inverses = se3.stack_inv(covs)
-    well = se3._quiet_call(_well_conditioned, covs, inverses)
-    ok = well[:m] & well[m:]
-    ok_list = ok.tolist()
+    well = se3._quiet_call(_well_conditioned, covs, inverses).tolist()
+    ok_list = [a and b for a, b in zip(well[:m], well[m:], strict=True)]
     if True not in ok_list:
-        return t_fallback, ok
+        return None, ok_list
     # Only [P^2; P^3] (the v columns of P) and [S^1, S^2] (the omega rows of S) enter:
     # parts[:, :2] = those of Sigma^-1, parts[:, 2:] = those of Sigma, for every set. The
     # B ones rotated into A's frame: Ad(R) S Ad(R)^T has blocks R S_ij R^T, all four at once.
-    parts = np.concatenate([_v_columns(inverses), _omega_rows(covs)], 1)  # (2m, 4, 3, 3)
+    parts = np.concatenate(  # (2m, 4, 3, 3): _v_columns(inverses), _omega_rows(covs)
+        [
+            inverses[:, :, 3:].reshape(-1, 2, 3, 3),
+            covs[:, :3, :].reshape(-1, 3, 2, 3).swapaxes(1, 2),
+        ],
+        1,
+    )
     parts[m:] = R[:, None] @ parts[m:] @ R.transpose(0, 2, 1)[:, None]
     # forward: P = Sigma'_B^-1, S = Sigma_A, U = T (s = -1);
     # reverse: P = Sigma_A^-1, S = Sigma'_B, U = T^-1 (s = +1). Both terms in one stack:
@@ -178,11 +197,11 @@ def likelihood_with_fallback_joint(
     rhs = (terms[m:, 9:] - terms[:m, 9:])[..., None]
     if False not in ok_list:  # the common case
         t = se3.stack_solve(normal, rhs)[..., 0]
-        if np.isfinite(np.add.reduce(t, axis=None)):
-            return t, ok
+        if math.isfinite(np.add.reduce(t, axis=None)):
+            return t, ok_list
+    ok = np.array(ok_list, dtype=bool)
     t = se3.stack_solve(np.where(ok[:, None, None], normal, _EYE3), rhs)[..., 0]
-    ok &= np.isfinite(t).all(axis=1)
-    return np.where(ok[:, None], t, t_fallback), ok
+    return t, (ok & np.isfinite(t).all(axis=1)).tolist()
 
 
 def jeffreys_divergence(

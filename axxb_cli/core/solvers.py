@@ -18,6 +18,7 @@ k = 1 case of :func:`solve_many`.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -30,7 +31,7 @@ from axxb_cli.core.likelihood import (
     FITS,
     FREE_ANGLE_MIN_ERROR,
     free_angle_error,
-    likelihood_with_fallback_joint,
+    likelihood_joint,
     refine_free_angle,
 )
 from axxb_cli.core.means import (
@@ -144,6 +145,9 @@ _EYE4 = np.eye(4)
 _EYE9 = np.eye(9)
 
 
+#: Entries (row-major in a 4 x 4) R[1, c], R[2, c] for c = 1, 2, 0, 1: cyc[i] * cyc[5 + i] -
+#: cyc[1 + i] * cyc[4 + i] (i < 3) is (r1 x r2)_i.
+_DET_ROWS = np.array([5, 6, 4, 5, 9, 10, 8, 9])
 #: Matrices per block when validating large inputs (bounds the temporaries).
 _VALIDATE_BLOCK = 1 << 15
 
@@ -160,14 +164,15 @@ def _all_rigid(arr: np.ndarray) -> bool:
     tol2 = RIGID_TOLERANCE**2
     for lo in range(0, flat.shape[0], _VALIDATE_BLOCK):
         e = np.ascontiguousarray(flat[lo : lo + _VALIDATE_BLOCK].T)
-        if not np.isfinite(np.add.reduce(e, axis=None)):  # (an overflow only costs the
+        if not math.isfinite(np.add.reduce(e, axis=None)):  # (an overflow only costs the
             return False  # slow path of _validate_stack, which then accepts)
         rows = e[:12].reshape(3, 4, -1)[:, :3]  # rows[r, c] = R[r, c] of every matrix
         gram = se3.einsum("rcm,scm->rsm", rows, rows)  # R R^T
         gram -= _EYE3[:, :, None]
         if se3.einsum("rsm,rsm->m", gram, gram).max() > tol2:
             return False
-        det = se3.einsum("cm,cm->m", rows[0], se3._cross(rows[1], rows[2]))
+        cyc = e.take(_DET_ROWS, 0)  # rows 1 and 2 of R, components cycled (se3._cross)
+        det = se3.einsum("cm,cm->m", e[0:3], cyc[0:3] * cyc[5:8] - cyc[1:4] * cyc[4:7])
         if det.min() <= 0:
             return False
         bottom = np.abs(e[12:16] - _BOTTOM_ROW[:, None]).max()
@@ -231,11 +236,33 @@ def relative_eigengap(eigenvalues: np.ndarray) -> float:
 def _relative_eigengaps(lam: np.ndarray) -> np.ndarray:
     """:func:`relative_eigengap` of each row of ascending eigenvalues (k, 3)."""
     top = lam[:, 2]
-    gaps = np.minimum(lam[:, 1] - lam[:, 0], top - lam[:, 1])
+    steps = lam[:, 1:] - lam[:, :2]
+    gaps = np.minimum(steps[:, 0], steps[:, 1])
     if top.min() > 0:
         return gaps / top
     positive = top > 0
     return np.where(positive, gaps / np.where(positive, top, 1.0), 0.0)
+
+
+#: Up to this many rows, :func:`_relative_eigengap_list` works on Python floats (a few
+#: numpy calls cost more than the arithmetic); the results are the same bit for bit.
+_SCALAR_GAP_ROWS = 64
+
+
+def _relative_eigengap_list(lam: np.ndarray) -> list[float]:
+    """:func:`_relative_eigengaps` as a list, the same numbers.
+
+    Few rows: the same IEEE operations on Python floats (min(l2 - l1, l3 - l2) / l3, or
+    0 unless l3 > 0), with np.minimum's NaN propagation.
+    """
+    if lam.shape[0] > _SCALAR_GAP_ROWS:
+        return _relative_eigengaps(lam).tolist()
+    out = []
+    for low, mid, top in lam.tolist():
+        lower, upper = mid - low, top - mid
+        gap = lower if lower <= upper or lower != lower else upper
+        out.append(gap / top if top > 0 else 0.0)
+    return out
 
 
 def spectrum_mismatch(lambda_a: np.ndarray, lambda_b: np.ndarray) -> float:
@@ -264,6 +291,11 @@ _CYCLE_I = np.array([2, 0, 1])
 _CYCLE_J = np.array([1, 2, 0])
 _FLAT_IJ = 3 * _CYCLE_I + _CYCLE_J
 _FLAT_JI = 3 * _CYCLE_J + _CYCLE_I
+#: Both at once: [l_i, l_j] of an eigenvalue row, [Y_ij, Y_ji] of a flattened 3 x 3.
+_CYCLE_UV = np.concatenate([_CYCLE_I, _CYCLE_J])
+_FLAT_UV = np.concatenate([_FLAT_IJ, _FLAT_JI])
+_SIGN_OUTER_UV_POS = _SIGN_OUTER_POS.reshape(4, 9)[:, _FLAT_UV]
+_SIGN_OUTER_UV_NEG = _SIGN_OUTER_NEG.reshape(4, 9)[:, _FLAT_UV]
 
 
 def _inverse_adjoints_rt(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -274,7 +306,8 @@ def _inverse_adjoints_rt(R: np.ndarray, t: np.ndarray) -> np.ndarray:
     out = np.zeros((R.shape[0], 6, 6))
     out[:, :3, :3] = R_t
     out[:, 3:, 3:] = R_t
-    out[:, 3:, :3] = (p[..., 0] @ _MINUS_HAT_MAP).reshape(-1, 3, 3) @ R_t  # hat(-p) R^T
+    # hat(-p) R^T, straight into its block
+    np.matmul((p[..., 0] @ _MINUS_HAT_MAP).reshape(-1, 3, 3), R_t, out=out[:, 3:, :3])
     return out
 
 
@@ -309,6 +342,44 @@ def _solve_key_equations_stack(
     )
 
 
+def _candidate_translations(
+    blocks: np.ndarray,
+    lam_a: np.ndarray,
+    sign_outer_uv: np.ndarray,
+    signs: np.ndarray,
+    det_b: np.ndarray,
+) -> np.ndarray:
+    """D u' (k, 4, 3) of every candidate: Eq. (20b) in B's eigenbasis (see
+    :func:`_solve_key_equations_joint`), t = Q_A D u'.
+
+    Only the entries C'_ij, C'_ji of the three cyclic pairs (i, j) enter u': those six of
+    every Q^T Sigma^2 Q (``blocks[:, 1]``), and of Lambda_A as [l_i, l_j].
+    """
+    k = lam_a.shape[0]
+    cross_uv = blocks[:, 1].reshape(-1, 9).take(_FLAT_UV, 1)  # (2k, 6)
+    C_uv = cross_uv[k:, None] - sign_outer_uv * cross_uv[:k, None]  # (k, 4, 6)
+    lam_uv = lam_a.take(_CYCLE_UV, 1)[:, None]  # (k, 1, 6)
+    weighted = lam_uv * C_uv
+    squares = lam_uv * lam_uv
+    u = (weighted[..., :3] - weighted[..., 3:]) / np.maximum(
+        squares[..., :3] + squares[..., 3:], 1e-300
+    )  # (k, 4, 3); the floor only matters for refused (degenerate) problems
+    # hat(Q^T u) = det(Q) Q^T hat(u) Q: eigh's Q_B may have det -1.
+    return signs * (u * det_b[:, None, None])
+
+
+def _translation_costs(
+    du: np.ndarray, P: np.ndarray, rotated: np.ndarray, signs: np.ndarray
+) -> list[list[float]]:
+    """The Eq. (17) translation cost of every candidate, (k, 4) as lists:
+    Q_A^T (R_MA t + t_MA - R t_MB - t) = P D u' + Q_A^T t_MA - D Q_B^T t_MB - D u'."""
+    k = P.shape[0]
+    trans_gap = du @ P.transpose(0, 2, 1) - du
+    trans_gap += rotated[:k, None, :, 6]
+    trans_gap -= signs * rotated[k:, None, :, 6]
+    return np.sqrt(se3.einsum("kci,kci->kc", trans_gap, trans_gap)).tolist()
+
+
 def _solve_key_equations_joint(
     means: np.ndarray, covs: np.ndarray, fit: str = DEFAULT_FIT
 ) -> _KeySolution:
@@ -320,24 +391,23 @@ def _solve_key_equations_joint(
     k = means.shape[0] // 2
     lam, Q = se3.stack_eigh(covs[:, :3, :3])
     lam_a, lam_b, Q_a = lam[:k], lam[k:], Q[:k]
-    gaps = _relative_eigengaps(lam)
-    gaps_a, gaps_b = gaps[:k].tolist(), gaps[k:].tolist()
-    mismatches = _spectrum_mismatches(lam_a, lam_b)
+    gaps = _relative_eigengap_list(lam)
+    gaps_a, gaps_b = gaps[:k], gaps[k:]
+    mismatches = _spectrum_mismatches(lam_a, lam_b).tolist()
     det_q = se3.stack_det(Q)
     det_b = det_q[k:]
-    same_det = det_q[:k] * det_b > 0
-    same = same_det.tolist()
+    dets = det_q.tolist()
+    same = [a * b > 0 for a, b in zip(dets[:k], dets[k:], strict=True)]
     uniform = all(same) or not any(same)
     if uniform:  # one sign table (4, 3) for every problem, broadcast over them
-        signs = _SIGNS_POS if same[0] else _SIGNS_NEG
-        sign_outer = _SIGN_OUTER_POS if same[0] else _SIGN_OUTER_NEG
+        positive = same[0]
+        signs = _SIGNS_POS if positive else _SIGNS_NEG
+        sign_outer = _SIGN_OUTER_POS if positive else _SIGN_OUTER_NEG
+        sign_outer_uv = _SIGN_OUTER_UV_POS if positive else _SIGN_OUTER_UV_NEG
     else:
-        signs = np.where(same_det[:, None, None], _SIGNS_POS, _SIGNS_NEG)  # (k, 4, 3)
+        signs = np.where(np.array(same)[:, None, None], _SIGNS_POS, _SIGNS_NEG)  # (k, 4, 3)
         sign_outer = signs[:, :, :, None] * signs[:, :, None, :]  # (k, 4, 3, 3): d_i d_j
-
-    def sign_choice(p: int | np.ndarray, c: int | np.ndarray) -> np.ndarray:
-        """The signs d of candidate(s) c of problem(s) p."""
-        return signs[c] if uniform else signs[p, c]
+        sign_outer_uv = sign_outer.reshape(k, 4, 9).take(_FLAT_UV, 2)
 
     # Everything below works in the eigenbases: with R = Q_A D Q_B^T (Eq. 21) and
     # Sigma_A^1 = Q_A Lambda_A Q_A^T, Eq. (20b) in B's eigenbasis (u' = Q_B^T R^T t) reads
@@ -354,28 +424,28 @@ def _solve_key_equations_joint(
     rotated = Q_t @ np.concatenate([means[:, :3, :3], covs[:, :3, 3:], means[:, :3, 3:]], axis=2)
     blocks = rotated[:, :, :6].reshape(-1, 3, 2, 3).transpose(0, 2, 1, 3) @ Q[:, None]
     P, P_b = blocks[:k, 0], blocks[k:, 0]
-    C = blocks[k:, None, 1] - sign_outer * blocks[:k, None, 1]  # (k, 4, 3, 3)
-    C_flat = C.reshape(k, 4, 9)
-    lam_i, lam_j = lam_a.take(_CYCLE_I, 1)[:, None], lam_a.take(_CYCLE_J, 1)[:, None]
-    u = (lam_i * C_flat.take(_FLAT_IJ, 2) - lam_j * C_flat.take(_FLAT_JI, 2)) / np.maximum(
-        lam_i * lam_i + lam_j * lam_j, 1e-300
-    )  # (k, 4, 3); the floor only matters for refused (degenerate) problems
-    # hat(Q^T u) = det(Q) Q^T hat(u) Q: eigh's Q_B may have det -1.
-    du = signs * (u * det_b[:, None, None])  # D u'
     rot_gap = P[:, None] - sign_outer * P_b[:, None]  # (P D - D P')_ij = d_j (P - d_i d_j P')
     rot_costs = np.sqrt(se3.einsum("kcij,kcij->kc", rot_gap, rot_gap)).tolist()
-    # Q_A^T (R_MA t + t_MA - R t_MB - t) = P D u' + Q_A^T t_MA - D Q_B^T t_MB - D u'.
-    trans_gap = du @ P.transpose(0, 2, 1) - du
-    trans_gap += rotated[:k, None, :, 6]
-    trans_gap -= signs * rotated[k:, None, :, 6]
-    trans_costs = np.sqrt(se3.einsum("kci,kci->kc", trans_gap, trans_gap)).tolist()
+    # Eq. (20b)'s translations and the Eq. (17) translation costs only where needed: the
+    # likelihood replaces the former, and only tied candidates need the latter.
+    cache: dict[str, Any] = {}
+
+    def candidate_du() -> np.ndarray:
+        if "du" not in cache:
+            cache["du"] = _candidate_translations(blocks, lam_a, sign_outer_uv, signs, det_b)
+        return cache["du"]
+
+    def translation_costs(p: int) -> list[float]:
+        if "trans" not in cache:
+            cache["trans"] = _translation_costs(candidate_du(), P, rotated, signs)
+        return cache["trans"][p]
 
     chosen: list[int] = []
     ratios: list[float] = []
     warnings: list[list[str]] = []
     errors: list[str | None] = []
-    for p, (gap_a, gap_b, mismatch, rots, transs) in enumerate(
-        zip(gaps_a, gaps_b, mismatches.tolist(), rot_costs, trans_costs, strict=True)
+    for p, (gap_a, gap_b, mismatch, rots) in enumerate(
+        zip(gaps_a, gaps_b, mismatches, rot_costs, strict=True)
     ):
         problem_warnings: list[str] = []
         warnings.append(problem_warnings)
@@ -415,13 +485,16 @@ def _solve_key_equations_joint(
         pick = order[0]
         if candidate_ratio > CANDIDATE_TIE_RATIO:
             tied = [c for c in order if rots[c] <= best_rot / CANDIDATE_TIE_RATIO]
+            transs = translation_costs(p)
             tied.sort(key=transs.__getitem__)
             pick = tied[0]
             first_t, second_t = transs[tied[0]], transs[tied[1]]
             trans_ratio = first_t / second_t if second_t > 0 else 1.0
             candidate_ratio = min(candidate_ratio, trans_ratio)
             if trans_ratio > CANDIDATE_TIE_RATIO:
-                R_tied = [Q_a[p] * sign_choice(p, c) @ Q_t[k + p] for c in tied[:2]]
+                R_tied = [
+                    Q_a[p] * (signs[c] if uniform else signs[p, c]) @ Q_t[k + p] for c in tied[:2]
+                ]
                 angle = float(np.degrees(se3.rotation_angle(R_tied[0].T @ R_tied[1])))
                 problem_warnings.append(
                     "X is ambiguous: two sign choices in Eq. (21) satisfy Eq. (17) about "
@@ -432,23 +505,28 @@ def _solve_key_equations_joint(
         chosen.append(pick)
         ratios.append(candidate_ratio)
 
-    rows = np.arange(k)
     picks = np.array(chosen)
-    R = (Q_a * sign_choice(rows, picks)[:, None, :]) @ Q_t[k:]
-    t = (Q_a @ du[rows, picks][:, :, None])[:, :, 0]  # Eq. (20b)
+    X = np.zeros((k, 4, 4))
+    R = X[:, :3, :3]
+    np.matmul(
+        Q_a * (signs[picks] if uniform else signs[np.arange(k), picks])[:, None, :], Q_t[k:], out=R
+    )
+    t = None  # Eq. (20b), t = Q_A D u': only where the likelihood does not replace it
     estimators = [fit] * k
     free_angle = [0.0] * k
     if fit == "likelihood":  # the candidate stays the one Eq. (17) chose
-        t, used = likelihood_with_fallback_joint(R, covs, t)
-        used_list = used.tolist()
-        estimators = ["likelihood" if u else "paper" for u in used_list]
-        for p in range(k):
-            if not used_list[p] and errors[p] is None:
-                warnings[p].append(
-                    "the likelihood fit of Eq. (18) is undefined: a motion covariance is "
-                    "(nearly) singular (motions without spread in some direction), so X "
-                    "comes from the paper's Eqs. (20b)-(21) as with --fit paper"
-                )
+        t, used_list = likelihood_joint(R, covs)
+        if t is None or False in used_list:
+            t_paper = (Q_a @ candidate_du()[np.arange(k), picks][:, :, None])[:, :, 0]
+            t = t_paper if t is None else np.where(np.array(used_list)[:, None], t, t_paper)
+            estimators = ["likelihood" if u else "paper" for u in used_list]
+            for p in range(k):
+                if not used_list[p] and errors[p] is None:
+                    warnings[p].append(
+                        "the likelihood fit of Eq. (18) is undefined: a motion covariance "
+                        "is (nearly) singular (motions without spread in some direction), "
+                        "so X comes from the paper's Eqs. (20b)-(21) as with --fit paper"
+                    )
         # gaps below EIGENGAP_WARN (and so its warning) with Eq. (21) noisy in the pair
         candidates = [
             p
@@ -471,15 +549,22 @@ def _solve_key_equations_joint(
                 f"{np.degrees(refined.moved_rad):.2f} deg from the Eq. (21) choice "
                 "(--fit paper keeps it)"
             )
-    X = se3.make_transform(R, t)
-    # Eq. (17) residuals: M_A X - X M_B.
+    else:
+        t = (Q_a @ candidate_du()[np.arange(k), picks][:, :, None])[:, :, 0]
+    X[:, :3, 3] = t
+    X[:, 3, 3] = 1.0
+    # Eq. (17) residuals: M_A X - X M_B; the rotation one as in se3.rotation_angle.
     lhs = means[:k] @ X
     rhs = X @ means[k:]
-    rot_res = se3.rotation_angle(lhs[:, :3, :3] @ rhs[:, :3, :3].transpose(0, 2, 1))
+    angle_parts = (lhs[:, :3, :3] @ rhs[:, :3, :3].transpose(0, 2, 1)).reshape(k, 9) @ (
+        se3._ANGLE_PARTS
+    )
+    s = angle_parts[:, :3]
+    rot_res = np.arctan2(np.sqrt(se3.einsum("ki,ki->k", s, s)), angle_parts[:, 3] - 0.5)
     trans_diff = lhs[:, :3, 3] - rhs[:, :3, 3]
     trans_res = np.sqrt(se3.einsum("ki,ki->k", trans_diff, trans_diff))
     # Eq. (18) residual: Ad(X^-1) Sigma_A Ad^T(X^-1) - Sigma_B, relative to |Sigma_B|.
-    Ad = _inverse_adjoints_rt(X[:, :3, :3], X[:, :3, 3:])
+    Ad = _inverse_adjoints_rt(R, X[:, :3, 3:])
     cov_a, cov_b = covs[:k], covs[k:]
     cov_gap = Ad @ cov_a @ Ad.transpose(0, 2, 1)
     cov_gap -= cov_b
@@ -495,7 +580,7 @@ def _solve_key_equations_joint(
             cov_res.tolist(),
             gaps_a,
             gaps_b,
-            mismatches.tolist(),
+            mismatches,
             ratios,
             strict=True,
         )
@@ -628,10 +713,11 @@ def _adjacent(A: np.ndarray, B: np.ndarray) -> np.ndarray | None:
         return None
     if base.shape != (2 * A.shape[0], *A.shape[1:]) or not base.flags.c_contiguous:
         return None
-    start = base.__array_interface__["data"][0]
-    if A.__array_interface__["data"][0] != start or not A.flags.c_contiguous:
+    if not (A.flags.c_contiguous and B.flags.c_contiguous):
         return None
-    if B.__array_interface__["data"][0] != start + A.nbytes or not B.flags.c_contiguous:
+    # Both lie inside base, which is exactly their size: B right after A means A starts
+    # where base does.
+    if B.__array_interface__["data"][0] != A.__array_interface__["data"][0] + A.nbytes:
         return None
     return base
 
@@ -863,6 +949,7 @@ def _many_kronecker(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> lis
     mean_a, mean_b, cov_a, cov_b = means[:k], means[k:], covs[:k], covs[k:]
     lam = se3.stack_eigvalsh(covs[:, :3, :3])
     lam_a, lam_b = lam[:k], lam[k:]
+    gaps = _relative_eigengaps(lam)
     Ad = _inverse_adjoints_rt(R_x, t_x[:, :, None])
     cov_gap = Ad @ cov_a @ Ad.transpose(0, 2, 1) - cov_b
     cov_res = np.sqrt(se3.einsum("kij,kij->k", cov_gap, cov_gap)) / np.maximum(
@@ -872,8 +959,8 @@ def _many_kronecker(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> lis
         np.sqrt(np.mean(res_rot**2, axis=1)),
         np.sqrt(np.mean(res_t2, axis=1)),
         cov_res,
-        _relative_eigengaps(lam_a),
-        _relative_eigengaps(lam_b),
+        gaps[:k],
+        gaps[k:],
         _spectrum_mismatches(lam_a, lam_b),
     )
     names = _KEY_METRICS[:6]
@@ -987,7 +1074,9 @@ def solve(
         and A_arr.shape[1:] == (4, 4)
         and A_arr.shape[0] <= _JOINT_MAX
     ):
-        joint = np.stack([A_arr, B_arr])
+        joint = np.empty((2, *A_arr.shape))
+        joint[0] = A_arr
+        joint[1] = B_arr
         _validate_stack(joint, ("A", "B"))
         A_arr, B_arr = joint[0], joint[1]  # halves of one array: the solvers reuse it
     else:
