@@ -74,13 +74,25 @@ class StackMeans:
         )
 
 
+def _average(poses: np.ndarray) -> np.ndarray:
+    """The arithmetic mean of the 4x4 matrices, (..., n, 4, 4) -> (..., 4, 4).
+
+    The sum as one matrix-vector product per set (a reduction along the strided sample
+    axis is 5-9 times slower for n >= 10^3), then divided by n.
+    """
+    n = poses.shape[-3]
+    lead = poses.shape[:-3]
+    flat = poses.reshape(-1, n, 16)
+    return (np.ones(n) @ flat).reshape(*lead, 4, 4) / n
+
+
 def first_order_mean(poses: np.ndarray) -> np.ndarray:
     """M^1 of Eqs. (31)-(34): SVD-projected mean rotation block, mean translation.
 
     ``poses`` (..., n, 4, 4); leading dimensions are batched (one mean per set).
     """
     poses = np.asarray(poses, dtype=np.float64)
-    mean_matrix = np.add.reduce(poses, axis=-3) / poses.shape[-3]  # poses.mean(axis=-3)
+    mean_matrix = _average(poses)
     return se3.make_transform(se3.project_to_so3(mean_matrix[..., :3, :3]), mean_matrix[..., :3, 3])
 
 
@@ -509,7 +521,7 @@ def second_order_mean_stack(
     """
     poses = np.asarray(poses, dtype=np.float64)
     S, n = poses.shape[:2]
-    mean_matrix = np.add.reduce(poses, axis=1) / n  # poses.mean(axis=1)
+    mean_matrix = _average(poses)
     if initial is None:
         M = se3.make_transform(se3.project_to_so3(mean_matrix[:, :3, :3]), mean_matrix[:, :3, 3])
     else:

@@ -485,7 +485,8 @@ def relative_twists_soa(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarra
     step = max(1, LOG_BLOCK // max(1, S))
     for lo in range(0, n, step):
         hi = min(n, lo + step)
-        parts = (maps @ flat[:, lo:hi].swapaxes(1, 2)).transpose(1, 0, 2)
+        parts = np.empty((16, S, hi - lo))  # written in the components-first layout
+        np.matmul(maps, flat[:, lo:hi].swapaxes(1, 2), out=parts.transpose(1, 0, 2))
         block = np.empty((6, S * (hi - lo)))
         angles = _twists_from_parts(parts.reshape(16, -1), block)
         twists[:, :, lo:hi] = block.reshape(6, S, hi - lo).transpose(1, 0, 2)
