@@ -126,7 +126,8 @@ def test_blockwise_kernels_match_single_block(monkeypatch: pytest.MonkeyPatch) -
     stacked = means.batch_mean_stack(P)
     omega, theta = se3.relative_rotation_logs(P, M[:, :3, :3])
     full_log = se3.log(P)
-    monkeypatch.setattr(se3, "LOG_BLOCK", 64)
+    monkeypatch.setattr(se3, "LOG_BLOCK", 64)  # products of 16 matrices per set (4 sets)
+    monkeypatch.setattr(se3, "ELEMENTWISE_BLOCK", 256)  # 64 samples per elementwise pass
     monkeypatch.setattr(solvers, "_VALIDATE_BLOCK", 50)
     small_twists, small_angles = means.relative_twists(P, M)
     assert np.array_equal(small_twists, twists) and np.array_equal(small_angles, angles)

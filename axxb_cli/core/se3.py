@@ -464,13 +464,37 @@ def _relative_parts_map() -> np.ndarray:
 _RELATIVE_PARTS_MAP = _relative_parts_map()
 
 
+#: Samples (times sets) per pass of the elementwise steps of the logarithm: each numpy call
+#: then covers this many matrices, while its matrix products stay in blocks of
+#: :data:`LOG_BLOCK`.
+ELEMENTWISE_BLOCK = 1 << 12
+
+
+def _relative_parts(maps: np.ndarray, flat: np.ndarray):
+    """(lo, hi, parts (16, S * (hi - lo))) for blocks of samples lo:hi: the parts of every
+    M_s^-1 A_si as ``maps`` (S, 16, 16) times the flattened A_si, ``flat`` (S or 1, n, 16),
+    in the components-first layout. The products go in blocks of about :data:`LOG_BLOCK`
+    matrices straight into one buffer per block of :data:`ELEMENTWISE_BLOCK`."""
+    S, n = maps.shape[0], flat.shape[1]
+    product = max(1, LOG_BLOCK // max(1, S))
+    step = max(product, ELEMENTWISE_BLOCK // max(1, S))
+    for lo in range(0, n, step):
+        hi = min(n, lo + step)
+        parts = np.empty((16, S, hi - lo))
+        out = parts.transpose(1, 0, 2)
+        for a in range(lo, hi, product):
+            b = min(hi, a + product)
+            np.matmul(maps, flat[:, a:b].swapaxes(1, 2), out=out[:, :, a - lo : b - lo])
+        yield lo, hi, parts.reshape(16, -1)
+
+
 def relative_twists_soa(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """log^v(M_s^-1 A_si) as (S, 6, n) and the angles (S, n), for stacks (S, n, 4, 4).
 
     vec(M^-1 A) = kron(M^-1, I_4) vec(A) (row-major), so the parts of every M_s^-1 A_si
     are one matrix product of the A_si with the constant map _PARTS_4 kron(M_s^-1, I_4):
-    no (S, n, 4, 4) product and no per-matrix loop. Works through the samples in blocks of
-    about :data:`LOG_BLOCK` matrices, so the temporaries stay small however large n is.
+    no (S, n, 4, 4) product and no per-matrix loop. Works through the samples in blocks
+    (:func:`_relative_parts`), so the temporaries stay small however large n is.
     """
     S, n = poses.shape[:2]
     R_t = means[:, :3, :3].transpose(0, 2, 1)
@@ -479,16 +503,11 @@ def relative_twists_soa(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarra
     entries[:, :3, 3] = einsum("...ij,...j->...i", R_t, means[:, :3, 3])
     entries[:, 3] = _INVERSE_BOTTOM
     maps = (entries.reshape(S, 16) @ _RELATIVE_PARTS_MAP).reshape(S, 16, 16)
-    flat = poses.reshape(S, n, 16)
     twists = np.empty((S, 6, n))
     theta = np.empty((S, n))
-    step = max(1, LOG_BLOCK // max(1, S))
-    for lo in range(0, n, step):
-        hi = min(n, lo + step)
-        parts = np.empty((16, S, hi - lo))  # written in the components-first layout
-        np.matmul(maps, flat[:, lo:hi].swapaxes(1, 2), out=parts.transpose(1, 0, 2))
+    for lo, hi, parts in _relative_parts(maps, poses.reshape(S, n, 16)):
         block = np.empty((6, S * (hi - lo)))
-        angles = _twists_from_parts(parts.reshape(16, -1), block)
+        angles = _twists_from_parts(parts, block)
         twists[:, :, lo:hi] = block.reshape(6, S, hi - lo).transpose(1, 0, 2)
         theta[:, lo:hi] = angles.reshape(S, hi - lo)
     return twists, theta
@@ -523,27 +542,25 @@ def relative_rotation_logs(poses: np.ndarray, R: np.ndarray) -> tuple[np.ndarray
     (1, n, 4, 4), shared by all S sets. As in
     :func:`relative_twists_soa`, the parts of every R_s^T R_si are one matrix product with
     a constant map (no per-matrix products), written straight into the components-first
-    layout that :func:`_rotation_log_parts` works on, in blocks of about
-    :data:`LOG_BLOCK` matrices.
+    layout that :func:`_rotation_log_parts` works on, in blocks (:func:`_relative_parts`).
     """
     S, n = R.shape[0], poses.shape[1]
     flat = poses.reshape(poses.shape[0], n, 16)
     maps = (R.transpose(0, 2, 1).reshape(S, 9) @ _RELATIVE_ROTATION_PARTS_MAP).reshape(S, 16, 16)
-    step = max(1, LOG_BLOCK // max(1, S))
-    if n <= step:  # one block: no copies
+    if n * S <= LOG_BLOCK:  # one product, one block (the common small case, no generator)
         parts = np.empty((16, S, n))
         np.matmul(maps, flat.swapaxes(1, 2), out=parts.transpose(1, 0, 2))
         omega = np.empty((3, S * n))
         theta = _rotation_log_parts(parts.reshape(16, S * n), omega)
         return omega.reshape(3, S, n), theta.reshape(S, n)
-    omega = np.empty((3, S, n))
-    theta = np.empty((S, n))
-    for lo in range(0, n, step):
-        hi = min(n, lo + step)
-        parts = np.empty((16, S, hi - lo))
-        np.matmul(maps, flat[:, lo:hi].swapaxes(1, 2), out=parts.transpose(1, 0, 2))
+    omega = theta = None
+    for lo, hi, parts in _relative_parts(maps, flat):
         block = np.empty((3, S * (hi - lo)))
-        angles = _rotation_log_parts(parts.reshape(16, -1), block)
+        angles = _rotation_log_parts(parts, block)
+        if hi - lo == n:  # one block: no copies
+            return block.reshape(3, S, n), angles.reshape(S, n)
+        if omega is None:
+            omega, theta = np.empty((3, S, n)), np.empty((S, n))
         omega[:, :, lo:hi] = block.reshape(3, S, hi - lo)
         theta[:, lo:hi] = angles.reshape(S, hi - lo)
     return omega, theta
