@@ -503,9 +503,16 @@ def relative_twists_soa(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarra
     entries[:, :3, 3] = einsum("...ij,...j->...i", R_t, means[:, :3, 3])
     entries[:, 3] = _INVERSE_BOTTOM
     maps = (entries.reshape(S, 16) @ _RELATIVE_PARTS_MAP).reshape(S, 16, 16)
+    flat = poses.reshape(S, n, 16)
+    if n * S <= LOG_BLOCK:  # one product, one block (the common small case, no generator)
+        parts = np.empty((16, S, n))
+        np.matmul(maps, flat.swapaxes(1, 2), out=parts.transpose(1, 0, 2))
+        block = np.empty((6, S * n))
+        theta = _twists_from_parts(parts.reshape(16, S * n), block)
+        return np.ascontiguousarray(block.reshape(6, S, n).transpose(1, 0, 2)), theta.reshape(S, n)
     twists = np.empty((S, 6, n))
     theta = np.empty((S, n))
-    for lo, hi, parts in _relative_parts(maps, poses.reshape(S, n, 16)):
+    for lo, hi, parts in _relative_parts(maps, flat):
         block = np.empty((6, S * (hi - lo)))
         angles = _twists_from_parts(parts, block)
         twists[:, :, lo:hi] = block.reshape(6, S, hi - lo).transpose(1, 0, 2)
