@@ -3,7 +3,8 @@
 Tables printed (medians; all figures measured in this run, on this machine):
 
 1. Every method on n = 50 motions of the paper's data (Eqs. 44-46, sigma = 0.9, 50 %
-   scrambled), Python API, warm: ``axxb_cli.solve``.
+   scrambled), Python API, warm: ``axxb_cli.solve``; then (1b) the spread of the
+   per-solve time over ``--seeds`` such data sets per generator.
 2. OpenCV's five ``cv2.calibrateHandEye`` methods on 50 absolute poses (hand poses
    gripper->base, camera poses target->camera), against our kronecker given the same
    1225 all-pairs motions A = P_i^-1 P_j, B = Q_i^-1 Q_j, with the ratio and the
@@ -14,7 +15,7 @@ Tables printed (medians; all figures measured in this run, on this machine):
 4. ``axxb --help`` wall time.
 
 Run: ``python -m benchmarks solvers`` or ``python benchmarks/bench_solvers.py``
-(options: ``--repeat``, ``--max-n``, ``--skip-scaling``).
+(options: ``--repeat``, ``--max-n``, ``--skip-scaling``, ``--seeds``).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import statistics
 import subprocess
 import sys
 import time
+import timeit
 from pathlib import Path
 
 import numpy as np
@@ -102,6 +104,35 @@ def table_n50(repeat: int) -> list[str]:
             conv = solve(A, B, method).convergence
             its = "/".join(str(conv[s]["iterations"]) for s in "ab") if conv else "-"
             lines.append(f"| {method} | {name} | {seconds * 1e3:.3f} | {TARGET_MS} | {its} |")
+    return lines
+
+
+def table_seeds(seeds: int) -> list[str]:
+    """Table 1b: each method at n = 50 over ``seeds`` data sets per generator (the spread
+    of table 1's single data set): median and 90th percentile of the per-set times (each
+    the best of 3 x 20 calls), and the share of sets within the target."""
+    lines = [
+        "| method | data | sets | median (ms) | p90 (ms) | max (ms) | within target | "
+        "batch2 fallbacks |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    problems = {g: [paper_data(g, seed) for seed in range(seeds)] for g in ("eq44", "eq45")}
+    for method in METHODS:
+        for generator, sets in problems.items():
+            times, fallbacks = [], 0
+            for A, B in sets:
+                fallbacks += "fallback" in solve(A, B, method).convergence
+                best = min(
+                    timeit.repeat(lambda A=A, B=B, m=method: solve(A, B, m), number=20, repeat=3)
+                )
+                times.append(best / 20 * 1e3)
+            ms = np.array(times)
+            lines.append(
+                f"| {method} | {generator} | {len(sets)} | {np.median(ms):.3f} | "
+                f"{np.percentile(ms, 90):.3f} | {ms.max():.3f} | "
+                f"{np.mean(ms <= TARGET_MS):.0%} | "
+                f"{fallbacks if method == 'batch2' else '-'} |"
+            )
     return lines
 
 
@@ -234,10 +265,16 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=21, help="timing repetitions")
     parser.add_argument("--max-n", type=int, default=10**6, help="largest n of the scaling table")
     parser.add_argument("--skip-scaling", action="store_true")
+    parser.add_argument(
+        "--seeds", type=int, default=30, help="data sets per generator of table 1b (0: skip)"
+    )
     args = parser.parse_args()
     print(f"Machine: {machine()}\n")
     print("### Every method at n = 50 (Python API, warm)\n")
     print("\n".join(table_n50(args.repeat)))
+    if args.seeds > 0:
+        print(f"\n### Every method at n = 50 over {args.seeds} data sets per generator\n")
+        print("\n".join(table_seeds(args.seeds)))
     print("\n### OpenCV calibrateHandEye on the same 50 absolute poses\n")
     print("\n".join(table_opencv(args.repeat)))
     if not args.skip_scaling:
