@@ -63,6 +63,21 @@ def test_solve_many_results_do_not_depend_on_the_stack() -> None:
     _same(solve_many(A[::-1], B[::-1], "batch")[2], alone)
 
 
+@pytest.mark.parametrize("method", METHODS)
+def test_solve_many_equals_solve_through_the_blocked_paths(method: str) -> None:
+    """Bit for bit also where the logarithm works in several product blocks (n = 700) and
+    where solve() has a single set per side but solve_many several (n_a != n_b, n > 8192,
+    where einsum's buffered reductions would differ)."""
+    _, A, B = _problems(6, n=700, seed=4200)
+    for p, result in enumerate(solve_many(A, B, method)):
+        _same(result, solve(A[p], B[p], method))
+    if method != "kronecker":
+        _, A, B = _problems(2, n=9000)
+        B = B[:, :8500]
+        for p, result in enumerate(solve_many(A, B, method)):
+            _same(result, solve(A[p], B[p], method))
+
+
 def test_solve_many_errors_name_the_problem() -> None:
     _, A, B = _problems(3)
     A[2, 5, 0, 3] = np.nan
@@ -118,7 +133,9 @@ def test_fast_rigidity_check_agrees_with_the_exact_one() -> None:
 
 
 def test_blockwise_kernels_match_single_block(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The block loops used for large n give the same numbers as one block."""
+    """The block loops used for large n give the numbers of one block, to round-off (a BLAS
+    product's last bits depend on how its columns are blocked); the elementwise passes
+    and the validation give the same bits however they are blocked."""
     _, A, B = _problems(2, n=300)
     P = np.concatenate([A, B])
     M = means.first_order_mean(P)
@@ -126,18 +143,29 @@ def test_blockwise_kernels_match_single_block(monkeypatch: pytest.MonkeyPatch) -
     stacked = means.batch_mean_stack(P)
     omega, theta = se3.relative_rotation_logs(P, M[:, :3, :3])
     full_log = se3.log(P)
-    monkeypatch.setattr(se3, "LOG_BLOCK", 64)  # products of 16 matrices per set (4 sets)
-    monkeypatch.setattr(se3, "ELEMENTWISE_BLOCK", 256)  # 64 samples per elementwise pass
+    monkeypatch.setattr(se3, "LOG_BLOCK", 64)
+    monkeypatch.setattr(se3, "PRODUCT_BLOCK", 16)  # products of 16 samples per set
+    monkeypatch.setattr(se3, "ELEMENTWISE_BLOCK", 256)  # 64 samples of 4 sets per pass
     monkeypatch.setattr(solvers, "_VALIDATE_BLOCK", 50)
+    monkeypatch.setattr(means, "APPLY_BLOCK", 40)  # V^-1 products of 10 samples of 4 sets
     small_twists, small_angles = means.relative_twists(P, M)
-    assert np.array_equal(small_twists, twists) and np.array_equal(small_angles, angles)
+    assert np.abs(small_twists - twists).max() < 1e-14
+    assert np.abs(small_angles - angles).max() < 1e-14
     small_omega, small_theta = se3.relative_rotation_logs(P, M[:, :3, :3])
-    assert np.array_equal(small_omega, omega) and np.array_equal(small_theta, theta)
-    assert np.array_equal(small_omega, twists[:, :3].transpose(1, 0, 2))
-    assert np.array_equal(se3.log(P), full_log)
+    assert np.abs(small_omega - omega).max() < 1e-14
+    assert np.abs(small_theta - theta).max() < 1e-14
+    assert np.array_equal(small_omega, small_twists[:, :3].transpose(1, 0, 2))
+    assert np.abs(se3.log(P) - full_log).max() < 1e-14
     blocked = means.batch_mean_stack(P)
     assert np.abs(blocked.mean - stacked.mean).max() < 1e-14
     assert np.array_equal(blocked.iterations, stacked.iterations)
+    # each set's bits do not depend on the sets stacked with it (other elementwise blocks)
+    for s in range(4):
+        alone_twists, alone_angles = means.relative_twists(P[s : s + 1], M[s : s + 1])
+        assert np.array_equal(alone_twists[0], small_twists[s])
+        assert np.array_equal(alone_angles[0], small_angles[s])
+        alone_omega = se3.relative_rotation_logs(P[s : s + 1], M[s : s + 1, :3, :3])[0]
+        assert np.array_equal(alone_omega[:, 0], small_omega[:, s])
     assert solvers._all_rigid(P)
     P[3, 250, 0, 0] += 1e-3
     assert not solvers._all_rigid(P)

@@ -126,3 +126,28 @@ def test_weighted_batch_mean_equals_the_mean_of_the_repeated_motions() -> None:
         assert started.converged[r]
         moved += np.abs(started.mean[r] - expected).max() > 1e-3
     assert moved >= 1
+
+
+def test_batch_mean_convergence_does_not_depend_on_the_length_unit() -> None:
+    """The rotation part never sees the translations, and the closed-form translation is
+    judged relative to the spread of the v_i: lengths in micrometres (x 1e6) converge like
+    lengths in metres, with the same rotation bit for bit and the translation scaled."""
+    rng = np.random.default_rng(12)
+    X, B0 = simulate.random_transform(rng), simulate.random_transform(rng)
+    A, _ = simulate.generate("eq45", 200, 0.9, X, B0, rng)
+    metres = means.batch_mean_stack(A[None])
+    for scale in (1e-6, 1e6, 1e9):
+        scaled = A.copy()
+        scaled[:, :3, 3] *= scale
+        result = means.batch_mean_stack(scaled[None])
+        assert result.converged[0]
+        assert np.array_equal(result.mean[0, :3, :3], metres.mean[0, :3, :3])
+        assert np.array_equal(result.iterations, metres.iterations)
+        np.testing.assert_allclose(result.mean[0, :3, 3], scale * metres.mean[0, :3, 3], rtol=1e-13)
+
+
+def test_weighted_batch_mean_refuses_rows_without_weight() -> None:
+    A = se3.exp(np.random.default_rng(3).normal(0.0, 0.5, (10, 6)))
+    for bad in (np.zeros((1, 10)), -np.ones((1, 10))):
+        with pytest.raises(ValueError, match="positive sum"):
+            means.batch_mean_stack(A[None], weights=bad)

@@ -291,7 +291,7 @@ WARNING_FAMILIES = [
     r"rotation residual (is )?\d+(\.\d+)? deg",
     r"covariance residual (is )?\d",
     r"cost ratio \d+(\.\d+)? and differ by \d+ deg",
-    r"did not converge \(last step \d",
+    r"did not converge \(residual \d",
     r"Eq\. \(39\) has no root .*residual \d",
 ]
 

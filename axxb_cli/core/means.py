@@ -22,8 +22,13 @@ import numpy as np
 
 from axxb_cli.core import se3
 
-#: Step norm (in the Lie algebra) below which the Eq. (14a) iteration has converged.
+#: |1/n sum_i omega_i| (rad) below which the Newton iteration on Eq. (14a)'s rotation part
+#: stops (the translation part is then solved in closed form).
 BATCH_MEAN_TOLERANCE = 1e-14
+#: Eq. (14a) counts as solved when its rotation part is below this (rad) and its
+#: translation part below this times max(1, the RMS of the translation parts v_i): their
+#: closed form is exact up to round-off relative to the v_i, whatever the length unit.
+BATCH_MEAN_CONVERGED = 1e-10
 #: Residual of Eq. (39), relative to the norm of the arithmetic mean, for convergence.
 SECOND_ORDER_TOLERANCE = 1e-12
 
@@ -146,8 +151,8 @@ def mean_inverse_jacobian(
     S, n = theta.shape
     packed = np.empty((S, 13))
     dw = d if weights is None else d * weights
-    packed[:, :9] = se3.einsum("isn,jsn->sij", omega * dw, omega).reshape(S, 9)
-    packed[:, 12] = se3.einsum("sn,sn->s", dw, theta * theta)
+    packed[:, :9] = _moments(omega * dw, omega).reshape(S, 9)
+    packed[:, 12] = np.add.reduce(dw * (theta * theta), axis=1)
     if weights is None:
         packed[:, :9] /= n
         packed[:, 12] /= n
@@ -180,7 +185,16 @@ def _rotation_mean(omega: np.ndarray, weights: np.ndarray | None = None) -> np.n
     """1/n sum_i omega_si (or sum_i w_si omega_si) as (S, 3) from (3, S, n)."""
     if weights is None:
         return (np.add.reduce(omega, axis=2) / omega.shape[2]).T
-    return se3.einsum("isn,sn->si", omega, weights)
+    return np.add.reduce(omega * weights, axis=2).T
+
+
+def _moments(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(S, 3, 3): sum_i a_si b_si^T for (3, S, n) arrays, one matrix product per set.
+
+    (Sums over the samples are matrix products or reductions along the contiguous sample
+    axis throughout: their last bits then do not depend on how many sets are stacked,
+    which einsum's buffered loops do not guarantee for n > 8192.)"""
+    return np.matmul(a.transpose(1, 0, 2), b.transpose(1, 2, 0))
 
 
 def _norms(F: np.ndarray) -> list[float]:
@@ -325,28 +339,34 @@ _CROSS_PLUS = np.array([5, 6, 1])
 _CROSS_MINUS = np.array([7, 2, 3])
 
 
+#: Samples (times sets) per block of the per-sample V^-1 products (bounds the temporaries).
+APPLY_BLOCK = 1 << 16
+
+
 def _translation_part(
     poses: np.ndarray,
     R: np.ndarray,
     omega: np.ndarray,
     theta: np.ndarray,
-    weights: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+    weights: np.ndarray | None,
+    out: np.ndarray,
+) -> np.ndarray:
     """Eq. (14a)'s translation part for the rotation means R (S, 3, 3), in closed form.
 
     With u_i = R^T t_i and y = R^T t, v_i = V^-1(omega_i) (u_i - y), and sum_i v_i = 0 is
     H y = 1/n sum_i V^-1(omega_i) u_i (H from :func:`mean_inverse_jacobian`). The right
     side comes from sums, without forming V^-1(omega_i) u_i:
     1/n sum_i [u_i - w_i x u_i / 2 + d_i (w_i . u_i) w_i - d_i theta_i^2 u_i], the cross
-    products from the moments sum_i w_i u_i^T. Returns y (S, 3) and the v_i (3, S, n).
-    With ``weights`` (S, n) (normalised), every 1/n sum_i becomes sum_i w_si.
+    products from the moments sum_i w_i u_i^T. Returns y (S, 3) and writes the v_i into
+    ``out`` (3, S, n), in blocks of samples. With ``weights`` (S, n) (normalised), every
+    1/n sum_i becomes sum_i w_si.
     """
     S, n = theta.shape
     d = se3._inverse_left_jacobian_coefficient(theta)
     u = np.empty((3, S, n))
     np.matmul(R.transpose(0, 2, 1), poses[:, :, :3, 3].swapaxes(1, 2), out=u.transpose(1, 0, 2))
     weighted = omega if weights is None else omega * weights
-    moments = se3.einsum("isn,jsn->sij", weighted, u).reshape(S, 9)
+    moments = _moments(weighted, u).reshape(S, 9)
     cross_sum = moments[:, _CROSS_PLUS] - moments[:, _CROSS_MINUS]
     coefficient = se3.einsum("isn,isn->sn", omega, u)  # w_i . u_i
     coefficient *= d
@@ -354,18 +374,24 @@ def _translation_part(
     if weights is None:
         rhs = np.add.reduce(u, axis=2).T
     else:
-        rhs = se3.einsum("isn,sn->si", u, weights)
+        rhs = np.add.reduce(u * weights, axis=2).T
         coefficient *= weights
         coefficient_u *= weights
     rhs -= 0.5 * cross_sum
-    rhs += se3.einsum("isn,sn->si", omega, coefficient)
-    rhs -= se3.einsum("isn,sn->si", u, coefficient_u)
+    rhs += np.add.reduce(omega * coefficient, axis=2).T
+    rhs -= np.add.reduce(u * coefficient_u, axis=2).T
     if weights is None:
         rhs /= n
     H = mean_inverse_jacobian(omega, theta, d, _rotation_mean(omega, weights), weights)
     y = se3.stack_solve(H, rhs[:, :, None])[:, :, 0]
     u -= y.T[:, :, None]
-    return y, apply_inverse_jacobian(omega, theta, d, u)
+    step = max(1, APPLY_BLOCK // max(1, S))
+    for lo in range(0, n, step):
+        part = slice(lo, min(n, lo + step))
+        out[:, :, part] = apply_inverse_jacobian(
+            omega[:, :, part], theta[:, part], d[:, part], u[:, :, part]
+        )
+    return y
 
 
 def batch_mean_stack(
@@ -388,7 +414,10 @@ def batch_mean_stack(
     sets converge to corresponding means (Eq. 17); starting from a data element instead
     lets scrambled sets converge to non-corresponding roots.
 
-    ``residual`` is |F| of the returned twists, ``converged`` means residual < 1e-10,
+    ``residual`` is |F| of the returned twists (its translation part in the length unit of
+    the input), ``converged`` means F's rotation part is below
+    :data:`BATCH_MEAN_CONVERGED` and its translation part below that times
+    max(1, RMS |v_i|),
     ``iterations`` counts evaluations of the rotation logarithms, and ``twists``
     (S, 6, n) are the xi_i at the returned mean (what Eq. 14b needs).
 
@@ -400,29 +429,38 @@ def batch_mean_stack(
     n = poses.shape[1]
     if weights is not None:
         weights = np.asarray(weights, dtype=np.float64)
-        weights = weights / np.add.reduce(weights, axis=1)[:, None]
+        totals = np.add.reduce(weights, axis=1)
+        if not (totals > 0).all() or weights.min() < 0:
+            raise ValueError("weights must be non-negative with a positive sum in every row")
+        weights = weights / totals[:, None]
     S = poses.shape[0] if weights is None else weights.shape[0]
     if initial is not None:
         start = np.asarray(initial, dtype=np.float64)
     elif weights is None:
         start = first_order_mean(poses)
     else:  # the weighted M^1
-        raw = se3.einsum("sn,snij->sij", weights, np.broadcast_to(poses, (S, *poses.shape[1:])))
+        raw = np.matmul(weights[:, None, :], poses.reshape(-1, n, 16))[:, 0].reshape(S, 4, 4)
         start = se3.make_transform(se3.project_to_so3(raw[:, :3, :3]), raw[:, :3, 3])
     R, omega, theta, iterations = _rotation_newton(
         poses, start[:, :3, :3].copy(), tolerance, max_iterations, weights
     )
-    y, v = _translation_part(poses, R, omega, theta, weights)
     twists = np.empty((S, 6, n))
     twists[:, :3] = omega.transpose(1, 0, 2)
-    twists[:, 3:] = v.transpose(1, 0, 2)
+    v = twists[:, 3:]
+    y = _translation_part(poses, R, omega, theta, weights, v.transpose(1, 0, 2))
     M = se3.make_transform(R, (R @ y[:, :, None])[:, :, 0])
     if weights is None:
         F = np.add.reduce(twists, axis=2) / n
     else:
-        F = se3.einsum("sin,sn->si", twists, weights)
+        F = np.add.reduce(twists * weights[:, None, :], axis=2)
     residual = np.sqrt(se3.einsum("si,si->s", F, F))
-    return StackMeans(M, np.array(iterations, dtype=np.int64), residual < 1e-10, residual, twists)
+    rotation_part = np.sqrt(se3.einsum("si,si->s", F[:, :3], F[:, :3]))
+    translation_part = np.sqrt(se3.einsum("si,si->s", F[:, 3:], F[:, 3:]))
+    spread = np.sqrt(np.add.reduce(np.add.reduce(v * v, axis=2), axis=1) / n)
+    converged = (rotation_part < BATCH_MEAN_CONVERGED) & (
+        translation_part < BATCH_MEAN_CONVERGED * np.maximum(1.0, spread)
+    )
+    return StackMeans(M, np.array(iterations, dtype=np.int64), converged, residual, twists)
 
 
 def batch_mean(
@@ -438,8 +476,9 @@ def batch_mean(
     sets converge to corresponding means (Eq. 17). Starting from a data element instead
     lets scrambled sets converge to non-corresponding roots.
 
-    The iteration stops when the step norm falls below ``tolerance`` or stops decreasing
-    (round-off floor); ``converged`` is True when the last step is below 1e-10.
+    The iteration stops when the rotation part of Eq. (14a)'s left side falls below
+    ``tolerance`` or stops decreasing (round-off floor); ``converged`` as for
+    :func:`batch_mean_stack`.
     """
     poses = np.asarray(poses, dtype=np.float64)
     start = None if initial is None else np.asarray(initial, dtype=np.float64)[None]

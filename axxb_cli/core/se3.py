@@ -464,20 +464,26 @@ def _relative_parts_map() -> np.ndarray:
 _RELATIVE_PARTS_MAP = _relative_parts_map()
 
 
-#: Samples (times sets) per pass of the elementwise steps of the logarithm: each numpy call
-#: then covers this many matrices, while its matrix products stay in blocks of
-#: :data:`LOG_BLOCK`.
+#: Samples of each set per matrix product in the stacked logarithms: keeps each product
+#: below OpenBLAS's threading threshold, and, being the same for any number of stacked
+#: sets, makes every set's numbers independent of the sets stacked with it (a BLAS
+#: product's last bits for a column depend on where the block it is in starts and ends).
+PRODUCT_BLOCK = 1 << 9
+#: Matrices (samples times sets) per pass of the elementwise steps of the stacked
+#: logarithms, at least one product block per set: each numpy call covers this many
+#: matrices while the temporaries still fit the cache.
 ELEMENTWISE_BLOCK = 1 << 12
 
 
 def _relative_parts(maps: np.ndarray, flat: np.ndarray):
     """(lo, hi, parts (16, S * (hi - lo))) for blocks of samples lo:hi: the parts of every
     M_s^-1 A_si as ``maps`` (S, 16, 16) times the flattened A_si, ``flat`` (S or 1, n, 16),
-    in the components-first layout. The products go in blocks of about :data:`LOG_BLOCK`
-    matrices straight into one buffer per block of :data:`ELEMENTWISE_BLOCK`."""
+    in the components-first layout. The products go in blocks of :data:`PRODUCT_BLOCK`
+    samples straight into one buffer per block of about :data:`ELEMENTWISE_BLOCK`
+    matrices (a whole number of product blocks)."""
     S, n = maps.shape[0], flat.shape[1]
-    product = max(1, LOG_BLOCK // max(1, S))
-    step = max(product, ELEMENTWISE_BLOCK // max(1, S))
+    product = PRODUCT_BLOCK
+    step = product * max(1, ELEMENTWISE_BLOCK // (max(1, S) * product))
     for lo in range(0, n, step):
         hi = min(n, lo + step)
         parts = np.empty((16, S, hi - lo))
@@ -504,7 +510,7 @@ def relative_twists_soa(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarra
     entries[:, 3] = _INVERSE_BOTTOM
     maps = (entries.reshape(S, 16) @ _RELATIVE_PARTS_MAP).reshape(S, 16, 16)
     flat = poses.reshape(S, n, 16)
-    if n * S <= LOG_BLOCK:  # one product, one block (the common small case, no generator)
+    if n <= PRODUCT_BLOCK:  # one product, one block (the common small case, no generator)
         parts = np.empty((16, S, n))
         np.matmul(maps, flat.swapaxes(1, 2), out=parts.transpose(1, 0, 2))
         block = np.empty((6, S * n))
@@ -554,7 +560,7 @@ def relative_rotation_logs(poses: np.ndarray, R: np.ndarray) -> tuple[np.ndarray
     S, n = R.shape[0], poses.shape[1]
     flat = poses.reshape(poses.shape[0], n, 16)
     maps = (R.transpose(0, 2, 1).reshape(S, 9) @ _RELATIVE_ROTATION_PARTS_MAP).reshape(S, 16, 16)
-    if n * S <= LOG_BLOCK:  # one product, one block (the common small case, no generator)
+    if n <= PRODUCT_BLOCK:  # one product, one block (the common small case, no generator)
         parts = np.empty((16, S, n))
         np.matmul(maps, flat.swapaxes(1, 2), out=parts.transpose(1, 0, 2))
         omega = np.empty((3, S * n))

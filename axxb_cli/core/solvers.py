@@ -831,7 +831,7 @@ def _many_batch(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> list[Re
                 if not flags[p]:
                     result.warnings.append(
                         f"batch: the Eq. (14a) mean of the {label} motions did not converge "
-                        f"(last step {means.residual[p]:.2e} after {means.iterations[p]} "
+                        f"(residual {means.residual[p]:.2e} after {means.iterations[p]} "
                         "iterations); the motions may be too spread (rotations near 180 deg)"
                     )
     return results
@@ -1098,9 +1098,10 @@ def solve_many(
     Contract:
 
     * Returns a list of k :class:`Result`, the p-th equal to ``solve(A_sets[p],
-      B_sets[p], method)`` (the same numbers: every problem is computed independently of
-      the others stacked with it, by the same code; at most round-off differences where a
-      BLAS kernel blocks a stack differently, which the tests bound at 1e-12).
+      B_sets[p], method)`` bit for bit: every problem is computed independently of the
+      others stacked with it, by the same code, with matrix products blocked the same way
+      whatever the stack (``se3.PRODUCT_BLOCK``) and sums over the samples that do not
+      depend on it either (tests up to n = 9000 and n_a != n_b).
     * Inputs are validated like :func:`solve`; problem sizes must be equal within each
       side (n_a for every A set, n_b for every B set; the two may differ). Sequences of
       arrays with differing sizes are accepted and solved one by one with :func:`solve`.
