@@ -454,13 +454,15 @@ def batch_mean_stack(
     else:
         F = np.add.reduce(twists * weights[:, None, :], axis=2)
     residual = np.sqrt(se3.einsum("si,si->s", F, F))
-    rotation_part = np.sqrt(se3.einsum("si,si->s", F[:, :3], F[:, :3]))
-    translation_part = np.sqrt(se3.einsum("si,si->s", F[:, 3:], F[:, 3:]))
-    spread = np.sqrt(np.add.reduce(np.add.reduce(v * v, axis=2), axis=1) / n)
-    converged = (rotation_part < BATCH_MEAN_CONVERGED) & (
-        translation_part < BATCH_MEAN_CONVERGED * np.maximum(1.0, spread)
+    parts = np.sqrt(se3.einsum("ski,ski->sk", F.reshape(S, 2, 3), F.reshape(S, 2, 3))).tolist()
+    converged = [r < BATCH_MEAN_CONVERGED and t < BATCH_MEAN_CONVERGED for r, t in parts]
+    for s_, (r, t) in enumerate(parts):
+        if r < BATCH_MEAN_CONVERGED and not converged[s_]:  # large lengths: relative test
+            spread = float(np.sqrt(np.add.reduce(v[s_] * v[s_], axis=None) / n))
+            converged[s_] = t < BATCH_MEAN_CONVERGED * max(1.0, spread)
+    return StackMeans(
+        M, np.array(iterations, dtype=np.int64), np.array(converged), residual, twists
     )
-    return StackMeans(M, np.array(iterations, dtype=np.int64), converged, residual, twists)
 
 
 def batch_mean(
