@@ -100,6 +100,20 @@ def _chunk_segments(
             first += starts.size
 
 
+def decompress_span(
+    mapped: mmap.mmap, span: tuple[int, int], size: int, decompress: Callable[[memoryview], bytes]
+) -> bytes:
+    """``decompress`` the mapped bytes of ``span`` (a compressed chunk), then drop its pages
+    (:func:`release`); a result other than ``size`` bytes long is Unsupported."""
+    raw = memoryview(mapped)[span[0] : span[1]]
+    chunk = decompress(raw)
+    raw.release()
+    release(mapped, *span)
+    if len(chunk) != size:
+        raise Unsupported("decompressed chunk size")
+    return chunk
+
+
 def release(mapped: mmap.mmap, start: int, end: int) -> None:
     """Drop the mapped pages of [start, end) from the process (they stay in the page
     cache; reading them again maps them again)."""

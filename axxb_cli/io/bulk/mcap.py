@@ -18,7 +18,13 @@ from typing import Any
 
 import numpy as np
 
-from axxb_cli.io.bulk.chunked import Chunk, check_crc, chunked_plan, map_file, release
+from axxb_cli.io.bulk.chunked import (
+    Chunk,
+    check_crc,
+    chunked_plan,
+    decompress_span,
+    map_file,
+)
 from axxb_cli.io.bulk.payloads import (
     Plan,
     Unsupported,
@@ -111,19 +117,14 @@ def _mcap_chunk(mapped: mmap.mmap, chunk_index: Any, index: np.ndarray) -> Chunk
     size = chunk_index.uncompressed_size
 
     def load() -> bytes:
-        raw = memoryview(mapped)[records_at : records_at + records_len]
         if compression == "zstd":
             import zstandard
 
-            chunk = zstandard.decompress(raw, size)
+            chunk = decompress_span(mapped, span, size, lambda raw: zstandard.decompress(raw, size))
         else:
             import lz4.frame
 
-            chunk = lz4.frame.decompress(raw)
-        raw.release()
-        release(mapped, *span)
-        if len(chunk) != size:
-            raise Unsupported("decompressed chunk size")
+            chunk = decompress_span(mapped, span, size, lz4.frame.decompress)
         check_crc(chunk, crc)
         return chunk
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from axxb_cli.io.bulk.chunked import Chunk, chunked_plan, map_file, release
+from axxb_cli.io.bulk.chunked import Chunk, chunked_plan, decompress_span, map_file
 from axxb_cli.io.bulk.payloads import (
     NS_PER_S,
     Plan,
@@ -163,18 +163,11 @@ def _ros1_chunk(
         raise Unsupported(f"chunk compression {compression!r}")
 
     def load() -> bytes:
-        raw = memoryview(mapped)[data_pos : data_pos + data_len]
         if compression == "bz2":
-            chunk = bz2.decompress(raw)
-        else:
-            import lz4.frame
+            return decompress_span(mapped, span, size, bz2.decompress)
+        import lz4.frame
 
-            chunk = lz4.frame.decompress(raw)
-        raw.release()
-        release(mapped, *span)
-        if len(chunk) != size:
-            raise Unsupported("decompressed chunk size")
-        return chunk
+        return decompress_span(mapped, span, size, lz4.frame.decompress)
 
     return Chunk(offsets, times, span, load=load)
 
