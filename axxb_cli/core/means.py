@@ -101,6 +101,15 @@ def first_order_mean(poses: np.ndarray) -> np.ndarray:
     return se3.make_transform(se3.project_to_so3(mean_matrix[..., :3, :3]), mean_matrix[..., :3, 3])
 
 
+def weighted_first_order_mean(poses: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """M^1 (Eqs. 31-34) weighted by each row of ``weights`` (S, n), normalised to sum 1:
+    (S, 4, 4). ``poses`` (S, n, 4, 4), or (1, n, 4, 4) shared by all rows. One
+    matrix-vector product per row, so a row's numbers do not depend on the other rows."""
+    S, n = weights.shape
+    raw = np.matmul(weights[:, None, :], poses.reshape(-1, n, 16))[:, 0].reshape(S, 4, 4)
+    return se3.make_transform(se3.project_to_so3(raw[:, :3, :3]), raw[:, :3, 3])
+
+
 def relative_twists(poses: np.ndarray, means: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """log^v(M_s^-1 A_si) and their rotation angles for stacks of sets.
 
@@ -438,9 +447,8 @@ def batch_mean_stack(
         start = np.asarray(initial, dtype=np.float64)
     elif weights is None:
         start = first_order_mean(poses)
-    else:  # the weighted M^1
-        raw = np.matmul(weights[:, None, :], poses.reshape(-1, n, 16))[:, 0].reshape(S, 4, 4)
-        start = se3.make_transform(se3.project_to_so3(raw[:, :3, :3]), raw[:, :3, 3])
+    else:
+        start = weighted_first_order_mean(poses, weights)
     R, omega, theta, iterations = _rotation_newton(
         poses, start[:, :3, :3].copy(), tolerance, max_iterations, weights
     )

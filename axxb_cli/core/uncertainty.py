@@ -36,7 +36,7 @@ import numpy as np
 
 from axxb_cli.core import se3
 from axxb_cli.core.likelihood import DEFAULT_FIT
-from axxb_cli.core.means import batch_mean, batch_mean_stack
+from axxb_cli.core.means import batch_mean, batch_mean_stack, weighted_first_order_mean
 from axxb_cli.core.solvers import solve, solve_key_equations
 from axxb_cli.errors import AxxbError
 
@@ -147,13 +147,6 @@ def block_weights(
 # ------------------------------------------------------------ batched weighted statistics
 
 
-def _first_order_means(motions: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Weighted M^1 (Eqs. 31-34) for each row of ``weights``: (N, 4, 4)."""
-    total = weights.sum(axis=1)[:, None]
-    raw = (weights @ motions.reshape(-1, 16) / total).reshape(-1, 4, 4)
-    return se3.make_transform(se3.project_to_so3(raw[:, :3, :3]), raw[:, :3, 3])
-
-
 def weighted_statistics(
     motions: np.ndarray, weights: np.ndarray, method: str, start: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -178,7 +171,7 @@ def weighted_statistics(
             result = batch_mean_stack(motions[None], initial, weights=w)
             M, twists = result.mean, result.twists
         else:
-            M = _first_order_means(motions, w)
+            M = weighted_first_order_mean(motions[None], w)
             twists = se3.log(se3.inverse(M)[:, None] @ motions[None]).transpose(0, 2, 1)
         means[lo : lo + chunk] = M
         covs[lo : lo + chunk] = (twists * w[:, None, :]) @ twists.transpose(0, 2, 1)
@@ -227,7 +220,7 @@ def linearized_weighted_statistics(
     s_xixi /= total[:, None, None]
     s_xij /= total[:, None, None, None]
     if method == "batch1":
-        M_r = _first_order_means(motions, weights)
+        M_r = weighted_first_order_mean(motions[None], weights / weights.sum(axis=1)[:, None])
         d = se3.log(se3.inverse(center) @ M_r)
     else:
         d = np.linalg.solve(s_j, s_xi[..., None])[..., 0]
