@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from axxb_cli.core import means, se3, simulate, solvers
+from axxb_cli.core import means, se3, simulate, solvers, validation
 from axxb_cli.core.experiment import run_paper_experiment
 from axxb_cli.core.solvers import solve, solve_many
 from axxb_cli.errors import AxxbError
@@ -118,18 +118,18 @@ def test_single_problem_errors_unchanged() -> None:
 def test_fast_rigidity_check_agrees_with_the_exact_one() -> None:
     rng = np.random.default_rng(5)
     g = se3.exp(rng.standard_normal((500, 6)))
-    assert solvers._all_rigid(g)
+    assert validation.all_rigid(g)
     for scale, expected in ((1 + 2e-7, True), (1 + 2e-6, False)):
         bad = g.copy()
         bad[123, :3, :3] *= scale  # |R^T R - I|_F = sqrt(3) (scale^2 - 1)
-        assert solvers._all_rigid(bad) is expected
-        assert (not solvers._rigid_defects(bad)[3].any()) is expected
+        assert validation.all_rigid(bad) is expected
+        assert (not validation.rigid_defects(bad)[3].any()) is expected
     reflected = g.copy()
     reflected[7, :3, 0] *= -1
-    assert not solvers._all_rigid(reflected)
+    assert not validation.all_rigid(reflected)
     lifted = g.copy()
     lifted[9, 3, 1] = 1e-5
-    assert not solvers._all_rigid(lifted)
+    assert not validation.all_rigid(lifted)
 
 
 def test_blockwise_kernels_match_single_block(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -146,7 +146,7 @@ def test_blockwise_kernels_match_single_block(monkeypatch: pytest.MonkeyPatch) -
     monkeypatch.setattr(se3, "LOG_BLOCK", 64)
     monkeypatch.setattr(se3, "PRODUCT_BLOCK", 16)  # products of 16 samples per set
     monkeypatch.setattr(se3, "ELEMENTWISE_BLOCK", 256)  # 64 samples of 4 sets per pass
-    monkeypatch.setattr(solvers, "_VALIDATE_BLOCK", 50)
+    monkeypatch.setattr(validation, "_VALIDATE_BLOCK", 50)
     monkeypatch.setattr(means, "APPLY_BLOCK", 40)  # V^-1 products of 10 samples of 4 sets
     small_twists, small_angles = means.relative_twists(P, M)
     assert np.abs(small_twists - twists).max() < 1e-14
@@ -166,9 +166,9 @@ def test_blockwise_kernels_match_single_block(monkeypatch: pytest.MonkeyPatch) -
         assert np.array_equal(alone_angles[0], small_angles[s])
         alone_omega = se3.relative_rotation_logs(P[s : s + 1], M[s : s + 1, :3, :3])[0]
         assert np.array_equal(alone_omega[:, 0], small_omega[:, s])
-    assert solvers._all_rigid(P)
+    assert validation.all_rigid(P)
     P[3, 250, 0, 0] += 1e-3
-    assert not solvers._all_rigid(P)
+    assert not validation.all_rigid(P)
 
 
 def test_newton_batch_mean_is_the_fixed_point_root() -> None:

@@ -1,7 +1,7 @@
 """The key-equation stage's shortcuts give the numbers of the straightforward code.
 
 * The relative eigen-gaps of few problems are computed on Python floats
-  (``solvers._relative_eigengap_list``); they must equal the numpy version bit for bit,
+  (``keyequations._relative_eigengap_list``); they must equal the numpy version bit for bit,
   also for vanishing, negative, equal, subnormal, infinite and NaN eigenvalues.
 * Eq. (20b)'s candidate translations and the Eq. (17) translation costs are computed only
   when needed; the likelihood's fallback is then filled in afterwards
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from axxb_cli.core import likelihood, se3, simulate, solvers
+from axxb_cli.core import keyequations, likelihood, se3, simulate
 from axxb_cli.core.solvers import solve, solve_many
 
 
@@ -41,20 +41,21 @@ def test_scalar_eigengaps_equal_numpy_bit_for_bit() -> None:
     )
     rows = np.concatenate([special, lam])
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        for lo in range(0, rows.shape[0], solvers._SCALAR_GAP_ROWS):
-            block = rows[lo : lo + solvers._SCALAR_GAP_ROWS]
-            fast = solvers._relative_eigengap_list(block)
-            reference = solvers._relative_eigengaps(block).tolist()
+        for lo in range(0, rows.shape[0], keyequations._SCALAR_GAP_ROWS):
+            block = rows[lo : lo + keyequations._SCALAR_GAP_ROWS]
+            fast = keyequations._relative_eigengap_list(block)
+            reference = keyequations.relative_eigengaps(block).tolist()
             assert _as_bits(fast) == _as_bits(reference)
     # the example values: gaps relative to the largest, 0 where it does not exist
-    gaps = solvers._relative_eigengap_list(np.array([[1.0, 1.5, 4.0], [0.0, 0.0, 0.0]]))
+    gaps = keyequations._relative_eigengap_list(np.array([[1.0, 1.5, 4.0], [0.0, 0.0, 0.0]]))
     assert gaps == [0.125, 0.0]
 
 
 def test_large_stacks_take_the_numpy_path(monkeypatch) -> None:
     lam = np.sort(np.random.default_rng(2).random((10, 3)), 1)
-    monkeypatch.setattr(solvers, "_SCALAR_GAP_ROWS", 4)
-    assert solvers._relative_eigengap_list(lam) == solvers._relative_eigengaps(lam).tolist()
+    monkeypatch.setattr(keyequations, "_SCALAR_GAP_ROWS", 4)
+    fast = keyequations._relative_eigengap_list(lam)
+    assert fast == keyequations.relative_eigengaps(lam).tolist()
 
 
 def _covariances(seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -104,7 +105,7 @@ def _brute_force_choice(result) -> tuple[np.ndarray, int]:
     _, Q_a = np.linalg.eigh(result.cov_a[:3, :3])
     _, Q_b = np.linalg.eigh(result.cov_b[:3, :3])
     candidates = []
-    for signs in solvers._SIGNS:
+    for signs in keyequations._SIGNS:
         R = Q_a @ np.diag(signs) @ Q_b.T
         if np.linalg.det(R) < 0:
             continue
@@ -113,7 +114,7 @@ def _brute_force_choice(result) -> tuple[np.ndarray, int]:
         gap = result.mean_a @ X - X @ result.mean_b
         candidates.append((np.linalg.norm(gap[:3, :3]), np.linalg.norm(gap[:3, 3]), X))
     best = min(c[0] for c in candidates)
-    tied = [c for c in candidates if c[0] <= best / solvers.CANDIDATE_TIE_RATIO]
+    tied = [c for c in candidates if c[0] <= best / keyequations.CANDIDATE_TIE_RATIO]
     return min(tied, key=lambda c: c[1])[2], len(tied)
 
 

@@ -26,14 +26,14 @@ from reliability_common import (
 )
 
 from axxb_cli.core import se3
-from axxb_cli.core.simulate import add_noise, generate, random_transform
-from axxb_cli.core.solvers import (
+from axxb_cli.core.keyequations import (
     EIGENGAP_REFUSE,
     EIGENGAP_WARN,
     RESIDUAL_WARN_RAD,
-    SOLVERS,
     SPECTRUM_MISMATCH_WARN,
 )
+from axxb_cli.core.simulate import add_noise, generate, random_transform
+from axxb_cli.core.solvers import SOLVERS
 
 METHODS = list(SOLVERS)
 BATCH_METHODS = [name for name, spec in SOLVERS.items() if not spec.needs_correspondence]
