@@ -2,26 +2,48 @@
 
 Each error is one line that names the source (file, row, topic or frame where it
 applies), says what is wrong and, where possible, what to do. What to do often means
-an option: a hint names it as a ``{field}`` of :class:`~axxb_cli.calibration.CalibrationOptions`
-(``"pass {time_offset}"``), which ``str(err)`` renders as the keyword (``time_offset``)
-and the CLI as its flag (``--time-offset``, :meth:`AxxbError.render`). Messages speak of
-quantities; only the hint names options.
+an option: a message names it by :func:`option` (``f"pass {option('time_offset')}"``),
+which ``str(err)`` renders as the keyword (``time_offset``, ``sync='auto'``) and the CLI
+as its flag (``--time-offset``, ``--sync auto``; :meth:`AxxbError.render`).
 
-The CLI prints an error without a traceback and exits with status 1
-(:class:`UsageError`: 2).
+The CLI prints an error on one line without a traceback and exits with status 1.
 """
 
 from __future__ import annotations
 
-import string
 from collections.abc import Callable
 
-#: The hint fields of an error: option names of ``CalibrationOptions`` and the CLI.
-_FORMATTER = string.Formatter()
+#: Delimits an option reference inside a message (never part of a path or a name).
+_MARK = "\x1f"
 
 
-def _keyword(name: str) -> str:
-    return name
+def option(name: str, value: object = "") -> str:
+    """A reference to option ``name`` (a ``CalibrationOptions`` field or a reader
+    keyword), optionally with a value, for use inside an error message or hint:
+    ``f"pass {option('time_offset')}"``. Rendered by :meth:`AxxbError.render`."""
+    return f"{_MARK}{name}={value}{_MARK}"
+
+
+def keyword_option(name: str, value: str) -> str:
+    """An option as a Python keyword: ``time_offset``, ``sync='auto'``, ``start=5000``."""
+    if not value:
+        return name
+    try:
+        float(value)
+    except ValueError:
+        return f"{name}={value}" if value in ("True", "False") else f"{name}={value!r}"
+    return f"{name}={value}"
+
+
+def render_options(text: str, spell: Callable[[str, str], str] = keyword_option) -> str:
+    """``text`` with every :func:`option` reference spelled by ``spell(name, value)``."""
+    if _MARK not in text:
+        return text
+    parts = text.split(_MARK)
+    for k in range(1, len(parts), 2):
+        name, _, value = parts[k].partition("=")
+        parts[k] = spell(name, value)
+    return "".join(parts)
 
 
 class AxxbError(Exception):
@@ -30,8 +52,10 @@ class AxxbError(Exception):
     Attributes:
         message: what is wrong, one line, without the hint.
         source: the file (and topic / frames / row) it is about, when known.
-        hint: what to do, possibly naming options as ``{name}`` fields (see the module
-            docstring); None when there is nothing to suggest.
+        hint: what to do, or None when there is nothing to suggest.
+
+    Message and hint may name options by :func:`option`; ``str(err)`` spells them as
+    Python keywords, the CLI as flags (:meth:`render`).
     """
 
     def __init__(self, message: str, *, source: str | None = None, hint: str | None = None):
@@ -42,20 +66,18 @@ class AxxbError(Exception):
 
     @property
     def options(self) -> list[str]:
-        """The options the hint names (``CalibrationOptions`` field names)."""
-        if not self.hint:
-            return []
-        return [field for _, field, _, _ in _FORMATTER.parse(self.hint) if field]
+        """The options the message and hint name."""
+        text = f"{self.message}{self.hint or ''}"
+        return [part.partition("=")[0] for part in text.split(_MARK)[1::2]]
 
-    def render(self, option_name: Callable[[str], str] = _keyword) -> str:
-        """The message with its hint, the hint's options spelled by ``option_name``.
+    def render(self, spell: Callable[[str, str], str] = keyword_option) -> str:
+        """The message with its hint, each option spelled by ``spell(name, value)``.
 
-        ``str(err)`` uses the keyword names; the CLI passes a function that returns flags.
+        ``str(err)`` uses :func:`keyword_option` (``time_offset``, ``sync='auto'``); the
+        CLI passes a function that spells flags (``--time-offset``, ``--sync auto``).
         """
-        if not self.hint:
-            return self.message
-        names = {field: option_name(field) for field in self.options}
-        return f"{self.message}; {self.hint.format_map(names)}"
+        text = self.message if not self.hint else f"{self.message}; {self.hint}"
+        return render_options(text, spell)
 
     def __str__(self) -> str:
         return self.render()
@@ -77,4 +99,11 @@ class UsageError(AxxbError):
     """An option value that makes no sense (unknown method, a bad combination)."""
 
 
-__all__ = ["AxxbError", "DegenerateMotionError", "ReadError", "SyncError", "UsageError"]
+__all__ = [
+    "AxxbError",
+    "DegenerateMotionError",
+    "ReadError",
+    "SyncError",
+    "UsageError",
+    "option",
+]

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from axxb_cli.cli import pipeline
+from axxb_cli import pipeline
 from axxb_cli.cli.main import cli
 
 CONSOLE_SCRIPT = Path(sys.executable).with_name("axxb")
@@ -91,7 +91,7 @@ def test_internal_errors_are_one_line_with_a_hint(
     def broken(*args, **kwargs):
         raise RuntimeError("something\nunexpected")
 
-    monkeypatch.setattr(pipeline, "solve_streams", broken)
+    monkeypatch.setattr(pipeline, "solve_prepared", broken)
     result = run("solve", sim / "A.csv", sim / "B.csv")
     assert result.exit_code == 1
     assert "Traceback" not in result.stderr
@@ -189,7 +189,7 @@ def test_keyboard_interrupt_exits_130_without_output(
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(pipeline, "solve_streams", interrupted)
+    monkeypatch.setattr(pipeline, "solve_prepared", interrupted)
     out = tmp_path / "X.yaml"
     result = run("solve", sim / "A.csv", sim / "B.csv", "-o", out)
     assert result.exit_code == 130

@@ -14,13 +14,11 @@ from axxb_cli.cli.options import (
     FloatListType,
     LazyDefaultOption,
     MethodListType,
-    StreamOptions,
     motions_per_set_option,
     sigma_option,
     solver_names,
     stream_options,
 )
-from axxb_cli.errors import AxxbError
 
 EXPERIMENT_OPTIONS = ("generators", "rates", "trials", "n", "sigma", "seed", "plot")
 
@@ -226,173 +224,30 @@ def _compare_files(
     truth: str | None,
     stream_kwargs: dict[str, Any],
 ) -> None:
-    from axxb_cli.cli import realdata
     from axxb_cli.cli.console import emit, note, result_format, warn
-    from axxb_cli.cli.pipeline import frame_names, read_streams, solve_streams
-    from axxb_cli.cli.tables import (
-        format_aligned,
-        format_method_results,
-        format_stability,
-        pairwise_differences,
-    )
-    from axxb_cli.io.writers import dump, read_truth, result_to_dict
+    from axxb_cli.cli.options import split_options
+    from axxb_cli.cli.pipeline import read_streams
+    from axxb_cli.cli.tables import format_aligned, format_method_results, format_stability
+    from axxb_cli.comparison import compare_recordings
+    from axxb_cli.io.writers import dump, read_truth
 
     out_format = result_format(output, None) if output else None
-    options = StreamOptions.from_kwargs(stream_kwargs)
+    read_options, options = split_options(stream_kwargs)
     X_true = read_truth(truth) if truth else None
-    streams = read_streams(a_file, b_file, options)
-    streams = realdata.prepare(streams)
-    frames = frame_names(streams)
-    results: dict[str, dict[str, Any]] = {}
-    for method in methods:
-        try:
-            result, sets = solve_streams(streams, method)
-        except AxxbError as err:
-            results[method] = {"error": str(err)}
-            continue
-        sections = {}
-        if streams.trim_motions:
-            sections["robust"] = realdata.motion_robust_section(sets)
-        results[method] = result_to_dict(
-            result,
-            truth=X_true,
-            frames=frames,
-            motions=sets.info,
-            warnings=sets.warnings,
-            sections=sections,
-        )
-    if all("error" in r for r in results.values()):
-        first = next(iter(results.values()))["error"]
-        raise AxxbError(f"every method failed; {methods[0]}: {first}")
-    import numpy as np
-
-    transforms = {m: np.array(r["X"]) for m, r in results.items() if "error" not in r}
-    aligned = stability = None
-    if streams.kind == "poses":
-        aligned = aligned_section(streams, transforms, X_true)
-        stability = stability_section(streams, methods)
-    warn(streams.warnings)
-    for method, result in results.items():
+    a, b = read_streams(a_file, b_file, read_options)
+    comparison = compare_recordings(a, b, methods, options, truth=X_true)
+    warn(comparison.warnings)
+    for method, result in comparison.methods.items():
         warn(f"{method}: {w}" for w in result.get("warnings", []))
+    aligned = comparison.aligned
     if aligned is not None:
         warn(f"time-aligned: {w}" for w in aligned.get("warnings", []))
-    for line in streams.notes:
+    for line in comparison.notes:
         note(line)
     if output and out_format:
-        document: dict[str, Any] = {
-            "methods": results,
-            "differences": pairwise_differences(transforms),
-        }
-        document.update(streams.sections)
-        if aligned is not None:
-            document["aligned"] = aligned
-            document["stability"] = stability
-        emit(dump(document, out_format), output)
-    text = format_method_results(results)
-    if aligned is not None and stability is not None:
-        text += "\n" + format_aligned(aligned, streams.sections.get("sync"))
-        text += "\n" + format_stability(stability)
+        emit(dump(comparison.to_dict(), out_format), output)
+    text = format_method_results(comparison.methods)
+    if aligned is not None and comparison.stability is not None:
+        text += "\n" + format_aligned(aligned, comparison.sections.get("sync"))
+        text += "\n" + format_stability(comparison.stability)
     click.echo(text, nl=False)
-
-
-def aligned_section(streams: Any, transforms: dict[str, Any], X_true: Any | None) -> dict[str, Any]:
-    """The time-aligned correspondence answer and each method's distance from it.
-
-    :func:`axxb_cli.core.sync.time_aligned_solution` on the prepared (cleaned, shifted)
-    streams with offset 0 (the offset the sync step applied is already in B's stamps):
-    pairs by time within the sync tolerance, spread pairs, kronecker.
-    """
-    import math
-
-    from axxb_cli.cli import realdata
-    from axxb_cli.core import sync
-    from axxb_cli.core.metrics import transform_difference
-    from axxb_cli.io.writers import plain, transform_summary, truth_errors
-
-    sync_info = streams.sections.get("sync", {})
-    section: dict[str, Any] = {
-        "offset_s": sync_info.get("total_offset_s", 0.0),
-        "sync": sync_info.get("mode"),
-        "method": "kronecker",
-    }
-    try:
-        max_dt = realdata.sync_max_dt(streams)
-        solution = sync.time_aligned_solution(streams.a, streams.b, offset=0.0, max_dt=max_dt)
-    except AxxbError as err:
-        section["error"] = " ".join(str(err).split())
-        return section
-    info = solution.motions.info
-    section.update(
-        {
-            "construction": info.get("construction"),
-            "pairs": info.get("pairs"),
-            "pairs_dropped": info.get("pairs_dropped"),
-            "max_dt_s": info.get("max_dt"),
-        }
-    )
-    section.update(transform_summary(solution.result.X))
-    section["metrics"] = plain(solution.result.metrics)
-    if X_true is not None:
-        section["errors"] = truth_errors(solution.result.X, X_true)
-    section["warnings"] = list(solution.result.warnings)
-    differences = {}
-    for method, X in transforms.items():
-        rotation, translation = transform_difference(X, solution.result.X)
-        differences[method] = {
-            "rotation_deg": math.degrees(rotation),
-            "translation": translation,
-        }
-    section["differences"] = differences
-    return section
-
-
-def stability_section(streams: Any, methods: list[str]) -> dict[str, Any]:
-    """First half of the common window against the second half, per method.
-
-    Each half of the prepared streams (:func:`axxb_cli.core.motions.split_halves`) is
-    solved as the whole was (batch methods: the --motions construction; kronecker:
-    :func:`axxb_cli.core.sync.time_aligned_solution` with offset 0, --max-dt and the
-    --motions construction, as ``axxb solve -m kronecker``); the difference of the two
-    X's shows how well the recording determines X.
-    """
-    import math
-
-    from axxb_cli.core import motions, sync
-    from axxb_cli.core.metrics import transform_difference
-    from axxb_cli.core.solvers import SOLVERS, solve
-
-    options = streams.options
-    try:
-        first, second, middle = motions.split_halves(streams.a, streams.b)
-    except AxxbError as err:
-        return {"error": " ".join(str(err).split()), "methods": {}}
-    out: dict[str, Any] = {"t_middle": middle, "methods": {}}
-    for method in methods:
-        halves = []
-        try:
-            for a, b in (first, second):
-                if SOLVERS[method].needs_correspondence:
-                    solution = sync.time_aligned_solution(
-                        a,
-                        b,
-                        offset=0.0,
-                        max_dt=options.pairing_max_dt,
-                        method=method,
-                        construction=options.construction,
-                    )
-                    result = solution.result
-                else:
-                    sets = motions.build_motions(a, b, options.construction)
-                    result = solve(sets.A, sets.B, method, options.fit)
-                halves.append(result)
-        except AxxbError as err:
-            out["methods"][method] = {"error": " ".join(str(err).split())}
-            continue
-        rotation, translation = transform_difference(halves[0].X, halves[1].X)
-        out["methods"][method] = {
-            "rotation_deg": math.degrees(rotation),
-            "translation": translation,
-            "first": {"X": halves[0].X.tolist(), "n_a": halves[0].n_a, "n_b": halves[0].n_b},
-            "second": {"X": halves[1].X.tolist(), "n_a": halves[1].n_a, "n_b": halves[1].n_b},
-        }
-    return out

@@ -80,9 +80,11 @@ class AxxbGroup(click.Group):
             err.show()
             code = err.exit_code
         except AxxbError as err:
+            from axxb_cli.cli.options import flag
+
             if self.debug:
                 traceback.print_exc()
-            click.echo(f"axxb: error: {_one_line(str(err))}", err=True)
+            click.echo(f"axxb: error: {_one_line(err.render(flag))}", err=True)
             code = EXIT_DATA_ERROR
         except BrokenPipeError:
             # stdout closed early (e.g. `| head`): nothing to report; keep the interpreter

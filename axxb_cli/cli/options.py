@@ -13,31 +13,37 @@ from typing import Any, TypeVar
 
 import click
 
+from axxb_cli.options import (
+    BOOTSTRAP_SCHEMES,
+    CONSTRUCTIONS,
+    DEFAULT_BOOTSTRAP,
+    DEFAULT_MAX_DT,
+    FITS,
+    SYNC_MODES,
+    CalibrationOptions,
+)
+
 F = TypeVar("F", bound=Callable[..., Any])
+
+__all__ = [
+    "BOOTSTRAP_SCHEMES",
+    "CONSTRUCTIONS",
+    "DEFAULT_BOOTSTRAP",
+    "DEFAULT_MAX_DT",
+    "FITS",
+    "SYNC_MODES",
+]
 
 TIME_SOURCES = ("header", "log")
 KINDS = ("poses", "motions")
-#: Motion constructions, the same as ``axxb_cli.core.motions.CONSTRUCTIONS`` (repeated here
-#: so that ``--help`` does not import numpy; tests/test_cli_realdata.py checks they agree).
-CONSTRUCTIONS = ("uniform", "reference", "consecutive")
-#: The default motion construction, ``core.motions.DEFAULT_CONSTRUCTION``: both streams
-#: resampled on uniform grids over their common support (docs/real-data.md).
-DEFAULT_CONSTRUCTION = "uniform"
 QUAT_ORDERS = ("xyzw", "wxyz")
-#: How the batch methods fit Eq. (18), as ``core.likelihood.FITS`` and its default
-#: (repeated so that ``--help`` does not import numpy; checked by the tests).
-FITS = ("likelihood", "paper")
-DEFAULT_FIT = "likelihood"
-#: kronecker's pairing tolerance on pose streams when --max-dt is not given (seconds).
-DEFAULT_MAX_DT = 0.05
-SYNC_MODES = ("off", "auto")
-#: The paper's generators, as ``core.simulate.GENERATORS`` (checked by the tests).
+#: The paper's generators, as ``core.simulate.GENERATORS`` (repeated here so that
+#: ``--help`` does not import numpy; checked by the tests).
 GENERATORS = ("eq44", "eq45")
-#: Bootstrap schemes, as ``axxb_cli.core.uncertainty.SCHEMES`` (checked by the tests).
-BOOTSTRAP_SCHEMES = ("blocks", "independent")
-#: Default --bootstrap for pose streams (``core.uncertainty.DEFAULT_RESAMPLES``); motion
-#: files default to no bootstrap.
-DEFAULT_BOOTSTRAP = 200
+#: The default motion construction: both streams resampled on uniform grids over their
+#: common support (docs/real-data.md).
+DEFAULT_CONSTRUCTION = CalibrationOptions.default("motions")
+DEFAULT_FIT = CalibrationOptions.default("fit")
 
 
 def solver_names() -> list[str]:
@@ -48,10 +54,8 @@ def solver_names() -> list[str]:
 
 
 def default_method() -> str:
-    """The default solver (imports the core)."""
-    from axxb_cli.core.solvers import DEFAULT_METHOD
-
-    return DEFAULT_METHOD
+    """The default solver."""
+    return str(CalibrationOptions.default("method"))
 
 
 class LazyDefaultOption(click.Option):
@@ -152,42 +156,40 @@ class FloatListType(click.ParamType):
         return numbers
 
 
-@dataclass
-class StreamOptions:
-    """How to read the two streams, make motion sets from them and solve (solve, compare)."""
+@dataclass(frozen=True)
+class ReadOptions:
+    """How to read the A and B streams from their files (solve, compare)."""
 
     a_topic: str | None = None
     b_topic: str | None = None
     a_frames: str | None = None
     b_frames: str | None = None
     time_source: str = "header"
-    start: float | None = None
-    end: float | None = None
-    time_offset: float = 0.0
-    invert_a: bool = False
-    invert_b: bool = False
     kind: str | None = None
-    construction: str = DEFAULT_CONSTRUCTION
-    max_dt: float | None = None
     columns: str | None = None
     quat_order: str | None = None
-    sync: str | None = None
-    robust: bool | None = None
-    fit: str = DEFAULT_FIT
 
-    @property
-    def pairing_max_dt(self) -> float:
-        """kronecker's pairing tolerance: --max-dt, else DEFAULT_MAX_DT."""
-        return DEFAULT_MAX_DT if self.max_dt is None else self.max_dt
 
-    @classmethod
-    def from_kwargs(cls, kwargs: dict[str, Any]) -> StreamOptions:
-        """Pop the stream options out of a command's keyword arguments."""
-        names = [name for name in cls.__dataclass_fields__ if name in kwargs]
-        values = {name: kwargs.pop(name) for name in names}
-        if "motions" in kwargs:
-            values["construction"] = kwargs.pop("motions")
-        return cls(**values)
+READ_OPTION_NAMES = tuple(ReadOptions.__dataclass_fields__)
+
+
+def split_options(kwargs: dict[str, Any]) -> tuple[ReadOptions, CalibrationOptions]:
+    """The read options and the calibration options in a command's keyword arguments
+    (every one of them is removed from ``kwargs``)."""
+    read = {name: kwargs.pop(name) for name in READ_OPTION_NAMES if name in kwargs}
+    calibration = {name: kwargs.pop(name) for name in CalibrationOptions.names() if name in kwargs}
+    return ReadOptions(**read), CalibrationOptions(**calibration)
+
+
+def flag(name: str, value: str = "") -> str:
+    """An option of a hint (:mod:`axxb_cli.errors`) spelled as this CLI's flag:
+    ``--time-offset``, ``--sync auto``; boolean flags without their value."""
+    spelled = "--" + name.replace("_", "-")
+    if value == "False":
+        return "--no-" + name.replace("_", "-") if name == "robust" else f"without {spelled}"
+    if value and value != "True":
+        return f"{spelled} {value}"
+    return spelled
 
 
 def motions_per_set_option(help_text: str) -> Callable[[F], F]:
@@ -253,7 +255,7 @@ def stream_options(func: F) -> F:
         click.option(
             "--time-offset",
             type=float,
-            default=0.0,
+            default=CalibrationOptions.default("time_offset"),
             show_default=True,
             metavar="SECONDS",
             help="Added to B's timestamps (clock offset between the recorders).",
@@ -290,7 +292,7 @@ def stream_options(func: F) -> F:
         click.option(
             "--motions",
             type=click.Choice(CONSTRUCTIONS),
-            default=DEFAULT_CONSTRUCTION,
+            default=CalibrationOptions.default("motions"),
             show_default=True,
             help="Motions from poses. uniform: both streams resampled on uniform grids over "
             "the time both cover, gaps excluded, relative to its start (real streams with gaps "
@@ -323,7 +325,7 @@ def stream_options(func: F) -> F:
         click.option(
             "--fit",
             type=click.Choice(FITS),
-            default=DEFAULT_FIT,
+            default=CalibrationOptions.default("fit"),
             show_default=True,
             help="Batch methods: how X is fitted to the covariances (Eq. 18). likelihood: "
             "t_X, and R_X's free angle where Eq. (21) leaves one, by the Gaussian "
@@ -360,7 +362,7 @@ def bootstrap_options(func: F) -> F:
         click.option(
             "--seed",
             type=click.IntRange(min=0),
-            default=0,
+            default=CalibrationOptions.default("seed"),
             show_default=True,
             help="Random seed of the bootstrap (results are deterministic for a seed).",
         ),

@@ -169,7 +169,8 @@ def simulate(
     from axxb_cli.core import se3
     from axxb_cli.core import simulate as sim
     from axxb_cli.core.stream import PoseStream
-    from axxb_cli.io.writers import stream_csv_text, to_yaml, transform_summary, write_atomic
+    from axxb_cli.io.report import transform_summary
+    from axxb_cli.io.writers import stream_csv_text, to_yaml, write_atomic
 
     X_given = parse_transform(x_value, "X")
     B0_given = parse_transform(b0_value, "B0")

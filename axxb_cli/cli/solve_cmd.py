@@ -9,7 +9,6 @@ import click
 from axxb_cli.cli.options import (
     LazyDefaultOption,
     MethodType,
-    StreamOptions,
     bootstrap_options,
     default_method,
     stream_options,
@@ -92,15 +91,11 @@ def solve(
       axxb solve tum_hand.txt tracker.csv --invert-b --time-offset 0.12
       axxb solve hand.csv eye.csv --method kronecker --max-dt 0.02
     """
-    from axxb_cli.cli import realdata
+    from axxb_cli.calibration import calibrate
     from axxb_cli.cli.console import emit, note, result_format, warn
-    from axxb_cli.cli.pipeline import (
-        frame_names,
-        input_summary,
-        read_streams,
-        solve_streams,
-    )
-    from axxb_cli.io.writers import dump, read_truth, result_to_dict
+    from axxb_cli.cli.options import split_options
+    from axxb_cli.cli.pipeline import read_streams
+    from axxb_cli.io.writers import dump, read_truth
 
     if bootstrap == 1:
         raise click.BadParameter(
@@ -108,41 +103,21 @@ def solve(
             param_hint="'--bootstrap'",
         )
     out_format = result_format(output, fmt)
-    options = StreamOptions.from_kwargs(stream_kwargs)
-    X_true = read_truth(truth) if truth else None
-    streams = read_streams(a_file, b_file, options)
-    realdata.check_bootstrap_scheme(streams, bootstrap_scheme, bootstrap or 0)
-    streams = realdata.prepare(streams)
-    n_resamples = realdata.bootstrap_count(bootstrap, streams)
-    result, sets = solve_streams(streams, method)
-    frames = frame_names(streams)
-    if hand_frame:
-        frames["hand"] = hand_frame
-    if eye_frame:
-        frames["eye"] = eye_frame
-    sections = dict(streams.sections)
-    if streams.trim_motions:
-        sections["robust"] = realdata.motion_robust_section(sets)
-    notes = list(streams.notes)
-    warnings = [*streams.warnings, *sets.warnings]
-    if n_resamples:
-        uncertainty, more_warnings, summary = realdata.bootstrap_section(
-            sets, result, n_resamples, seed, realdata.bootstrap_scheme(streams, bootstrap_scheme)
-        )
-        sections["uncertainty"] = uncertainty
-        warnings += more_warnings
-        notes += summary
-    data = result_to_dict(
-        result,
-        truth=X_true,
-        frames=frames,
-        motions=sets.info,
-        inputs=input_summary(streams),
-        warnings=warnings,
-        sections=sections,
+    stream_kwargs.update(
+        method=method,
+        bootstrap=bootstrap,
+        bootstrap_scheme=bootstrap_scheme,
+        seed=seed,
+        hand_frame=hand_frame,
+        eye_frame=eye_frame,
     )
+    read_options, options = split_options(stream_kwargs)
+    X_true = read_truth(truth) if truth else None
+    a, b = read_streams(a_file, b_file, read_options)
+    calibration = calibrate(a, b, options)
+    data = calibration.to_dict(truth=X_true)
     text = dump(data, out_format)
     warn(data["warnings"])
-    for line in notes:
+    for line in calibration.notes:
         note(line)
     emit(text, output)

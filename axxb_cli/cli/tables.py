@@ -132,25 +132,6 @@ def experiment_csv(records: Sequence[Mapping[str, Any]]) -> str:
 # --------------------------------------------------------------------------- user files
 
 
-def pairwise_differences(transforms: Mapping[str, np.ndarray]) -> list[dict[str, Any]]:
-    """Rotation (deg) and translation differences between every two methods' X."""
-    from axxb_cli.core.metrics import transform_difference
-
-    names = list(transforms)
-    out = []
-    for i, first in enumerate(names):
-        for second in names[i + 1 :]:
-            rot, trans = transform_difference(transforms[first], transforms[second])
-            out.append(
-                {
-                    "methods": [first, second],
-                    "rotation_deg": math.degrees(rot),
-                    "translation": trans,
-                }
-            )
-    return out
-
-
 def format_method_results(results: Mapping[str, Mapping[str, Any]]) -> str:
     """Side-by-side text for ``axxb compare A B``: residuals, X, differences."""
     blocks = []
@@ -205,6 +186,8 @@ def format_method_results(results: Mapping[str, Mapping[str, Any]]) -> str:
         blocks.append(text)
 
     transforms = {m: np.array(r["X"]) for m, r in results.items() if "error" not in r}
+    from axxb_cli.io.report import pairwise_differences
+
     differences = pairwise_differences(transforms)
     if differences:
         names = list(transforms)

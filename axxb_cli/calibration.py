@@ -1,0 +1,214 @@
+"""The library's front door: :func:`calibrate` runs the whole pipeline of ``axxb solve``.
+
+::
+
+    import axxb_cli
+    hand = axxb_cli.read_stream("hand.csv")
+    eye = axxb_cli.read_stream("eye.csv")
+    cal = axxb_cli.calibrate(hand, eye)            # the options of `axxb solve`
+    cal.X, cal.uncertainty, cal.warnings, cal.to_dict()
+
+The steps (:mod:`axxb_cli.pipeline`): condition the streams (``time_offset``, inversions,
+``start``/``end``), reject outliers and estimate the clock offset (pose streams), build
+motion sets, solve with the chosen method (the registry, :data:`axxb_cli.SOLVERS`), and
+estimate the uncertainty of X by the bootstrap. :meth:`Calibration.to_dict` is the
+document ``axxb solve --format json`` prints.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from axxb_cli import pipeline
+from axxb_cli.core.stream import PoseStream
+from axxb_cli.errors import UsageError
+from axxb_cli.options import CalibrationOptions
+
+if TYPE_CHECKING:
+    from axxb_cli.core.motions import MotionSets
+    from axxb_cli.core.result import Result
+    from axxb_cli.core.uncertainty import Uncertainty
+
+
+@dataclass
+class Calibration:
+    """X and everything that tells how far to trust it.
+
+    Attributes:
+        X: (4, 4) pose of the eye (B's body) in the hand (A's body) frame.
+        method: the solver that produced X.
+        result: the solver's :class:`~axxb_cli.core.result.Result` (metrics, means,
+            covariances, convergence).
+        warnings: reasons to distrust X, from every step (empty when all is well).
+        notes: one-line summaries of what the steps did (offset applied, outliers).
+        uncertainty: the bootstrap spread of X, or None (off, or it failed: see
+            ``sections["uncertainty"]``).
+        sync: the clock-sync record (``offset_s``, ``applied``, ...), or None for motion
+            files.
+        robust: the outlier-rejection record, or None.
+        motions: the motion sets X was solved from (``.A``, ``.B``, ``.info``).
+        rejected: per stream (``a``, ``b``), the stamps of the poses rejected as outliers.
+        frames: X's parent (``hand``) and child (``eye``) frame names where known.
+        inputs: where each stream came from (source, topic or frames, samples, range).
+        options: the options used.
+        sections: the output sections of the steps (``sync``, ``robust``,
+            ``uncertainty``), as :meth:`to_dict` writes them.
+    """
+
+    X: np.ndarray
+    method: str
+    result: Result
+    warnings: list[str]
+    notes: list[str]
+    uncertainty: Uncertainty | None
+    motions: MotionSets
+    options: CalibrationOptions
+    frames: dict[str, str | None] = field(default_factory=dict)
+    inputs: dict[str, Any] = field(default_factory=dict)
+    rejected: dict[str, list[float]] = field(default_factory=dict)
+    sections: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def sync(self) -> dict[str, Any] | None:
+        return self.sections.get("sync")
+
+    @property
+    def robust(self) -> dict[str, Any] | None:
+        return self.sections.get("robust")
+
+    def to_dict(self, truth: np.ndarray | None = None) -> dict[str, Any]:
+        """The document of ``axxb solve --format json`` (docs/output.md) as plain data.
+
+        ``truth``: a ground-truth X (4, 4) to add the ``errors`` of Eqs. (47)-(48).
+        """
+        from axxb_cli.io.report import result_to_dict
+
+        document = result_to_dict(
+            self.result,
+            truth=truth,
+            frames=self.frames,
+            motions=self.motions.info,
+            inputs=self.inputs,
+            sections=self.sections,
+        )
+        document["warnings"] = list(self.warnings)
+        return document
+
+    def __repr__(self) -> str:
+        from axxb_cli.io.report import quaternion_xyzw
+
+        t = ", ".join(f"{v:.6g}" for v in self.X[:3, 3])
+        q = ", ".join(f"{v:.6f}" for v in quaternion_xyzw(self.X))
+        spread = "no uncertainty"
+        if self.uncertainty is not None:
+            spread = (
+                f"+- {self.uncertainty.rotation_std_deg:.3g} deg, "
+                f"{self.uncertainty.translation_std:.3g} (std)"
+            )
+        return (
+            f"Calibration(method={self.method!r}, t=[{t}], q_xyzw=[{q}], {spread}, "
+            f"{len(self.warnings)} warning(s))"
+        )
+
+
+def as_stream(value: Any, label: str) -> PoseStream:
+    """A PoseStream as given; a motion stack (n, 4, 4) as a stream of kind ``motions``."""
+    if isinstance(value, PoseStream):
+        return value
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise UsageError(
+            f"{label}: expected a PoseStream (from read_stream) or a motion stack of shape "
+            f"(n, 4, 4), got {type(value).__name__}"
+        ) from err
+    if array.ndim != 3 or array.shape[1:] != (4, 4):
+        raise UsageError(
+            f"{label}: expected a PoseStream (from read_stream) or a motion stack of shape "
+            f"(n, 4, 4), got an array of shape {array.shape}"
+        )
+    return PoseStream(np.arange(array.shape[0], dtype=np.float64), array, kind="motions")
+
+
+def resolve_options(options: CalibrationOptions | None, overrides: dict[str, Any]) -> Any:
+    """``options`` (or the defaults) with keyword ``overrides``; the method is checked."""
+    from axxb_cli.core.solvers import SOLVERS
+
+    base = options if options is not None else CalibrationOptions()
+    if overrides:
+        unknown = sorted(set(overrides) - set(CalibrationOptions.names()))
+        if unknown:
+            raise UsageError(
+                f"unknown option {unknown[0]!r}; the options are "
+                + ", ".join(CalibrationOptions.names())
+            )
+        base = base.replace(**overrides)
+    if base.method not in SOLVERS:
+        raise UsageError(f"unknown method {base.method!r}; choose one of {', '.join(SOLVERS)}")
+    return base
+
+
+def prepare_streams(a: Any, b: Any, options: CalibrationOptions) -> pipeline.Prepared:
+    """Steps 1 and 2 of the pipeline: conditioned, cleaned and synchronised streams."""
+    streams = pipeline.condition(as_stream(a, "A"), as_stream(b, "B"), options)
+    pipeline.check_bootstrap_scheme(streams)
+    return pipeline.prepare(streams)
+
+
+def calibrate(
+    a: Any,
+    b: Any,
+    options: CalibrationOptions | None = None,
+    **overrides: Any,
+) -> Calibration:
+    """Solve AX = XB for X from two streams, as ``axxb solve A B`` does.
+
+    Args:
+        a, b: the hand (A) and eye (B) streams: :class:`~axxb_cli.core.stream.PoseStream`
+            (from :func:`~axxb_cli.io.reader.read_stream`), or motion stacks (n, 4, 4),
+            which are taken as motions A_i / B_j (as ``--kind motions``).
+        options: a :class:`~axxb_cli.options.CalibrationOptions`; keyword ``overrides``
+            change single options (``calibrate(a, b, method="batch2", bootstrap=0)``).
+
+    Returns:
+        a :class:`Calibration`.
+
+    Raises:
+        UsageError for unknown or inconsistent options, ReadError, SyncError and
+        DegenerateMotionError (all :class:`~axxb_cli.errors.AxxbError`) when the data
+        cannot give X.
+    """
+    opts = resolve_options(options, overrides)
+    streams = prepare_streams(a, b, opts)
+    n_resamples = pipeline.bootstrap_count(streams)
+    result, sets = pipeline.solve_prepared(streams, opts.method)
+    sections = dict(streams.sections)
+    if streams.trim_motions:
+        sections["robust"] = pipeline.motion_robust_section(sets)
+    notes = list(streams.notes)
+    warnings = [*streams.warnings, *sets.warnings]
+    spread = None
+    if n_resamples:
+        spread, section, more_warnings, summary = pipeline.bootstrap_section(
+            sets, result, n_resamples, opts.seed, pipeline.bootstrap_scheme(streams)
+        )
+        sections["uncertainty"] = section
+        warnings += more_warnings
+        notes += summary
+    return Calibration(
+        X=result.X,
+        method=result.method,
+        result=result,
+        warnings=[*warnings, *result.warnings],
+        notes=notes,
+        uncertainty=spread,
+        motions=sets,
+        options=opts,
+        frames=pipeline.frame_names(streams),
+        inputs=pipeline.input_summary(streams),
+        rejected=dict(streams.rejected),
+        sections=sections,
+    )

@@ -1,0 +1,137 @@
+"""The options of the calibration pipeline, one frozen dataclass: the single source of
+their names and defaults for :func:`axxb_cli.calibrate` and the CLI's ``--help``.
+
+Imports nothing heavy (the CLI reads these defaults for ``axxb --help``); the core's
+own lists of names (``core.motions.CONSTRUCTIONS``, ``core.likelihood.FITS``, ...) are
+checked against the ones here by the tests.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from axxb_cli.errors import UsageError, option
+
+#: Motion constructions (``core.motions.CONSTRUCTIONS``).
+CONSTRUCTIONS = ("uniform", "reference", "consecutive")
+#: How the batch methods fit Eq. (18) (``core.likelihood.FITS``).
+FITS = ("likelihood", "paper")
+SYNC_MODES = ("off", "auto")
+#: Bootstrap schemes (``core.uncertainty.SCHEMES``).
+BOOTSTRAP_SCHEMES = ("blocks", "independent")
+#: Resamples of the bootstrap for recordings when ``bootstrap`` is None
+#: (``core.uncertainty.DEFAULT_RESAMPLES``); motion files and independent draws get none.
+DEFAULT_BOOTSTRAP = 200
+#: kronecker's pairing tolerance on pose streams when ``max_dt`` is None (seconds).
+DEFAULT_MAX_DT = 0.05
+#: The default solver (``core.solvers.DEFAULT_METHOD``).
+DEFAULT_METHOD = "batch"
+
+
+@dataclass(frozen=True)
+class CalibrationOptions:
+    """How :func:`axxb_cli.calibrate` turns two streams into X (``axxb solve``'s flags).
+
+    Each field is the flag of the same name (``time_offset`` is ``--time-offset``), with
+    the same default.
+
+    Attributes:
+        method: a solver of the registry (``axxb_cli.SOLVERS``).
+        fit: how the batch methods fit Eq. (18): ``likelihood`` or ``paper``.
+        motions: motion construction from pose streams: ``uniform``, ``reference`` or
+            ``consecutive`` (docs/real-data.md).
+        sync: ``auto`` (estimate the clock offset), ``off``, or None: auto for pose
+            streams, off for motion files.
+        robust: reject gross outliers; None: on for pose streams, off for motion files.
+        bootstrap: bootstrap resamples for the uncertainty of X (0 = off); None:
+            :data:`DEFAULT_BOOTSTRAP` for recordings, 0 otherwise.
+        bootstrap_scheme: ``blocks`` or ``independent``; None: blocks for recordings.
+        seed: random seed of the bootstrap.
+        max_dt: pairing tolerance in seconds (kronecker on pose streams, sync); None:
+            :data:`DEFAULT_MAX_DT` for kronecker, three sample periods for the sync.
+        time_offset: seconds added to B's stamps before anything else.
+        invert_a, invert_b: invert every pose of A / B.
+        start, end: keep only poses with start <= t <= end (seconds).
+        hand_frame, eye_frame: names of X's parent and child frames in the output.
+    """
+
+    method: str = DEFAULT_METHOD
+    fit: str = "likelihood"
+    motions: str = "uniform"
+    sync: str | None = None
+    robust: bool | None = None
+    bootstrap: int | None = None
+    bootstrap_scheme: str | None = None
+    seed: int = 0
+    max_dt: float | None = None
+    time_offset: float = 0.0
+    invert_a: bool = False
+    invert_b: bool = False
+    start: float | None = None
+    end: float | None = None
+    hand_frame: str | None = None
+    eye_frame: str | None = None
+
+    def __post_init__(self) -> None:
+        for name, allowed in (
+            ("fit", FITS),
+            ("motions", CONSTRUCTIONS),
+            ("sync", (*SYNC_MODES, None)),
+            ("bootstrap_scheme", (*BOOTSTRAP_SCHEMES, None)),
+        ):
+            value = getattr(self, name)
+            if value not in allowed:
+                choices = ", ".join(str(v) for v in allowed if v is not None)
+                raise UsageError(f"{name}={value!r}: choose one of {choices}")
+        for name in ("time_offset", "max_dt", "start", "end"):
+            value = getattr(self, name)
+            if value is not None and not math.isfinite(float(value)):
+                raise UsageError(f"{name}={value!r}: give a finite number of seconds")
+        if self.max_dt is not None and self.max_dt < 0:
+            raise UsageError(f"max_dt={self.max_dt!r}: give a tolerance >= 0 seconds")
+        if self.bootstrap is not None and (self.bootstrap < 0 or self.bootstrap == 1):
+            raise UsageError(
+                f"bootstrap={self.bootstrap}: 1 resample cannot give a spread; give 0 (off) "
+                "or at least 2"
+            )
+        if self.seed < 0:
+            raise UsageError(f"seed={self.seed}: give a seed >= 0")
+        if self.start is not None and self.end is not None and self.end < self.start:
+            raise UsageError(
+                f"{option('end', f'{self.end:g}')} is before {option('start', f'{self.start:g}')}"
+            )
+
+    @property
+    def pairing_max_dt(self) -> float:
+        """kronecker's pairing tolerance: ``max_dt``, else :data:`DEFAULT_MAX_DT`."""
+        return DEFAULT_MAX_DT if self.max_dt is None else float(self.max_dt)
+
+    def replace(self, **changes: Any) -> CalibrationOptions:
+        """A copy with some options changed (checked again)."""
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The option names, in their order."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
+    def default(cls, name: str) -> Any:
+        """The default of option ``name`` (for the CLI's ``--help``)."""
+        for f in dataclasses.fields(cls):
+            if f.name == name:
+                return f.default
+        raise KeyError(name)
+
+    @classmethod
+    def from_kwargs(cls, kwargs: dict[str, Any]) -> CalibrationOptions:
+        """Options from keyword arguments; an unknown name is a UsageError."""
+        unknown = sorted(set(kwargs) - set(cls.names()))
+        if unknown:
+            raise UsageError(
+                f"unknown option {unknown[0]!r}; the options are {', '.join(cls.names())}"
+            )
+        return cls(**kwargs)
