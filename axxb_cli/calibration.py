@@ -26,6 +26,7 @@ from axxb_cli import pipeline
 from axxb_cli.core.stream import PoseStream
 from axxb_cli.errors import UsageError
 from axxb_cli.options import CalibrationOptions
+from axxb_cli.verdict import Finding, verdict, verdict_entries
 
 if TYPE_CHECKING:
     from axxb_cli.core.motions import MotionSets
@@ -56,6 +57,8 @@ class Calibration:
         options: the options used.
         sections: the output sections of the steps (``sync``, ``robust``,
             ``uncertainty``), as :meth:`to_dict` writes them.
+        findings: the checks' reasons to distrust X (:mod:`axxb_cli.verdict`); the
+            :attr:`verdict` is the worst of them.
     """
 
     X: np.ndarray
@@ -70,6 +73,12 @@ class Calibration:
     inputs: dict[str, Any] = field(default_factory=dict)
     rejected: dict[str, list[float]] = field(default_factory=dict)
     sections: dict[str, Any] = field(default_factory=dict)
+    findings: list[Finding] = field(default_factory=list)
+
+    @property
+    def verdict(self) -> str:
+        """``ok``, ``doubtful`` or ``unusable`` (:func:`axxb_cli.verdict.verdict`)."""
+        return verdict(self.findings)
 
     @property
     def sync(self) -> dict[str, Any] | None:
@@ -95,7 +104,8 @@ class Calibration:
             sections=self.sections,
         )
         document["warnings"] = list(self.warnings)
-        return document
+        method = {"method": document.pop("method")}
+        return {**method, **verdict_entries(self.findings), **document}
 
     def __repr__(self) -> str:
         from axxb_cli.io.report import quaternion_xyzw
@@ -109,8 +119,8 @@ class Calibration:
                 f"{self.uncertainty.translation_std:.3g} (std)"
             )
         return (
-            f"Calibration(method={self.method!r}, t=[{t}], q_xyzw=[{q}], {spread}, "
-            f"{len(self.warnings)} warning(s))"
+            f"Calibration(method={self.method!r}, verdict={self.verdict!r}, t=[{t}], "
+            f"q_xyzw=[{q}], {spread}, {len(self.warnings)} warning(s))"
         )
 
 
