@@ -71,7 +71,7 @@ def test_linearized_statistics_and_spread_match_exact() -> None:
 def test_bootstrap_switches_to_linearized_for_large_sets(monkeypatch) -> None:
     _X, A, B, t = _trajectory_sets(3)
     X_hat = solve(A, B, "batch").X
-    exact = uncertainty.bootstrap(A, B, X_hat, "batch", 60, 0, None, t, t)
+    exact = uncertainty.bootstrap(A, B, X_hat, method="batch", n_resamples=60, seed=0, t_a=t, t_b=t)
     monkeypatch.setattr(uncertainty, "LINEARIZE_ABOVE", 0)
     called = []
     original = uncertainty.linearized_weighted_statistics
@@ -81,7 +81,9 @@ def test_bootstrap_switches_to_linearized_for_large_sets(monkeypatch) -> None:
         return original(*args, **kwargs)
 
     monkeypatch.setattr(uncertainty, "linearized_weighted_statistics", spy)
-    linear = uncertainty.bootstrap(A, B, X_hat, "batch", 60, 0, None, t, t)
+    linear = uncertainty.bootstrap(
+        A, B, X_hat, method="batch", n_resamples=60, seed=0, t_a=t, t_b=t
+    )
     assert called
     assert abs(linear.rotation_std_deg - exact.rotation_std_deg) < 0.05 * exact.rotation_std_deg
     assert abs(linear.translation_std - exact.translation_std) < 0.05 * exact.translation_std

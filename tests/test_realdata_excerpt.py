@@ -66,14 +66,30 @@ def test_correspondence_free_agrees_with_time_aligned(
     rot, trans = transform_difference(result.X, aligned.result.X)
     assert np.degrees(rot) < 1.0 and trans < 0.025
     spread = uncertainty.bootstrap(
-        sets.A, sets.B, result.X, "batch", 60, 0, "blocks", sets.t_a, sets.t_b
+        sets.A,
+        sets.B,
+        result.X,
+        method="batch",
+        n_resamples=60,
+        seed=0,
+        scheme="blocks",
+        t_a=sets.t_a,
+        t_b=sets.t_b,
     )
     # The time-aligned answer is an estimate too (on this 16 s stretch kronecker is 0.6 deg
     # / 10 mm from its answer on the whole recording): |X_batch - X_aligned| is bounded by
     # the sum of the two estimates' distances from the truth, so by the sum of their p95s.
     pairs = aligned.motions
     aligned_spread = uncertainty.bootstrap(
-        pairs.A, pairs.B, aligned.result.X, "kronecker", 60, 0, "blocks", pairs.t_a, pairs.t_b
+        pairs.A,
+        pairs.B,
+        aligned.result.X,
+        method="kronecker",
+        n_resamples=60,
+        seed=0,
+        scheme="blocks",
+        t_a=pairs.t_a,
+        t_b=pairs.t_b,
     )
     assert np.degrees(rot) <= (
         spread.rotation_percentiles_deg[95.0] + aligned_spread.rotation_percentiles_deg[95.0]

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from axxb_cli import calibrate
 from axxb_cli.core import motions, robust, se3, simulate, sync, uncertainty
 from axxb_cli.core.means import batch_mean, covariance
 from axxb_cli.core.metrics import transform_difference
@@ -91,19 +92,6 @@ def realistic_recording(
     return a, b, X, offset, bad
 
 
-def default_pipeline(a: PoseStream, b: PoseStream, n_resamples: int = 100, seed: int = 0):
-    """The documented default: returns (X, uncertainty, offset estimate, rejections)."""
-    a, rej_a = robust.reject_temporal_outliers(a)
-    b, rej_b = robust.reject_temporal_outliers(b)
-    estimate = sync.refine_offset(a, b, sync.estimate_offset(a, b))
-    sets = motions.build_motions(a, sync.shift_stream(b, estimate.offset))
-    result = solve(sets.A, sets.B, "batch")
-    spread = uncertainty.bootstrap(
-        sets.A, sets.B, result.X, "batch", n_resamples, seed, "blocks", sets.t_a, sets.t_b
-    )
-    return result.X, spread, estimate, (rej_a, rej_b)
-
-
 # ------------------------------------------------------------------ the pipeline
 
 
@@ -112,8 +100,10 @@ def test_default_pipeline_error_within_reported_uncertainty() -> None:
     covered = []
     for seed in range(16):
         a, b, X, _, _ = realistic_recording(seed)
-        X_hat, spread, _, _ = default_pipeline(a, b, n_resamples=60, seed=seed)
-        rot_err, trans_err = transform_difference(X_hat, X)
+        calibration = calibrate(a, b, method="batch", bootstrap=60, seed=seed)
+        spread = calibration.uncertainty
+        assert spread is not None
+        rot_err, trans_err = transform_difference(calibration.X, X)
         covered.append(spread.covers(np.degrees(rot_err), trans_err, 95.0))
         # the uncertainty is informative, not just huge
         assert spread.rotation_percentiles_deg[95.0] < 10.0
@@ -327,7 +317,7 @@ def test_bootstrap_replicate_means_are_the_estimators_means() -> None:
     B = np.linalg.inv(X) @ A @ X
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(uncertainty, "solve_key_equations", spy)
-        uncertainty.bootstrap(A, B, X, "batch", n_resamples=6, seed=3, scheme="independent")
+        uncertainty.bootstrap(A, B, X, method="batch", n_resamples=6, seed=3, scheme="independent")
     weights = uncertainty.independent_weights(60, 6, np.random.default_rng(3))
     assert len(seen) == 6
     for r in range(6):

@@ -53,7 +53,7 @@ import numpy as np
 from axxb_cli.core import se3
 from axxb_cli.core.interpolate import interpolate_poses
 from axxb_cli.core.stream import PoseStream
-from axxb_cli.errors import AxxbError
+from axxb_cli.errors import DegenerateMotionError, SyncError, UsageError, option
 
 CONSTRUCTIONS = ("uniform", "reference", "consecutive")
 DEFAULT_CONSTRUCTION = "uniform"
@@ -85,14 +85,14 @@ def common_window(a: PoseStream, b: PoseStream) -> tuple[float, float]:
     """The time interval covered by both streams; AxxbError when they do not overlap."""
     if len(a) == 0 or len(b) == 0:
         empty = a if len(a) == 0 else b
-        raise AxxbError(f"{empty.name}: the stream has no poses")
+        raise DegenerateMotionError(f"{empty.name}: the stream has no poses")
     start = max(a.t[0], b.t[0])
     end = min(a.t[-1], b.t[-1])
     if end < start:
-        raise AxxbError(
+        raise SyncError(
             f"the time ranges of {a.name} ({a.t[0]:.6f} .. {a.t[-1]:.6f} s) and {b.name} "
-            f"({b.t[0]:.6f} .. {b.t[-1]:.6f} s) do not overlap; check the clocks or pass "
-            "--time-offset"
+            f"({b.t[0]:.6f} .. {b.t[-1]:.6f} s) do not overlap",
+            hint=f"check the clocks or pass {option('time_offset')}",
         )
     return float(start), float(end)
 
@@ -166,9 +166,11 @@ def common_support(
     gap_b = max_gap_b if max_gap_b is not None else GAP_FACTOR * median_period(b)
     starts, ends = intersect_segments(*covered_segments(a.t, gap_a), *covered_segments(b.t, gap_b))
     if starts.shape[0] == 0:
-        raise AxxbError(
+        raise SyncError(
             f"{a.name} and {b.name} overlap in time but never both have samples without a "
-            "gap at once; check the clocks (--time-offset, --sync auto) or the streams"
+            "gap at once",
+            hint=f"check the clocks ({option('time_offset')}, {option('sync', 'auto')}) or the "
+            "streams",
         )
     return starts, ends
 
@@ -217,7 +219,9 @@ def uniform_motions(
     """
     step = period if period is not None else median_period(stream)
     if step <= 0:
-        raise AxxbError(f"{stream.name}: at least two poses with distinct stamps are needed")
+        raise DegenerateMotionError(
+            f"{stream.name}: at least two poses with distinct stamps are needed"
+        )
     grid = uniform_grid(starts, ends, step)
     ref = interpolate_poses(stream.t, stream.poses, starts[:1])[0]
     motions = se3.inverse(ref) @ interpolate_poses(stream.t, stream.poses, grid)
@@ -266,7 +270,7 @@ def build_motions(
         A = consecutive_motions(a, start, end)
         B = consecutive_motions(b, start, end)
     else:
-        raise AxxbError(
+        raise UsageError(
             f"unknown motion construction {construction!r}; "
             f"choose one of {', '.join(CONSTRUCTIONS)}"
         )
@@ -327,16 +331,16 @@ def paired_motions(
     (:func:`spread_pair_indices`), which does not inherit one pose's noise.
     """
     if construction not in CONSTRUCTIONS:
-        raise AxxbError(
+        raise UsageError(
             f"unknown motion construction {construction!r}; "
             f"choose one of {', '.join(CONSTRUCTIONS)}"
         )
     t, poses_a, poses_b, dropped = pair_by_time(a, b, max_dt)
     if len(t) < 3:
-        raise AxxbError(
+        raise SyncError(
             f"only {len(t)} time-aligned pairs between {a.name} and {b.name} within "
-            f"--max-dt {max_dt:g} s; kronecker needs corresponding poses (raise --max-dt or "
-            "use a batch method)"
+            f"{option('max_dt', f'{max_dt:g}')} s; kronecker needs corresponding poses",
+            hint=f"raise {option('max_dt')} or use a batch method",
         )
     if construction == "consecutive":
         i, j = np.arange(len(t) - 1), np.arange(1, len(t))

@@ -105,10 +105,18 @@ def solve(
     ``method`` is a key of :data:`SOLVERS`. The batch methods accept n_a != n_b and any
     order of the motions; kronecker needs A[i] and B[i] to correspond. ``fit`` is how the
     batch methods fit Eq. (18) (:data:`FITS`).
-    Raises AxxbError for unknown methods and unusable input.
+    Raises AxxbError for unknown methods and unusable input; a PoseStream (absolute poses)
+    is refused with a pointer to :func:`axxb_cli.calibrate`, which builds the motions.
     """
     spec = _spec(method)
     check_fit(fit)
+    for label, value in (("A", A), ("B", B)):
+        if hasattr(value, "poses") and hasattr(value, "t"):
+            raise UsageError(
+                f"{label} is a pose stream, but solve() takes motion stacks (n, 4, 4)",
+                hint="pass the streams to axxb_cli.calibrate(), which builds the motions "
+                "from the poses, or build them with axxb_cli.core.motions.build_motions",
+            )
     A_arr = np.asarray(A, dtype=np.float64)
     B_arr = np.asarray(B, dtype=np.float64)
     if (
@@ -127,7 +135,45 @@ def solve(
         validate_motions(B_arr, "B")
     check_count(A_arr, "A", spec.name, spec.min_motions)
     check_count(B_arr, "B", spec.name, spec.min_motions)
-    return spec.function(A_arr, B_arr, fit=fit)
+    result = spec.function(A_arr, B_arr, fit=fit)
+    mismatch = angle_mismatch(A_arr, B_arr)
+    if mismatch is not None:
+        result.warnings.append(mismatch)
+    return result
+
+
+#: Median rotation angles of A and B that differ by more than this fraction of the
+#: larger (plus :data:`ANGLE_MISMATCH_FLOOR_RAD`) cannot come from AX = XB.
+ANGLE_MISMATCH_FRACTION = 0.3
+ANGLE_MISMATCH_FLOOR_RAD = np.radians(2.0)
+
+
+def angle_mismatch(A: np.ndarray, B: np.ndarray) -> str | None:
+    """A warning when the motions' rotation angles cannot satisfy AX = XB, else None.
+
+    A X = X B makes R_A and R_B conjugate, so each pair has the same rotation angle, and
+    any two sets related by AX = XB (paired, scrambled or subsampled) have the same
+    distribution of angles whatever X is. Medians that differ by more than
+    :data:`ANGLE_MISMATCH_FRACTION` of the larger (plus a noise floor) mean the sets are
+    not motions of one rigid body: typically absolute poses passed as motions, or two
+    streams that do not belong together.
+    """
+    median_a = float(np.median(_angles(A)))
+    median_b = float(np.median(_angles(B)))
+    gap = abs(median_a - median_b)
+    if gap <= ANGLE_MISMATCH_FRACTION * max(median_a, median_b) + ANGLE_MISMATCH_FLOOR_RAD:
+        return None
+    return (
+        f"the rotation angles of the A and B motions differ (median {np.degrees(median_a):.1f} "
+        f"vs {np.degrees(median_b):.1f} deg), but AX = XB makes them equal whatever X is: "
+        "the sets are not motions of one rigid body (absolute poses passed as motions, or "
+        "streams that do not belong together)"
+    )
+
+
+def _angles(motions: np.ndarray) -> np.ndarray:
+    trace = np.trace(motions[:, :3, :3], axis1=1, axis2=2)
+    return np.arccos(np.clip(0.5 * (trace - 1.0), -1.0, 1.0))
 
 
 def solve_many(

@@ -39,7 +39,7 @@ from axxb_cli.core.interpolate import interpolate_poses
 from axxb_cli.core.motions import MotionSets, pair_by_time, paired_motions, spread_pair_indices
 from axxb_cli.core.solvers import Result, solve
 from axxb_cli.core.stream import PoseStream
-from axxb_cli.errors import AxxbError
+from axxb_cli.errors import AxxbError, SyncError, option
 
 #: Grid step as a fraction of the denser stream's median sample period.
 GRID_FRACTION = 0.5
@@ -104,7 +104,7 @@ class OffsetEstimate:
 def median_period(stream: PoseStream) -> float:
     """Median sample interval of a stream (AxxbError for fewer than two samples)."""
     if len(stream) < 2:
-        raise AxxbError(f"{stream.name}: at least two poses are needed to estimate a clock offset")
+        raise SyncError(f"{stream.name}: at least two poses are needed to estimate a clock offset")
     return float(np.median(np.diff(stream.t)))
 
 
@@ -227,14 +227,15 @@ def estimate_offset(
     g, mg = angular_speed(b, grid_b, h, gap_b)
     for stream, valid, speed in ((a, mf, f), (b, mg, g)):
         if valid.sum() < 10:
-            raise AxxbError(
-                f"{stream.name}: too few gap-free samples to estimate the clock offset; "
-                "pass --time-offset instead"
+            raise SyncError(
+                f"{stream.name}: too few gap-free samples to estimate the clock offset",
+                hint=f"pass {option('time_offset')} instead",
             )
         if np.ptp(speed[valid]) <= 1e-9:
-            raise AxxbError(
+            raise SyncError(
                 f"{stream.name}: the stream does not rotate, so its clock offset cannot be "
-                "estimated from angular speed; pass --time-offset instead"
+                "estimated from angular speed",
+                hint=f"pass {option('time_offset')} instead",
             )
     lags, ncc, overlap = masked_ncc(f, mf, g, mg)
     # f[n + lag] vs g[n]: A time grid_a[0] + (n + lag) step == B time grid_b[0] + n step + offset
@@ -244,9 +245,10 @@ def estimate_offset(
     if max_offset is not None:
         allowed &= np.abs(offsets - guess) <= max_offset
     if not allowed.any():
-        raise AxxbError(
+        raise SyncError(
             f"{a.name} and {b.name}: no clock offset within the search range gives enough "
-            "overlap of the two streams; widen the search or pass --time-offset"
+            "overlap of the two streams",
+            hint=f"widen the search or pass {option('time_offset')}",
         )
     score = np.where(allowed, ncc, -np.inf)
     k = int(np.argmax(score))

@@ -38,7 +38,7 @@ from axxb_cli.core import se3
 from axxb_cli.core.likelihood import DEFAULT_FIT
 from axxb_cli.core.means import batch_mean, batch_mean_stack, weighted_first_order_mean
 from axxb_cli.core.solvers import solve, solve_key_equations
-from axxb_cli.errors import AxxbError
+from axxb_cli.errors import AxxbError, DegenerateMotionError, UsageError, option
 
 SCHEMES = ("independent", "blocks")
 DEFAULT_RESAMPLES = 200
@@ -294,6 +294,7 @@ def bootstrap(
     A: np.ndarray,
     B: np.ndarray,
     X: np.ndarray,
+    *,
     method: str = "batch",
     n_resamples: int = DEFAULT_RESAMPLES,
     seed: int | None = 0,
@@ -315,18 +316,19 @@ def bootstrap(
     if scheme is None:
         scheme = "blocks" if t_a is not None and t_b is not None else "independent"
     if scheme not in SCHEMES:
-        raise AxxbError(f"unknown bootstrap scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")
+        raise UsageError(f"unknown bootstrap scheme {scheme!r}; choose one of {', '.join(SCHEMES)}")
     if n_resamples < 2:
-        raise AxxbError(f"--bootstrap {n_resamples}: at least 2 resamples are needed")
+        raise UsageError(f"{option('bootstrap', n_resamples)}: at least 2 resamples are needed")
     A = np.asarray(A, dtype=np.float64)
     B = np.asarray(B, dtype=np.float64)
     rng = np.random.default_rng(seed)
     length = None
     if scheme == "blocks":
         if t_a is None or t_b is None:
-            raise AxxbError(
-                "the time-block bootstrap needs the motions' times; build the motions from "
-                "pose streams or use --bootstrap-scheme independent"
+            raise UsageError(
+                "the time-block bootstrap needs the motions' times",
+                hint="build the motions from pose streams or use "
+                f"{option('bootstrap_scheme', 'independent')}",
             )
         wa, wb, length = block_weights(np.asarray(t_a), np.asarray(t_b), n_resamples, rng, block)
     elif method == "kronecker":
@@ -361,7 +363,7 @@ def bootstrap(
         samples.extend(got)
         failed += bad
     if len(samples) < 2:
-        raise AxxbError(
+        raise DegenerateMotionError(
             f"the bootstrap failed: only {len(samples)} of {n_resamples} resamples could be "
             "solved; the motions barely determine X"
         )
