@@ -10,82 +10,32 @@ left Jacobian V and its inverse) are evaluated with series expansions near zero.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
-
-try:  # the LAPACK gufuncs behind numpy.linalg, called without its per-call wrapper
-    from numpy.linalg import _umath_linalg as _lapack
-
-    # A private module: check once that it still behaves as numpy.linalg does, and fall
-    # back to the public API on any numpy where it does not.
-    _probe = np.array([[2.0, 1.0], [1.0, 3.0]])
-    _w, _v = _lapack.eigh_lo(_probe, signature="d->dd")
-    _u, _sv, _vt = _lapack.svd_f(_probe, signature="d->ddd")
-    if not (
-        np.allclose(_lapack.solve(_probe, np.eye(2), signature="dd->d"), np.linalg.inv(_probe))
-        and np.allclose(_lapack.inv(_probe, signature="d->d"), np.linalg.inv(_probe))
-        and np.isclose(_lapack.det(_probe, signature="d->d"), 5.0)
-        and np.allclose(_lapack.eigvalsh_lo(_probe, signature="d->d"), np.linalg.eigvalsh(_probe))
-        and np.allclose(_v @ np.diag(_w) @ _v.T, _probe)
-        and np.allclose(_u @ np.diag(_sv) @ _vt, _probe)
-    ):
-        raise ImportError("numpy.linalg._umath_linalg behaves differently")
-except Exception:  # pragma: no cover - other numpy layouts
-    _lapack = None
 
 _SMALL_ANGLE = 1e-2
 
-try:  # numpy.einsum without its Python wrapper: with optimize=False (its default) the
-    # wrapper only forwards to this C function, so the results are identical.
-    from numpy._core.multiarray import c_einsum as _c_einsum
-
-    _probe_x = np.arange(6.0).reshape(2, 3)
-    if not np.array_equal(_c_einsum("ij,ij->i", _probe_x, _probe_x), [5.0, 50.0]):
-        raise ImportError("numpy._core.multiarray.c_einsum behaves differently")
-    einsum = _c_einsum
-except Exception:  # pragma: no cover - other numpy layouts
-    einsum = np.einsum
+#: numpy's einsum, named here because the modules of the core call it as ``se3.einsum``.
+einsum = np.einsum
 
 
-try:  # np.errstate(invalid/divide/over="ignore") without building its state on every call
-    from numpy._core import _ufunc_config
-
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        _QUIET_EXTOBJ = _ufunc_config._extobj_contextvar.get()
-    _EXTOBJ_VAR = _ufunc_config._extobj_contextvar
-except Exception:  # pragma: no cover - other numpy layouts
-    _EXTOBJ_VAR = None
-
-
-def _quiet_call(function, *args):
+def _quiet_call(function: Callable[..., Any], *args: Any) -> Any:
     """``function(*args)`` with invalid, divide and overflow warnings silenced."""
-    if _EXTOBJ_VAR is None:  # pragma: no cover
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            return function(*args)
-    token = _EXTOBJ_VAR.set(_QUIET_EXTOBJ)
-    try:
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         return function(*args)
-    finally:
-        _EXTOBJ_VAR.reset(token)
 
 
-# Small-matrix linear algebra on stacks. numpy.linalg's wrappers cost a few microseconds
-# per call in argument checking, which dominates for 3x3 .. 12x12 matrices; these call the
-# same LAPACK gufuncs directly (identical results). Singular input gives NaN/inf instead
-# of LinAlgError: callers check the result.
+# Small-matrix linear algebra on stacks, through numpy.linalg. (numpy's private LAPACK
+# gufuncs skip the wrappers' per-call checks, but bought at most 1.43x on a user-visible
+# figure: benchmarks/bench_numpy_private.py.) Singular input gives NaN instead of
+# LinAlgError: callers check the result.
 
 
-def _solve_gufunc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return _lapack.solve(a, b, signature="dd->d")
-
-
-def _inv_gufunc(a: np.ndarray) -> np.ndarray:
-    return _lapack.inv(a, signature="d->d")
-
-
-def _one_by_one(function, a: np.ndarray, *rest: np.ndarray) -> np.ndarray:
-    """Public-API fallback after a LinAlgError: ``function`` per matrix, NaN where singular,
-    so that one singular matrix does not spoil the others of its stack (as with the
-    gufuncs)."""
+def _one_by_one(function: Callable[..., Any], a: np.ndarray, *rest: np.ndarray) -> np.ndarray:
+    """After a LinAlgError: ``function`` per matrix, NaN where singular, so that one
+    singular matrix does not spoil the others of its stack."""
     shape = np.broadcast_shapes(a.shape[:-2], *(r.shape[:-2] for r in rest))
     a_all = np.broadcast_to(a, shape + a.shape[-2:]).reshape(-1, *a.shape[-2:])
     rest_all = [np.broadcast_to(r, shape + r.shape[-2:]).reshape(-1, *r.shape[-2:]) for r in rest]
@@ -100,49 +50,37 @@ def _one_by_one(function, a: np.ndarray, *rest: np.ndarray) -> np.ndarray:
 
 def stack_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Solutions of a x = b for stacks a (..., m, m), b (..., m, k); NaN where singular."""
-    if _lapack is None:  # pragma: no cover
-        try:
-            return np.linalg.solve(a, b)
-        except np.linalg.LinAlgError:
-            return _one_by_one(np.linalg.solve, a, b)
-    return _quiet_call(_solve_gufunc, a, b)
+    try:
+        return np.linalg.solve(a, b)
+    except np.linalg.LinAlgError:
+        return _one_by_one(np.linalg.solve, a, b)
 
 
 def stack_inv(a: np.ndarray) -> np.ndarray:
-    """Inverses of a stack of square matrices; NaN/inf where singular."""
-    if _lapack is None:  # pragma: no cover
-        try:
-            return np.linalg.inv(a)
-        except np.linalg.LinAlgError:
-            return _one_by_one(np.linalg.inv, a)
-    return _quiet_call(_inv_gufunc, a)
+    """Inverses of a stack of square matrices; NaN where singular."""
+    try:
+        return np.linalg.inv(a)
+    except np.linalg.LinAlgError:
+        return _one_by_one(np.linalg.inv, a)
 
 
 def stack_det(a: np.ndarray) -> np.ndarray:
-    """Determinants of a stack of square matrices (same as numpy.linalg.det)."""
-    if _lapack is None:  # pragma: no cover
-        return np.linalg.det(a)
-    return _lapack.det(a, signature="d->d")
+    """Determinants of a stack of square matrices."""
+    return np.linalg.det(a)
 
 
 def stack_eigh(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Ascending eigenvalues and eigenvectors of symmetric matrices (numpy.linalg.eigh)."""
-    if _lapack is None:  # pragma: no cover
-        return np.linalg.eigh(a)
-    return _lapack.eigh_lo(a, signature="d->dd")
+    """Ascending eigenvalues and eigenvectors of symmetric matrices."""
+    return np.linalg.eigh(a)
 
 
 def stack_eigvalsh(a: np.ndarray) -> np.ndarray:
-    """Ascending eigenvalues of symmetric matrices (numpy.linalg.eigvalsh)."""
-    if _lapack is None:  # pragma: no cover
-        return np.linalg.eigvalsh(a)
-    return _lapack.eigvalsh_lo(a, signature="d->d")
+    """Ascending eigenvalues of symmetric matrices."""
+    return np.linalg.eigvalsh(a)
 
 
 def _svd(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    if _lapack is None:  # pragma: no cover
-        return np.linalg.svd(a)
-    return _lapack.svd_f(a, signature="d->ddd")
+    return np.linalg.svd(a)
 
 
 def so3_hat(omega: np.ndarray) -> np.ndarray:
