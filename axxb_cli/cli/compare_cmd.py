@@ -179,7 +179,7 @@ def _compare_experiment(
         raise click.BadParameter(f"{plot!r}: the figure is written as .png", param_hint="'--plot'")
 
     total = len(generators) * len(rates) * trials
-    kwargs = dict(
+    kwargs: dict[str, Any] = dict(
         methods=methods,
         generators=generators,
         rates=rates,

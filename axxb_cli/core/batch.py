@@ -158,6 +158,7 @@ def _results(
 
 def _stack_covariances(means_a: StackMeans, means_b: StackMeans) -> np.ndarray:
     """Eq. (14b) of the A sets then the B sets (2k, 6, 6) from the twists at their means."""
+    assert means_a.twists is not None and means_b.twists is not None
     return np.concatenate(
         [covariance_from_twists(means_a.twists), covariance_from_twists(means_b.twists)]
     )
@@ -212,7 +213,7 @@ def many_batch2(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> list[Re
         means[fallback] = sets.first_order_means()[fallback]
 
     def convergence(p: int) -> dict[str, Any]:
-        entry = {"a": _stack_entry(means_a, p), "b": _stack_entry(means_b, p)}
+        entry: dict[str, Any] = {"a": _stack_entry(means_a, p), "b": _stack_entry(means_b, p)}
         if not both[p]:
             entry["fallback"] = "first_order_mean"
         return entry

@@ -87,7 +87,8 @@ def _relative_eigengap_list(lam: np.ndarray) -> list[float]:
 
 def spectrum_mismatch(lambda_a: np.ndarray, lambda_b: np.ndarray) -> float:
     """||lambda_A - lambda_B|| / ||lambda_A||: zero under AX = XB (Eq. 18 is a conjugation)."""
-    return float(np.linalg.norm(lambda_a - lambda_b) / max(np.linalg.norm(lambda_a), 1e-300))
+    norm_a = float(np.linalg.norm(lambda_a))
+    return float(np.linalg.norm(lambda_a - lambda_b)) / max(norm_a, 1e-300)
 
 
 def spectrum_mismatches(lam_a: np.ndarray, lam_b: np.ndarray) -> np.ndarray:

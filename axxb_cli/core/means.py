@@ -589,7 +589,7 @@ def second_order_mean_stack(
         F -= 1.5 * M_s
         return F, M_inv, np.sqrt(se3.einsum("sij,sij->s", F, F))
 
-    everything = slice(None)
+    everything: slice | np.ndarray = slice(None)
     F, M_inv, res_norm = residual_of(M, everything)
     best_norm = res_norm.copy()
     best_M = M.copy()

@@ -504,17 +504,14 @@ def relative_rotation_logs(poses: np.ndarray, R: np.ndarray) -> tuple[np.ndarray
         omega = np.empty((3, S * n))
         theta = _rotation_log_parts(parts.reshape(16, S * n), omega)
         return omega.reshape(3, S, n), theta.reshape(S, n)
-    omega = theta = None
+    omega_all = np.empty((3, S, n))
+    theta_all = np.empty((S, n))
     for lo, hi, parts in _relative_parts(maps, flat):
         block = np.empty((3, S * (hi - lo)))
         angles = _rotation_log_parts(parts, block)
-        if hi - lo == n:  # one block: no copies
-            return block.reshape(3, S, n), angles.reshape(S, n)
-        if omega is None:
-            omega, theta = np.empty((3, S, n)), np.empty((S, n))
-        omega[:, :, lo:hi] = block.reshape(3, S, hi - lo)
-        theta[:, lo:hi] = angles.reshape(S, hi - lo)
-    return omega, theta
+        omega_all[:, :, lo:hi] = block.reshape(3, S, hi - lo)
+        theta_all[:, lo:hi] = angles.reshape(S, hi - lo)
+    return omega_all, theta_all
 
 
 def so3_exp_polynomial(omega: np.ndarray) -> np.ndarray:

@@ -170,6 +170,7 @@ def weighted_statistics(
             initial = None if start is None else np.broadcast_to(start, (w.shape[0], 4, 4))
             result = batch_mean_stack(motions[None], initial, weights=w)
             M, twists = result.mean, result.twists
+            assert twists is not None
         else:
             M = weighted_first_order_mean(motions[None], w)
             twists = se3.log(se3.inverse(M)[:, None] @ motions[None]).transpose(0, 2, 1)
