@@ -59,6 +59,8 @@ class Calibration:
             ``uncertainty``), as :meth:`to_dict` writes them.
         findings: the checks' reasons to distrust X (:mod:`axxb_cli.verdict`); the
             :attr:`verdict` is the worst of them.
+        a, b: the streams as X was solved from: conditioned, cleaned of outliers and
+            (B) shifted by the clock offset; None when not kept.
     """
 
     X: np.ndarray
@@ -74,6 +76,8 @@ class Calibration:
     rejected: dict[str, list[float]] = field(default_factory=dict)
     sections: dict[str, Any] = field(default_factory=dict)
     findings: list[Finding] = field(default_factory=list)
+    a: PoseStream | None = None
+    b: PoseStream | None = None
 
     @property
     def verdict(self) -> str:
@@ -106,6 +110,18 @@ class Calibration:
         document["warnings"] = list(self.warnings)
         method = {"method": document.pop("method")}
         return {**method, **verdict_entries(self.findings), **document}
+
+    def aligned(self) -> Any:
+        """The time-aligned correspondence answer on the streams X was solved from
+        (:func:`axxb_cli.core.sync.time_aligned_solution`: pairs by time, kronecker)."""
+        from axxb_cli.core import sync
+
+        if self.a is None or self.b is None or self.a.kind != "poses":
+            raise UsageError("the time-aligned answer needs the pose streams")
+        max_dt = self.options.max_dt
+        if max_dt is None:
+            max_dt = sync.default_max_dt(self.a, self.b)
+        return sync.time_aligned_solution(self.a, self.b, offset=0.0, max_dt=max_dt)
 
     def __repr__(self) -> str:
         from axxb_cli.io.report import quaternion_xyzw
@@ -221,4 +237,6 @@ def calibrate(
         inputs=pipeline.input_summary(streams),
         rejected=dict(streams.rejected),
         sections=sections,
+        a=streams.a,
+        b=streams.b,
     )

@@ -7,9 +7,9 @@ installed (``pip install -e '.[bench]'``):
 
 (defaults: ../shared/data/eth-hand-eye and docs/img/real-data-primesense.png).
 
-It runs the default pipeline of ``axxb solve`` in Python (docs/real-data.md, "The same in
-Python") and plots the angular speed of both streams after the shift, and the 200
-bootstrap replicates of X about the estimate in its two most uncertain directions.
+It runs the pipeline of ``axxb solve`` (``axxb_cli.calibrate``, docs/real-data.md) and
+plots the angular speed of both streams after the shift, and the 200 bootstrap replicates
+of X about the estimate in its two most uncertain directions.
 """
 
 from __future__ import annotations
@@ -23,9 +23,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from axxb_cli.core import motions, robust, se3, sync, uncertainty
-from axxb_cli.core.solvers import solve
-from axxb_cli.io.reader import read_stream
+import axxb_cli
+from axxb_cli.core import se3, sync
 
 HAND = "2017-04-09-18-14-38_vicon_prime_sense.csv"
 EYE = "2017-04-09-18-14-38_W_camera_rgb_image_raw.csv"
@@ -34,17 +33,13 @@ EYE = "2017-04-09-18-14-38_W_camera_rgb_image_raw.csv"
 def main() -> None:
     data = Path(sys.argv[1] if len(sys.argv) > 1 else "../shared/data/eth-hand-eye")
     out = Path(sys.argv[2] if len(sys.argv) > 2 else "docs/img/real-data-primesense.png")
-    hand, _ = robust.reject_temporal_outliers(read_stream(data / HAND))
-    eye, _ = robust.reject_temporal_outliers(read_stream(data / EYE))
-    max_dt = sync.default_max_dt(hand, eye)
-    estimate = sync.refine_offset(hand, eye, sync.estimate_offset(hand, eye), max_dt)
-    eye = sync.shift_stream(eye, estimate.offset)
-    sets = motions.build_motions(hand, eye)
-    result = solve(sets.A, sets.B, "batch")
-    spread = uncertainty.bootstrap(
-        sets.A, sets.B, result.X, "batch", 200, 0, "blocks", sets.t_a, sets.t_b
+    cal = axxb_cli.calibrate(
+        axxb_cli.read_stream(str(data / HAND)), axxb_cli.read_stream(str(data / EYE))
     )
-    aligned = sync.time_aligned_solution(hand, eye, offset=0.0, max_dt=max_dt)
+    assert cal.a is not None and cal.b is not None and cal.uncertainty is not None
+    hand, eye, result, spread = cal.a, cal.b, cal.result, cal.uncertainty
+    offset, correlation = cal.sections["sync"]["offset_s"], cal.sections["sync"]["correlation"]
+    aligned = cal.aligned()
 
     figure, (speed_ax, rot_ax, trans_ax) = plt.subplots(1, 3, figsize=(13, 3.6))
     t0 = hand.t[0]
@@ -57,8 +52,7 @@ def main() -> None:
         speed, valid = sync.angular_speed(stream, grid, half, 0.2)
         speed_ax.scatter(grid[valid] - t0, speed[valid], s=size, label=label)
     speed_ax.set(
-        title=f"clock offset {1e3 * estimate.offset:.1f} ms "
-        f"(correlation {estimate.correlation:.2f})",
+        title=f"clock offset {1e3 * offset:.1f} ms (correlation {correlation:.2f})",
         xlabel="time (s)",
         ylabel="angular speed (rad/s)",
     )
@@ -92,7 +86,7 @@ def main() -> None:
     figure.tight_layout()
     figure.savefig(out, dpi=90)
     print(
-        f"wrote {out}: offset {1e3 * estimate.offset:.1f} ms, rotation std "
+        f"wrote {out}: offset {1e3 * offset:.1f} ms, rotation std "
         f"{spread.rotation_std_deg:.2f} deg, translation std {1e3 * spread.translation_std:.1f} mm"
     )
 

@@ -21,16 +21,18 @@ files does not import rosbags.
 
 from __future__ import annotations
 
+import functools
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar, cast
 
 from axxb_cli.core.stream import PoseStream
-from axxb_cli.errors import AxxbError
+from axxb_cli.errors import AxxbError, ReadError
 from axxb_cli.io import csvfile, signatures
 
 TIME_SOURCES = ("header", "log")
+F = TypeVar("F", bound=Callable[..., Any])
 
 
 def detect_format(path: str | Path) -> str:
@@ -89,6 +91,23 @@ def _detect_directory(source: Path, name: str) -> str:
     )
 
 
+def _read_errors(read: F) -> F:
+    """Make every AxxbError of a reader a :class:`~axxb_cli.errors.ReadError` that names
+    its source (the message and hint unchanged)."""
+
+    @functools.wraps(read)
+    def wrapper(path: str | Path, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return read(path, *args, **kwargs)
+        except ReadError:
+            raise
+        except AxxbError as err:
+            raise ReadError(err.message, source=str(path), hint=err.hint) from err
+
+    return cast(F, wrapper)
+
+
+@_read_errors
 def read_stream(
     path: str | Path,
     topic: str | None = None,
