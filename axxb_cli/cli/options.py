@@ -26,8 +26,8 @@ DEFAULT_CONSTRUCTION = "uniform"
 QUAT_ORDERS = ("xyzw", "wxyz")
 #: How the batch methods fit Eq. (18), as ``core.likelihood.FITS`` and its default
 #: (repeated so that ``--help`` does not import numpy; checked by the tests).
-FITS = ("likelihood", "paper")
-DEFAULT_FIT = "likelihood"
+FITS = ("windows", "gated", "halves", "likelihood", "paper")
+DEFAULT_FIT = "windows"
 #: kronecker's pairing tolerance on pose streams when --max-dt is not given (seconds).
 DEFAULT_MAX_DT = 0.05
 SYNC_MODES = ("off", "auto")
@@ -325,9 +325,14 @@ def stream_options(func: F) -> F:
             type=click.Choice(FITS),
             default=DEFAULT_FIT,
             show_default=True,
-            help="Batch methods: how X is fitted to the covariances (Eq. 18). likelihood: "
-            "t_X, and R_X's free angle where Eq. (21) leaves one, by the Gaussian "
-            "likelihood of all of Eq. (18); paper: Eqs. (19)-(21) and (20b) as printed. "
+            help="Batch methods: how X is fitted to the covariances (Eq. 18). windows: "
+            "t_X by the Gaussian likelihood of all of Eq. (18); R_X by Eq. (21), or, where "
+            "Eq. (21)'s angle about the distinct eigenvector fits Eq. (18) 1.2 times worse "
+            "than the likelihood's (or the eigen-gap is below 1e-2), by the rotation "
+            "covariances of 4 time windows; gated: that angle by the likelihood instead; "
+            "halves: R_X from the two halves' rotation covariances everywhere; likelihood: "
+            "the angle by the likelihood only below the 1e-2 eigen-gap; paper: Eqs. "
+            "(19)-(21) and (20b) as printed. "
             "See docs/math.md.",
         ),
     ]

@@ -19,7 +19,10 @@ from axxb_cli.core.likelihood import (
     DEFAULT_FIT,
     FITS,
     FREE_ANGLE_MIN_ERROR,
+    GATED_FITS,
+    WINDOW_FITS,
     free_angle_error,
+    gate_fires,
     likelihood_joint,
     refine_free_angle,
 )
@@ -332,9 +335,10 @@ def solve_key_equations_joint(
         Q_a * (signs[picks] if uniform else signs[np.arange(k), picks])[:, None, :], Q_t[k:], out=R
     )
     t = None  # Eq. (20b), t = Q_A D u': only where the likelihood does not replace it
-    estimators = [fit] * k
+    # the window fits need the motions' times (core.windows); here they are "gated"
+    estimators = ["gated" if fit in WINDOW_FITS else fit] * k
     free_angle = [0.0] * k
-    if fit == "likelihood":  # the candidate stays the one Eq. (17) chose
+    if fit != "paper":  # likelihood, gated, halves: the candidate Eq. (17) chose
         t, used_list = likelihood_joint(R, covs)
         if t is None or False in used_list:
             t_paper = (Q_a @ candidate_du()[np.arange(k), picks][:, :, None])[:, :, 0]
@@ -348,19 +352,22 @@ def solve_key_equations_joint(
                         "so X comes from the paper's Eqs. (20b)-(21) as with --fit paper"
                     )
         # gaps below EIGENGAP_WARN (and so its warning) with Eq. (21) noisy in the pair
-        candidates = [
-            p
-            for p in range(k)
-            if min(gaps_a[p], gaps_b[p]) < EIGENGAP_WARN and errors[p] is None and used_list[p]
-        ]
-        if candidates:
-            noisy = free_angle_error(lam_a[candidates], lam_b[candidates]) > FREE_ANGLE_MIN_ERROR
-            candidates = [p for p, keep in zip(candidates, noisy.tolist(), strict=True) if keep]
+        usable = [p for p in range(k) if errors[p] is None and used_list[p]]
+        near = [p for p in usable if min(gaps_a[p], gaps_b[p]) < EIGENGAP_WARN]
+        if near:
+            noisy = free_angle_error(lam_a[near], lam_b[near]) > FREE_ANGLE_MIN_ERROR
+            near = [p for p, keep in zip(near, noisy.tolist(), strict=True) if keep]
+        # fit="gated" (and "halves", whose start it is): phi* about the distinct
+        # eigenvector for every problem, adopted by the gap rule above or where Eq. (21)'s
+        # R_X fits Eq. (18) more than FREE_ANGLE_GATE_RATIO times worse than phi*
+        candidates = usable if fit in GATED_FITS else near
         for p in candidates:
             refined = refine_free_angle(
                 R[p], means[p], covs[p], means[k + p], covs[k + p], CANDIDATE_TIE_RATIO
             )
             if refined is None:
+                continue
+            if p not in near and not gate_fires(refined.divergence_before, refined.divergence):
                 continue
             R[p], t[p], free_angle[p] = refined.R, refined.t, refined.moved_rad
             warnings[p].append(

@@ -48,8 +48,21 @@ LIKELIHOOD_MAX_CONDITION = 1e12
 
 #: How the batch methods fit X to Eq. (18): ``likelihood`` (t_X and R_X's free angle by
 #: J) or ``paper`` (Eqs. 19-21 and 20b as printed).
-FITS = ("likelihood", "paper")
-DEFAULT_FIT = "likelihood"
+#: ``windows`` (the default): ``gated``, and where the gate adopts phi* R_X from the
+#: rotation covariances of time windows (:mod:`axxb_cli.core.windows`, needs the motions'
+#: times); ``gated``: phi* wherever the gate says so; ``halves``: R_X from two time windows
+#: everywhere; ``likelihood``: phi* only below the 1e-2 eigen-gap; ``paper``: Eqs. 20b-21.
+FITS = ("windows", "gated", "halves", "likelihood", "paper")
+DEFAULT_FIT = "windows"
+#: The fits that compute the likelihood-optimal free angle phi* for every problem and
+#: adopt it where the gate (:func:`gate_fires`) or the gap rule says so; the window fits
+#: are ``gated`` where the motions' times are not known.
+GATED_FITS = ("windows", "gated", "halves")
+#: The fits that use time windows (:mod:`axxb_cli.core.windows`).
+WINDOW_FITS = ("windows", "halves")
+#: The gate of ``fit="gated"``: phi* replaces Eq. (21)'s angle when J at Eq. (21)'s R_X
+#: exceeds this multiple of J at phi* (docs/math.md: chosen from simulation).
+FREE_ANGLE_GATE_RATIO = 1.2
 #: First-order error (rad) of the eigenvectors of a near-degenerate pair above which
 #: their angle is fitted by J: |lambda_A - lambda_B| / (lambda_2 - lambda_1), the spectra's
 #: mismatch (which Eq. 18 makes zero, so it measures their noise) over the pair's gap.
@@ -219,6 +232,14 @@ def jeffreys_divergence(
     target = Ad @ cov_b @ np.swapaxes(Ad, -1, -2)
     both = se3.stack_solve(np.concatenate([target, model]), np.concatenate([model, target]))
     return np.trace(both[:m], axis1=-2, axis2=-1) + np.trace(both[m:], axis1=-2, axis2=-1) - 12.0
+
+
+def gate_fires(divergence_eq21: float, divergence_best: float) -> bool:
+    """Whether ``fit="gated"`` adopts phi*: J(Eq. 21) > FREE_ANGLE_GATE_RATIO J(phi*).
+
+    On exact data both are zero (Eq. 21 is exact) and the gate never fires.
+    """
+    return divergence_eq21 > FREE_ANGLE_GATE_RATIO * divergence_best
 
 
 def _closest_pair(lam_a: np.ndarray, lam_b: np.ndarray) -> np.ndarray:

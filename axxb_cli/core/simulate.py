@@ -83,3 +83,114 @@ def add_noise(
         axis=1,
     )
     return motions @ se3.exp(noise)
+
+
+# ------------------------------------------- a recording with a systematic camera error
+
+#: Principal standard deviations of the camera noise measured on a real arm + camera
+#: recording (issue 15): rotation (deg) about the camera's x, y and optical axis z,
+#: translation (length units: metres) along x, y, z.
+CAMERA_ROT_STD_DEG = (0.36, 0.39, 0.08)
+CAMERA_TRANS_STD = (0.0062, 0.0070, 0.0013)
+
+
+def _sinusoid_trajectory(
+    rng: np.random.Generator, variances: np.ndarray, freq: tuple[float, float], terms: int = 4
+):
+    """A smooth twist trajectory t -> xi(t) (n, 6): per component a sum of ``terms``
+    sinusoids with random frequencies in ``freq`` (Hz) and phases, scaled so that the
+    component's time variance is ``variances`` (6,)."""
+    f = rng.uniform(freq[0], freq[1], (6, terms))
+    phase = rng.uniform(0.0, 2.0 * np.pi, (6, terms))
+    weights = rng.uniform(0.5, 1.5, (6, terms))
+    amp = weights * np.sqrt(2.0 * variances[:, None] / (weights**2).sum(axis=1, keepdims=True))
+
+    def xi(t: np.ndarray) -> np.ndarray:
+        return np.einsum("ck,nck->nc", amp, np.sin(2 * np.pi * f * t[:, None, None] + phase))
+
+    return xi
+
+
+def systematic_error_recording(
+    seed: int,
+    duration: float = 60.0,
+    rate_a: float = 50.0,
+    rate_b: float = 30.0,
+    gap: float | None = None,
+    systematic_deg: float = 0.2,
+    noise_scale: float = 1.0,
+):
+    """A hand + camera recording whose camera has a pose-dependent systematic rotation error.
+
+    Returns (hand stream, eye stream, X, info). The failure of issue 15: a smooth hand
+    trajectory (sums of sinusoids of 0.05-0.4 Hz in the Lie algebra) whose rotation
+    covariance has two near-equal eigenvalues (relative gap ``gap`` of the largest, drawn
+    from 0.05-0.15 when None), a 50 Hz hand stream (0.02 deg / 0.2 mm white noise) and a
+    30 Hz camera stream with the measured anisotropic noise (:data:`CAMERA_ROT_STD_DEG`,
+    :data:`CAMERA_TRANS_STD`, times ``noise_scale``) and a systematic rotation error
+    e(pose) of ``systematic_deg`` rms: a smooth random function of the camera's
+    orientation (a linear and a sinusoidal part), so it is correlated over the ~1 s in
+    which the orientation changes and correlated with the motions themselves. It enters
+    the Eq. (14b) rotation covariance at first order through 2 sym Cov(xi, e), which
+    Eq. (21) turns into an error of about dSigma_12 / (lambda_2 - lambda_1) about the
+    distinct eigenvector. Both streams share one clock and have no gaps.
+    """
+    from axxb_cli.core.stream import PoseStream
+
+    rng = np.random.default_rng(seed)
+    X = random_transform(rng, 0.3)
+    X[:3, 3] = rng.normal(0.0, 0.08, 3)
+    Y = random_transform(rng, 1.0)  # the target in the hand's base frame
+    P0 = random_transform(rng, 0.5)
+    top = 0.1  # rad^2: the largest rotation variance
+    rel_gap = float(rng.uniform(0.05, 0.15)) if gap is None else gap
+    low = top * rng.uniform(0.25, 0.4)
+    variances = np.array([low, low + rel_gap * top, top, 0.02, 0.015, 0.01])
+    axes = se3.so3_exp(rng.normal(size=(1, 3)))[0]
+    xi = _sinusoid_trajectory(rng, variances, (0.05, 0.4))
+    # the rotation part's covariance over the recording made exactly diag(variances[:3]):
+    # sums of sinusoids over a finite duration are slightly correlated
+    dense = xi(np.arange(0.0, duration, 0.01))[:, :3]
+    lam, V = np.linalg.eigh(np.cov(dense.T, bias=True))
+    whiten = np.diag(np.sqrt(variances[:3])) @ V @ np.diag(lam**-0.5) @ V.T
+    mean_rot = dense.mean(axis=0)
+
+    def hand(t: np.ndarray) -> np.ndarray:
+        twist = xi(t)
+        twist[:, :3] = (twist[:, :3] - mean_rot) @ whiten.T
+        twist[:, :3] = twist[:, :3] @ axes.T
+        twist[:, 3:] = twist[:, 3:] @ axes.T
+        return P0 @ se3.exp(twist)
+
+    t_a = np.arange(0.0, duration, 1.0 / rate_a)
+    white_a = np.concatenate(
+        [rng.normal(0, np.radians(0.02), (t_a.size, 3)), rng.normal(0, 2e-4, (t_a.size, 3))], 1
+    )
+    poses_a = hand(t_a) @ se3.exp(white_a)
+    t_b = np.arange(0.1, duration - 0.1, 1.0 / rate_b)
+    true_b = se3.inverse(Y) @ hand(t_b) @ X
+    # the systematic error: a smooth function of the camera's orientation
+    w = se3.so3_log(true_b[0, :3, :3].T @ true_b[:, :3, :3])
+    C = rng.normal(size=(3, 3))
+    D = rng.normal(size=(3, 3)) * 4.0
+    phase = rng.uniform(0.0, 2.0 * np.pi, 3)
+    e = w @ C.T + np.sin(w @ D.T + phase) * np.linalg.norm(C) * 0.15
+    e -= e.mean(axis=0)
+    e *= np.radians(systematic_deg) / np.sqrt(np.mean(np.sum(e * e, axis=1)))
+    white_b = np.concatenate(
+        [
+            rng.normal(0, 1, (t_b.size, 3)) * np.radians(CAMERA_ROT_STD_DEG),
+            rng.normal(0, 1, (t_b.size, 3)) * np.array(CAMERA_TRANS_STD),
+        ],
+        1,
+    )
+    error = white_b * noise_scale
+    error[:, :3] += e
+    poses_b = true_b @ se3.exp(error)
+    info = {"relative_gap": rel_gap, "systematic_rms_rad": float(np.radians(systematic_deg))}
+    return (
+        PoseStream(t_a, poses_a, source="sim-hand"),
+        PoseStream(t_b, poses_b, source="sim-camera"),
+        X,
+        info,
+    )

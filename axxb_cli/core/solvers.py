@@ -33,7 +33,7 @@ from axxb_cli.core.batch import (
 )
 from axxb_cli.core.keyequations import check_fit, solve_key_equations
 from axxb_cli.core.kronecker import many_kronecker, solve_kronecker
-from axxb_cli.core.likelihood import DEFAULT_FIT
+from axxb_cli.core.likelihood import DEFAULT_FIT, WINDOW_FITS
 from axxb_cli.core.result import Result
 from axxb_cli.core.validation import check_count, validate_motions, validate_stack
 from axxb_cli.errors import AxxbError, UsageError
@@ -99,16 +99,24 @@ def solve(
     B: np.ndarray,
     method: str = DEFAULT_METHOD,
     fit: str = DEFAULT_FIT,
+    t_a: np.ndarray | None = None,
+    t_b: np.ndarray | None = None,
 ) -> Result:
     """Solve AX = XB for X from motion sets A (n_a, 4, 4) and B (n_b, 4, 4).
 
     ``method`` is a key of :data:`SOLVERS`. The batch methods accept n_a != n_b and any
     order of the motions; kronecker needs A[i] and B[i] to correspond. ``fit`` is how the
-    batch methods fit Eq. (18) (:data:`FITS`).
+    batch methods fit Eq. (18) (:data:`FITS`). ``t_a``, ``t_b``: the motions' times
+    (``MotionSets.t_a``, ``.t_b``), used by the window fits (``windows``, ``halves``:
+    :mod:`axxb_cli.core.windows`); without them those fits are the ``gated`` one.
     Raises AxxbError for unknown methods and unusable input.
     """
     spec = _spec(method)
     check_fit(fit)
+    if fit in WINDOW_FITS and t_a is not None and t_b is not None:
+        from axxb_cli.core.windows import solve_windows
+
+        return solve_windows(A, B, t_a, t_b, method, fit)
     A_arr = np.asarray(A, dtype=np.float64)
     B_arr = np.asarray(B, dtype=np.float64)
     if (
