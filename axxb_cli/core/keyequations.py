@@ -352,14 +352,16 @@ def solve_key_equations_joint(
                         "so X comes from the paper's Eqs. (20b)-(21) as with --fit paper"
                     )
         # gaps below EIGENGAP_WARN (and so its warning) with Eq. (21) noisy in the pair
+        # (the rotation spectra's mismatch is zero on exact data, for every mean, while J
+        # is not for batch1 / batch2, whose translations are not equivariant)
         usable = [p for p in range(k) if errors[p] is None and used_list[p]]
+        if usable:
+            noisy = free_angle_error(lam_a[usable], lam_b[usable]) > FREE_ANGLE_MIN_ERROR
+            usable = [p for p, keep in zip(usable, noisy.tolist(), strict=True) if keep]
         near = [p for p in usable if min(gaps_a[p], gaps_b[p]) < EIGENGAP_WARN]
-        if near:
-            noisy = free_angle_error(lam_a[near], lam_b[near]) > FREE_ANGLE_MIN_ERROR
-            near = [p for p, keep in zip(near, noisy.tolist(), strict=True) if keep]
-        # fit="gated" (and "halves", whose start it is): phi* about the distinct
-        # eigenvector for every problem, adopted by the gap rule above or where Eq. (21)'s
-        # R_X fits Eq. (18) more than FREE_ANGLE_GATE_RATIO times worse than phi*
+        # fit="gated" (and the window fits, whose start it is): phi* about the distinct
+        # eigenvector for every noisy problem, adopted by the gap rule above or where
+        # Eq. (21)'s R_X fits Eq. (18) more than FREE_ANGLE_GATE_RATIO times worse than phi*
         candidates = usable if fit in GATED_FITS else near
         for p in candidates:
             refined = refine_free_angle(

@@ -125,7 +125,7 @@ def systematic_error_recording(
     Returns (hand stream, eye stream, X, info). The failure of issue 15: a smooth hand
     trajectory (sums of sinusoids of 0.05-0.4 Hz in the Lie algebra) whose rotation
     covariance has two near-equal eigenvalues (relative gap ``gap`` of the largest, drawn
-    from 0.05-0.15 when None), a 50 Hz hand stream (0.02 deg / 0.2 mm white noise) and a
+    from 0.05-0.12 when None), a 50 Hz hand stream (0.02 deg / 0.2 mm white noise) and a
     30 Hz camera stream with the measured anisotropic noise (:data:`CAMERA_ROT_STD_DEG`,
     :data:`CAMERA_TRANS_STD`, times ``noise_scale``) and a systematic rotation error
     e(pose) of ``systematic_deg`` rms: a smooth random function of the camera's
@@ -143,7 +143,7 @@ def systematic_error_recording(
     Y = random_transform(rng, 1.0)  # the target in the hand's base frame
     P0 = random_transform(rng, 0.5)
     top = 0.1  # rad^2: the largest rotation variance
-    rel_gap = float(rng.uniform(0.05, 0.15)) if gap is None else gap
+    rel_gap = float(rng.uniform(0.05, 0.12)) if gap is None else gap
     low = top * rng.uniform(0.25, 0.4)
     variances = np.array([low, low + rel_gap * top, top, 0.02, 0.015, 0.01])
     axes = se3.so3_exp(rng.normal(size=(1, 3)))[0]
