@@ -92,7 +92,7 @@ def test_swapping_the_streams_inverts_x(method: str) -> None:
     _, A, B = _noisy_problem(3)
     forward = solve(A, B, method)
     backward = solve(B, A, method)
-    assert forward.fit == backward.fit == "likelihood"
+    assert forward.fit == backward.fit == "gated"  # the default fit without times
     np.testing.assert_allclose(backward.X @ forward.X, np.eye(4), atol=1e-10)
 
 
@@ -254,7 +254,7 @@ def test_fallback_decision_does_not_depend_on_the_length_unit() -> None:
             A_s[:, :3, 3] *= scale
             B_s[:, :3, 3] *= scale
             scaled = solve(A_s, B_s, "batch")
-            assert scaled.fit == reference.fit == "likelihood"
+            assert scaled.fit == reference.fit == "gated"
             np.testing.assert_allclose(scaled.X[:3, :3], reference.X[:3, :3], atol=1e-8)
             np.testing.assert_allclose(scaled.X[:3, 3], scale * reference.X[:3, 3], rtol=1e-7)
 

@@ -68,8 +68,8 @@ FREE_ANGLE_GATE_RATIO = 1.2
 #: mismatch (which Eq. 18 makes zero, so it measures their noise) over the pair's gap.
 FREE_ANGLE_MIN_ERROR = 1e-3
 #: Grid of the free-angle search over the full circle, and of its polish around a minimum.
-FREE_ANGLE_STEPS = 360
-FREE_ANGLE_POLISH_STEPS = 33
+FREE_ANGLE_STEPS = 72
+FREE_ANGLE_POLISH_STEPS = 17
 
 _BASIS_HATS = se3.so3_hat(np.eye(3))  # (3, 3, 3): hat(e_k)
 _EYE3 = np.eye(3)
@@ -284,7 +284,9 @@ def _profile(R: np.ndarray, cov_a: np.ndarray, cov_b: np.ndarray) -> tuple[np.nd
     m = R.shape[0]
     ca = np.broadcast_to(cov_a, (m, 6, 6))
     cb = np.broadcast_to(cov_b, (m, 6, 6))
-    t = translation_likelihood(R, ca, cb)
+    t, ok = likelihood_joint(R, np.concatenate([ca, cb]))
+    if t is None or False in ok:  # J undefined: refine_free_angle gives up
+        return np.zeros((m, 3)), np.full(m, np.nan)
     return t, jeffreys_divergence(R, t, ca, cb)
 
 
