@@ -449,10 +449,10 @@ def test_fit_is_selectable_and_reported(
     a, b, X = rec
     default, _ = solve_json(a, b, "--bootstrap", "20")
     paper, _ = solve_json(a, b, "--bootstrap", "20", "--fit", "paper")
-    assert default["fit"] == "likelihood"
+    # the default fit (windows) is the gated one while the CLI passes no motion times
+    assert default["fit"] in ("windows", "gated")
     assert paper["fit"] == "paper"
-    # same R_X (Eqs. 19-21), different t_X; both near the truth on this recording
-    np.testing.assert_allclose(np.array(default["X"])[:3, :3], np.array(paper["X"])[:3, :3])
+    # different t_X; both near the truth on this recording
     assert np.linalg.norm(np.array(default["X"])[:3, 3] - np.array(paper["X"])[:3, 3]) > 1e-5
     for data in (default, paper):
         assert transform_difference(np.array(data["X"]), X)[1] < 0.01
@@ -470,7 +470,7 @@ def test_experiment_accepts_the_fit(tmp_path: Path) -> None:
     data = json.loads(out.read_text())
     assert data["parameters"]["fit"] == "paper"
     result = CliRunner().invoke(cli, [*args, "-o", str(out)])
-    assert json.loads(out.read_text())["parameters"]["fit"] == "likelihood"
+    assert json.loads(out.read_text())["parameters"]["fit"] == likelihood.DEFAULT_FIT
 
 
 def test_experiment_mode_refuses_the_stream_options() -> None:

@@ -68,8 +68,8 @@ FREE_ANGLE_GATE_RATIO = 1.2
 #: mismatch (which Eq. 18 makes zero, so it measures their noise) over the pair's gap.
 FREE_ANGLE_MIN_ERROR = 1e-3
 #: Grid of the free-angle search over the full circle, and of its polish around a minimum.
-FREE_ANGLE_STEPS = 72
-FREE_ANGLE_POLISH_STEPS = 17
+FREE_ANGLE_STEPS = 360
+FREE_ANGLE_POLISH_STEPS = 33
 
 _BASIS_HATS = se3.so3_hat(np.eye(3))  # (3, 3, 3): hat(e_k)
 _EYE3 = np.eye(3)
@@ -180,16 +180,14 @@ def likelihood_with_fallback_joint(
     return np.where(ok[:, None], t, t_fallback), ok
 
 
-def likelihood_joint(R: np.ndarray, covs: np.ndarray) -> tuple[np.ndarray | None, list[bool]]:
-    """(t, ok): the likelihood translations (m, 3) where ``ok`` (m booleans), meaningless
-    elsewhere (:func:`likelihood_with_fallback_joint` puts the fallback there); t is None
-    when no problem is ok. ``covs`` (2m, 6, 6) = [Sigma_A; Sigma_B]."""
+def _normal_equations(
+    R: np.ndarray, covs: np.ndarray, inverses: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(G_f + G_r (m, 3, 3), h_f - h_r (m, 3, 1)): J(R, t) = J(R, 0) + t^T G t - 2 h^T t.
+
+    ``covs`` (2m, 6, 6) = [Sigma_A; Sigma_B] and their ``inverses``.
+    """
     m = R.shape[0]
-    inverses = se3.stack_inv(covs)
-    well = se3._quiet_call(_well_conditioned, covs, inverses).tolist()
-    ok_list = [a and b for a, b in zip(well[:m], well[m:], strict=True)]
-    if True not in ok_list:
-        return None, ok_list
     # Only [P^2; P^3] (the v columns of P) and [S^1, S^2] (the omega rows of S) enter:
     # parts[:, :2] = those of Sigma^-1, parts[:, 2:] = those of Sigma, for every set. The
     # B ones rotated into A's frame: Ad(R) S Ad(R)^T has blocks R S_ij R^T, all four at once.
@@ -208,6 +206,20 @@ def likelihood_joint(R: np.ndarray, covs: np.ndarray) -> tuple[np.ndarray | None
     terms = _quadratic_terms(parts[:, :2], S)  # (2m, 12)
     normal = (terms[m:, :9] + terms[:m, :9]).reshape(m, 3, 3)
     rhs = (terms[m:, 9:] - terms[:m, 9:])[..., None]
+    return normal, rhs
+
+
+def likelihood_joint(R: np.ndarray, covs: np.ndarray) -> tuple[np.ndarray | None, list[bool]]:
+    """(t, ok): the likelihood translations (m, 3) where ``ok`` (m booleans), meaningless
+    elsewhere (:func:`likelihood_with_fallback_joint` puts the fallback there); t is None
+    when no problem is ok. ``covs`` (2m, 6, 6) = [Sigma_A; Sigma_B]."""
+    m = R.shape[0]
+    inverses = se3.stack_inv(covs)
+    well = se3._quiet_call(_well_conditioned, covs, inverses).tolist()
+    ok_list = [a and b for a, b in zip(well[:m], well[m:], strict=True)]
+    if True not in ok_list:
+        return None, ok_list
+    normal, rhs = _normal_equations(R, covs, inverses)
     if False not in ok_list:  # the common case
         t = se3.stack_solve(normal, rhs)[..., 0]
         if math.isfinite(np.add.reduce(t, axis=None)):
@@ -279,6 +291,48 @@ class FreeAngleFit:
     divergence_before: float  # J at the Eq. (21) R with its likelihood t
 
 
+#: Angles at which the profile of J over the free angle is sampled (:class:`_AngleProfile`).
+_PROFILE_SAMPLES = np.arange(5) * (2.0 * np.pi / 5)
+
+
+def _angle_basis(phi: np.ndarray) -> np.ndarray:
+    """(..., 5): 1, cos phi, sin phi, cos 2 phi, sin 2 phi."""
+    return np.stack(
+        [np.ones_like(phi), np.cos(phi), np.sin(phi), np.cos(2 * phi), np.sin(2 * phi)], -1
+    )
+
+
+class _AngleProfile:
+    """J(R(phi), t(phi)) minimised over t, in closed form for all phi at once.
+
+    R(phi) = Q_A Rot_k(phi) W Q_B^T has entries in span{1, cos phi, sin phi}, so every
+    entry of Ad(R) Sigma_B Ad(R)^T and of its inverse, and with them J(R, 0), G and h of
+    :func:`_normal_equations` (linear in those), are trigonometric polynomials of degree 2
+    in phi: five samples per family determine them exactly. The profile is then
+    J*(phi) = J(R, 0) - h^T G^-1 h, one 3 x 3 solve per angle.
+    """
+
+    def __init__(self, rotations, cov_a: np.ndarray, cov_b: np.ndarray) -> None:
+        samples = np.broadcast_to(_PROFILE_SAMPLES, (2, 5))
+        R = rotations(samples).reshape(10, 3, 3)
+        ca, cb = np.broadcast_to(cov_a, (10, 6, 6)), np.broadcast_to(cov_b, (10, 6, 6))
+        covs = np.concatenate([ca, cb])
+        inverses = se3.stack_inv(covs)
+        well = se3._quiet_call(_well_conditioned, covs[[0, 10]], inverses[[0, 10]])
+        self.ok = bool(well.all())
+        normal, rhs = _normal_equations(R, covs, inverses)
+        c = jeffreys_divergence(R, np.zeros((10, 3)), ca, cb)
+        values = np.concatenate([c[:, None], normal.reshape(10, 9), rhs.reshape(10, 3)], 1)
+        self.coefficients = np.linalg.solve(_angle_basis(_PROFILE_SAMPLES), values.reshape(2, 5, 13))
+
+    def __call__(self, phi: np.ndarray) -> np.ndarray:
+        """J* at angles phi (2, n) of the two families, (2, n)."""
+        values = _angle_basis(phi) @ self.coefficients  # (2, n, 13)
+        G = values[..., 1:10].reshape(*phi.shape, 3, 3)
+        h = values[..., 10:, None]
+        return values[..., 0] - (np.swapaxes(h, -1, -2) @ se3.stack_solve(G, h))[..., 0, 0]
+
+
 def _profile(R: np.ndarray, cov_a: np.ndarray, cov_b: np.ndarray) -> tuple[np.ndarray, ...]:
     """(t, J) with t the likelihood translation of each R (m, 3, 3) for one problem."""
     m = R.shape[0]
@@ -334,8 +388,10 @@ def refine_free_angle(
 
     step = 2.0 * np.pi / FREE_ANGLE_STEPS
     grid = np.broadcast_to(np.arange(FREE_ANGLE_STEPS) * step - np.pi, (2, FREE_ANGLE_STEPS))
-    _, J = _profile(rotations(grid).reshape(-1, 3, 3), cov_a, cov_b)
-    J = J.reshape(2, FREE_ANGLE_STEPS)
+    profile = _AngleProfile(rotations, cov_a, cov_b)
+    if not profile.ok:
+        return None
+    J = profile(grid)
     if not np.isfinite(J).all():
         return None
     best = np.argmin(J, axis=1)
@@ -346,8 +402,7 @@ def refine_free_angle(
     # polish: a finer grid of +-1 step around each, then a parabola through the best three
     offsets = np.linspace(-step, step, FREE_ANGLE_POLISH_STEPS)
     fine = centres[..., None] + offsets  # (2, 2, P)
-    _, J_fine = _profile(rotations(fine.reshape(2, -1)).reshape(-1, 3, 3), cov_a, cov_b)
-    J_fine = J_fine.reshape(2, 2, -1)
+    J_fine = profile(fine.reshape(2, -1)).reshape(2, 2, -1)
     i = np.clip(np.argmin(J_fine, axis=2), 1, FREE_ANGLE_POLISH_STEPS - 2)
     left, mid, right = (
         np.take_along_axis(J_fine, (i + d)[..., None], 2)[..., 0] for d in (-1, 0, 1)
