@@ -282,8 +282,12 @@ def test_free_angle_fit_never_increases_the_divergence() -> None:
     refined = 0
     for _ in range(60):
         Q = se3.so3_exp(rng.normal(size=(1, 3)))[0]
-        cov_a = _spd(rng, np.array([0.3, 0.3, 0.3, 0.1, 0.1, 0.1]))
-        cov_a[:3, :3] = Q @ np.diag([0.05, 0.0501, 0.8]) @ Q.T
+        # positive definite with the rotation block Q diag Q^T: L L^T, L lower triangular
+        L = np.zeros((6, 6))
+        L[:3, :3] = np.linalg.cholesky(Q @ np.diag([0.05, 0.0501, 0.8]) @ Q.T)
+        L[3:, :3] = 0.1 * rng.normal(size=(3, 3))
+        L[3:, 3:] = np.linalg.cholesky(_spd(rng, np.full(6, 0.1))[:3, :3])
+        cov_a = L @ L.T
         cov_b = cov_a + 1e-3 * _spd(rng, np.ones(6)) / 6.0
         _, Q_a = np.linalg.eigh(cov_a[:3, :3])
         _, Q_b = np.linalg.eigh(cov_b[:3, :3])

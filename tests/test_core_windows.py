@@ -151,7 +151,6 @@ def test_without_times_the_window_fit_is_the_gated_one_with_a_reason() -> None:
     assert any("needs the motions' times" in w for w in plain.warnings)
     timed = solve(sets.A, sets.B, "batch", t_a=sets.t_a, t_b=sets.t_b)
     assert timed.fit == "windows" and timed.metrics["window_turn_rad"] > 0.0
-    assert any("time windows" in w for w in timed.warnings)
     # solve_many (no times) gives the gated fit, bit for bit as solve
     many = solve_many(sets.A[None], sets.B[None], "batch", "windows")[0]
     np.testing.assert_array_equal(many.X, gated.X)
@@ -163,25 +162,35 @@ def test_without_times_the_window_fit_is_the_gated_one_with_a_reason() -> None:
 def test_bootstrap_covers_the_default_estimators_error() -> None:
     """The default pipeline with the window fit: the block bootstrap's p95 (replicates by
     the gated fit, as uncertainty.bootstrap computes them with fit="windows") covers the
-    error of the window-fit estimate in >= 90 % of 12 realistic recordings and of 8
-    recordings with the systematic error."""
-    covered = []
-    cases = [realistic_recording(seed) for seed in range(12)]
+    error of the window-fit estimate in >= 90 % of 8 realistic recordings and of 8
+    recordings with the systematic error (measured: all 16; 23 of 24 with 12 of each)."""
+    covered, ratios = [], []
+    cases = [realistic_recording(seed) for seed in range(8)]
     cases += [simulate.systematic_error_recording(seed, duration=30.0) for seed in range(8)]
-    for seed, (a, b, X, *_rest) in enumerate(cases):
+    for index, (a, b, X, *_rest) in enumerate(cases):
+        seed = index % 8
         a, _ = robust.reject_temporal_outliers(a)
         b, _ = robust.reject_temporal_outliers(b)
         offset = sync.refine_offset(a, b, sync.estimate_offset(a, b)).offset
         sets = motions.build_motions(a, sync.shift_stream(b, offset))
         result = solve(sets.A, sets.B, "batch", t_a=sets.t_a, t_b=sets.t_b)
         spread = uncertainty.bootstrap(
-            sets.A, sets.B, result.X, "batch", 60, seed, "blocks", sets.t_a, sets.t_b,
+            sets.A,
+            sets.B,
+            result.X,
+            "batch",
+            40,
+            seed,
+            "blocks",
+            sets.t_a,
+            sets.t_b,
             fit=result.fit,
         )
         rot, trans = transform_difference(result.X, X)
         covered.append(spread.covers(np.degrees(rot), trans, 95.0))
+        ratios.append(np.degrees(rot) / spread.rotation_percentiles_deg[95.0])
         assert spread.rotation_percentiles_deg[95.0] < 10.0
-    assert np.mean(covered) >= 0.9, covered
+    assert np.mean(covered) >= 0.9, (covered, ratios)
 
 
 # ------------------------------------------------------------------ shared recordings

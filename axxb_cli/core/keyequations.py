@@ -19,6 +19,7 @@ from axxb_cli.core.likelihood import (
     DEFAULT_FIT,
     FITS,
     FREE_ANGLE_MIN_ERROR,
+    GATE_MAX_TURN_RAD,
     GATED_FITS,
     WINDOW_FITS,
     free_angle_error,
@@ -364,12 +365,24 @@ def solve_key_equations_joint(
         # Eq. (21)'s R_X fits Eq. (18) more than FREE_ANGLE_GATE_RATIO times worse than phi*
         candidates = usable if fit in GATED_FITS else near
         for p in candidates:
+            by_gap = p in near
+            # by the gate alone (a clear eigen-gap): only the turn nearest Eq. (21)'s R_X,
+            # whose sign choice Eqs. (21) and (17) fix there
             refined = refine_free_angle(
-                R[p], means[p], covs[p], means[k + p], covs[k + p], CANDIDATE_TIE_RATIO
+                R[p],
+                means[p],
+                covs[p],
+                means[k + p],
+                covs[k + p],
+                CANDIDATE_TIE_RATIO,
+                None if by_gap else GATE_MAX_TURN_RAD,
             )
             if refined is None:
                 continue
-            if p not in near and not gate_fires(refined.divergence_before, refined.divergence):
+            if not by_gap:
+                if gate_fires(refined.divergence_before, refined.divergence):
+                    # not a reason to distrust X: metrics.free_angle_rad says it turned
+                    R[p], t[p], free_angle[p] = refined.R, refined.t, refined.moved_rad
                 continue
             R[p], t[p], free_angle[p] = refined.R, refined.t, refined.moved_rad
             warnings[p].append(

@@ -63,6 +63,9 @@ WINDOW_FITS = ("windows", "halves")
 #: The gate of ``fit="gated"``: phi* replaces Eq. (21)'s angle when J at Eq. (21)'s R_X
 #: exceeds this multiple of J at phi* (docs/math.md: chosen from simulation).
 FREE_ANGLE_GATE_RATIO = 1.2
+#: Where only the gate (not the eigen-gap rule) adopts phi*, the turn from Eq. (21)'s R_X
+#: is limited to this (rad): with a clear gap Eqs. (21) and (17) fix the sign choice.
+GATE_MAX_TURN_RAD = 0.5 * math.pi
 #: First-order error (rad) of the eigenvectors of a near-degenerate pair above which
 #: their angle is fitted by J: |lambda_A - lambda_B| / (lambda_2 - lambda_1), the spectra's
 #: mismatch (which Eq. 18 makes zero, so it measures their noise) over the pair's gap.
@@ -319,11 +322,16 @@ class _AngleProfile:
         covs = np.concatenate([ca, cb])
         inverses = se3.stack_inv(covs)
         well = se3._quiet_call(_well_conditioned, covs[[0, 10]], inverses[[0, 10]])
-        self.ok = bool(well.all())
+        # J is a divergence (>= 0) only for positive definite covariances; linearized
+        # bootstrap replicates can be slightly indefinite
+        definite = np.linalg.eigvalsh(np.stack([cov_a, cov_b]))[:, 0] > 0
+        self.ok = bool(well.all() and definite.all())
         normal, rhs = _normal_equations(R, covs, inverses)
         c = jeffreys_divergence(R, np.zeros((10, 3)), ca, cb)
         values = np.concatenate([c[:, None], normal.reshape(10, 9), rhs.reshape(10, 3)], 1)
-        self.coefficients = np.linalg.solve(_angle_basis(_PROFILE_SAMPLES), values.reshape(2, 5, 13))
+        self.coefficients = np.linalg.solve(
+            _angle_basis(_PROFILE_SAMPLES), values.reshape(2, 5, 13)
+        )
 
     def __call__(self, phi: np.ndarray) -> np.ndarray:
         """J* at angles phi (2, n) of the two families, (2, n)."""
@@ -351,6 +359,7 @@ def refine_free_angle(
     mean_b: np.ndarray,
     cov_b: np.ndarray,
     tie_ratio: float = 0.5,
+    max_turn: float | None = None,
 ) -> FreeAngleFit | None:
     """R_X with the angle that Eqs. (19)-(21) leave free chosen by the likelihood J.
 
@@ -367,6 +376,8 @@ def refine_free_angle(
     those with J no larger than R0's are admissible, and among them the Eq. (17) rotation
     residual |R_MA R - R R_MB| decides, then (within ``tie_ratio``, as in Eq. 21's choice)
     the Eq. (17) translation residual. The result's J is never larger than R0's.
+
+    ``max_turn`` (rad), when given, admits only candidates at most that far from R0.
 
     Returns None when no candidate lowers J by more than round-off (then Eq. (21)'s R0
     stands: on exact data it already makes J zero) or when J is undefined.
@@ -420,7 +431,12 @@ def refine_free_angle(
         return None
     # Eq. (17) decides between the candidates J cannot tell apart; only candidates that fit
     # Eq. (18) at least as well as R0 are admissible, so the result never has a larger J.
-    admissible = np.flatnonzero(J_best <= J0[0])
+    admissible = J_best <= J0[0]
+    if max_turn is not None:  # only turns of at most max_turn from R0
+        admissible &= se3.rotation_angle(R0.T[None] @ R) <= max_turn
+    admissible = np.flatnonzero(admissible)
+    if admissible.size == 0:
+        return None
     R, t, J_best = R[admissible], t[admissible], J_best[admissible]
     X = se3.make_transform(R, t)
     rot_cost = np.linalg.norm(mean_a[:3, :3] @ R - R @ mean_b[:3, :3], axis=(1, 2))

@@ -172,10 +172,6 @@ def apply_windows(
             f"its rotation residual is {np.degrees(result.metrics['rotation_residual_rad']):.1f}"
             " deg"
         )
-    result.warnings.append(
-        f"R_X fitted to the rotation covariances of {count} time windows (fit {fit}): turned "
-        f"by {np.degrees(turn):.2f} deg from the full set's"
-    )
     return result
 
 
