@@ -21,7 +21,16 @@ from axxb_cli.core.metrics import transform_difference
 from axxb_cli.core.solvers import solve
 from axxb_cli.errors import AxxbError
 
-ETH_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "eth-hand-eye"
+#: The shared recordings: ../shared/data/eth-hand-eye from the repository (or from a
+#: directory above it, for worktrees nested deeper).
+ETH_DIR = next(
+    (
+        parent / "shared" / "data" / "eth-hand-eye"
+        for parent in Path(__file__).resolve().parents[1:]
+        if (parent / "shared" / "data" / "eth-hand-eye").is_dir()
+    ),
+    Path(__file__).resolve().parents[2] / "shared" / "data" / "eth-hand-eye",
+)
 
 
 def _spd(rng: np.random.Generator, scale: np.ndarray) -> np.ndarray:

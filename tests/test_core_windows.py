@@ -19,7 +19,16 @@ from axxb_cli.core import likelihood, motions, robust, se3, simulate, sync, unce
 from axxb_cli.core.metrics import transform_difference
 from axxb_cli.core.solvers import solve, solve_many
 
-ETH_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "eth-hand-eye"
+#: The shared recordings: ../shared/data/eth-hand-eye from the repository (or from a
+#: directory above it, for worktrees nested deeper).
+ETH_DIR = next(
+    (
+        parent / "shared" / "data" / "eth-hand-eye"
+        for parent in Path(__file__).resolve().parents[1:]
+        if (parent / "shared" / "data" / "eth-hand-eye").is_dir()
+    ),
+    Path(__file__).resolve().parents[2] / "shared" / "data" / "eth-hand-eye",
+)
 
 
 def _degrees(X_hat: np.ndarray, X: np.ndarray) -> float:
@@ -35,7 +44,7 @@ def test_simulator_reproduces_the_failure_and_the_default_fixes_it() -> None:
     the motions' times) by at most 0.6 deg (measured 0.54); gated alone 0.68."""
     eq21, default, gated = [], [], []
     for seed in range(20):
-        a, b, X, info = simulate.systematic_error_recording(seed)
+        a, b, X, _info = simulate.systematic_error_recording(seed)
         sets = motions.build_motions(a, b)
         result = solve(sets.A, sets.B, "batch", t_a=sets.t_a, t_b=sets.t_b)
         assert 0.05 <= result.metrics["eigengap_a"] <= 0.3  # the near-equal pair
@@ -141,7 +150,7 @@ def test_windows_cut_the_common_span() -> None:
 
 
 def test_without_times_the_window_fit_is_the_gated_one_with_a_reason() -> None:
-    a, b, X, _ = simulate.systematic_error_recording(2, duration=30.0)
+    a, b, _X, _ = simulate.systematic_error_recording(2, duration=30.0)
     sets = motions.build_motions(a, b)
     gated = solve(sets.A, sets.B, "batch", "gated")
     assert gated.metrics["free_angle_rad"] > 0.0  # the gate fires on this one
