@@ -239,3 +239,36 @@ def test_shared_recordings_with_the_window_fit() -> None:
     )
     assert falcon["likelihood"][0] > 1.3
     assert falcon["windows"][0] < 0.8 and falcon["windows"][1] < 0.010
+
+
+def test_times_must_match_the_motions() -> None:
+    from axxb_cli.errors import UsageError
+
+    a, b, _X, _ = simulate.systematic_error_recording(1, duration=10.0)
+    sets = motions.build_motions(a, b)
+    with pytest.raises(UsageError, match="one time per motion"):
+        solve(sets.A, sets.B, "batch", t_a=sets.t_a[:-1], t_b=sets.t_b)
+
+
+def test_closed_form_angle_profile_equals_direct_evaluation() -> None:
+    """The free angle's profile J*(phi) from five samples per family (trigonometric
+    polynomials of degree 2) equals J at the likelihood translation, computed directly."""
+    rng = np.random.default_rng(8)
+    scale = np.array([0.5, 0.4, 0.3, 0.1, 0.05, 0.1])
+    M = rng.normal(size=(2, 6, 6)) * scale[:, None]
+    cov_a, cov_b = M @ M.transpose(0, 2, 1) + 0.1 * np.diag(scale**2)
+    Q_a, Q_b = np.linalg.eigh(cov_a[:3, :3])[1], np.linalg.eigh(cov_b[:3, :3])[1]
+    families = np.stack([np.eye(3), np.diag([-1.0, 1.0, -1.0])])
+
+    def rotations(phi: np.ndarray) -> np.ndarray:
+        turn = se3.so3_exp(phi.reshape(-1, 1) * np.array([0.0, 0.0, 1.0]))
+        return Q_a @ turn.reshape(*phi.shape, 3, 3) @ families[:, None] @ Q_b.T
+
+    phi = rng.uniform(-np.pi, np.pi, (2, 40))
+    closed = likelihood._AngleProfile(rotations, cov_a, cov_b)(phi)
+    R = rotations(phi).reshape(-1, 3, 3)
+    ca, cb = np.broadcast_to(cov_a, (80, 6, 6)), np.broadcast_to(cov_b, (80, 6, 6))
+    t = likelihood.translation_likelihood(R, ca, cb)
+    direct = likelihood.jeffreys_divergence(R, t, ca, cb).reshape(2, 40)
+    np.testing.assert_allclose(closed, direct, rtol=1e-9, atol=1e-10)
+    assert direct.max() - direct.min() > 0.1  # the angle matters

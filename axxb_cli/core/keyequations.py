@@ -2,8 +2,13 @@
 
 R_X by the eigen-decompositions of Eqs. (19)-(21) (four sign candidates, chosen by the
 Eq. (17) residual), t_X by the Gaussian likelihood of Eq. (18)
-(:mod:`axxb_cli.core.likelihood`) or the paper's Eq. (20b) (``fit="paper"``). Stacked
-over k problems, A and B in one array each, so that every step is one numpy call.
+(:mod:`axxb_cli.core.likelihood`) or the paper's Eq. (20b) (``fit="paper"``). R_X's
+angle about the distinct eigenvector is refitted by the likelihood (phi*) where the
+eigen-gap is below 1e-2 (``likelihood`` and the gated fits) or, for ``gated`` (and
+``windows`` / ``halves``, which are ``gated`` here: their time windows are applied by
+:mod:`axxb_cli.core.windows`), where J at Eq. (21)'s R_X exceeds FREE_ANGLE_GATE_RATIO
+times J at phi*. Stacked over k problems, A and B in one array each, so that every step
+is one numpy call.
 """
 
 from __future__ import annotations
@@ -472,9 +477,11 @@ def solve_key_equations(
 ) -> tuple[np.ndarray, dict[str, float], list[str]]:
     """X from the key equations (17)-(18): R_X by Eqs. (19)-(21), t_X by ``fit``.
 
-    ``fit``: ``likelihood`` (default; t_X, and R_X's free angle where Eq. (21) leaves
-    one, from the Gaussian likelihood of all of Eq. (18): :mod:`axxb_cli.core.likelihood`)
-    or ``paper`` (Eqs. 19-21 and 20b as printed).
+    ``fit``: ``likelihood`` (t_X, and R_X's free angle where Eq. (21) leaves one, from the
+    Gaussian likelihood of all of Eq. (18): :mod:`axxb_cli.core.likelihood`), ``gated``
+    (also the angle that the likelihood gate rejects; ``windows``, the default, and
+    ``halves`` are ``gated`` here, as they need the motions' times:
+    :mod:`axxb_cli.core.windows`) or ``paper`` (Eqs. 19-21 and 20b as printed).
     Candidate choice: each of the four rotations of Eq. (21) gets its translation from
     Eq. (20b) and is scored by the Eq. (17) rotation residual ||R_MA R - R R_MB||_F. The
     lowest wins unless the runner-up's score is within a factor CANDIDATE_TIE_RATIO

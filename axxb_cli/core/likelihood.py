@@ -26,6 +26,12 @@ treats A and B alike (solving BX' = X'A gives X' = X^-1 exactly).
   eigenvalues of the rotation covariance (nearly) coincide, every rotation by an angle
   phi about the third eigenvector satisfies Eq. (19) as well, and Eq. (21)'s eigenvectors
   pick phi by noise. phi is then chosen by minimising J over it.
+* The gate (``fit="gated"``, :func:`gate_fires`): phi* is computed for every problem whose
+  spectra mismatch and adopted also where J at Eq. (21)'s R_X exceeds
+  FREE_ANGLE_GATE_RATIO times J at phi*: a small systematic perturbation of Sigma_B turns
+  the eigenvectors of a near-equal (not only an equal) pair by dSigma_12 / (l_2 - l_1), and
+  the cross and translation blocks of Eq. (18) then reject Eq. (21)'s angle. On exact data
+  J at Eq. (21) is zero and the gate never fires.
 
 Where Sigma_A or Sigma_B is singular (motions without spread in some direction) J is
 undefined and the paper's Eqs. (20b) / (21) are kept.

@@ -35,6 +35,7 @@ from axxb_cli.core.keyequations import RESIDUAL_WARN_RAD
 from axxb_cli.core.likelihood import WINDOW_FITS, translation_likelihood
 from axxb_cli.core.means import batch_mean, covariance, first_order_mean, second_order_mean
 from axxb_cli.core.result import Result
+from axxb_cli.errors import UsageError
 
 #: Number of time windows: of ``fit="halves"`` (the two halves), and of ``fit="windows"``
 #: (where the gate adopts phi*; measured in docs/math.md: 4 beat 2 and 3 on the simulator
@@ -196,6 +197,13 @@ def solve_windows(
     if method not in SOLVERS or SOLVERS[method].needs_correspondence:
         return solve(A, B, method, fit)
     result = solve(A, B, method, "gated")
+    if t_a is not None and t_b is not None:
+        for label, times, motions in (("t_a", t_a, A), ("t_b", t_b, B)):
+            if np.shape(times) != (len(motions),):
+                raise UsageError(
+                    f"{label}: {np.shape(times)} times for {len(motions)} motions; pass one "
+                    "time per motion (MotionSets.t_a, .t_b)"
+                )
     if t_a is None or t_b is None:
         if fit == "halves" or result.metrics.get("free_angle_rad", 0.0) > 0.0:
             result.warnings.append(
