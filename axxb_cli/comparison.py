@@ -207,7 +207,7 @@ def stability_section(streams: pipeline.Prepared, methods: list[str]) -> dict[st
                     result = solution.result
                 else:
                     sets = motions.build_motions(a, b, options.motions)
-                    result = solve(sets.A, sets.B, method, options.fit)
+                    result = solve(sets.A, sets.B, method, options.fit, t_a=sets.t_a, t_b=sets.t_b)
                 halves.append(result)
         except AxxbError as err:
             out["methods"][method] = {"error": " ".join(str(err).split())}

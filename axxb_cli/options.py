@@ -18,7 +18,7 @@ from axxb_cli.errors import UsageError, option
 #: Motion constructions (``core.motions.CONSTRUCTIONS``).
 CONSTRUCTIONS = ("uniform", "reference", "consecutive")
 #: How the batch methods fit Eq. (18) (``core.likelihood.FITS``).
-FITS = ("likelihood", "paper")
+FITS = ("windows", "gated", "halves", "likelihood", "paper")
 SYNC_MODES = ("off", "auto")
 #: Bootstrap schemes (``core.uncertainty.SCHEMES``).
 BOOTSTRAP_SCHEMES = ("blocks", "independent")
@@ -40,7 +40,8 @@ class CalibrationOptions:
 
     Attributes:
         method: a solver of the registry (``axxb_cli.SOLVERS``).
-        fit: how the batch methods fit Eq. (18): ``likelihood`` or ``paper``.
+        fit: how the batch methods fit Eq. (18): ``windows`` (default), ``gated``,
+            ``halves``, ``likelihood`` or ``paper`` (docs/math.md).
         motions: motion construction from pose streams: ``uniform``, ``reference`` or
             ``consecutive`` (docs/real-data.md).
         sync: ``auto`` (estimate the clock offset), ``off``, or None: auto for pose
@@ -59,7 +60,7 @@ class CalibrationOptions:
     """
 
     method: str = DEFAULT_METHOD
-    fit: str = "likelihood"
+    fit: str = "windows"
     motions: str = "uniform"
     sync: str | None = None
     robust: bool | None = None

@@ -361,7 +361,7 @@ def solve_prepared(streams: Prepared, method: str) -> tuple[Any, Any]:
     spec = SOLVERS[method]
     sets = motion_sets(streams, spec.needs_correspondence)
     try:
-        result = solve(sets.A, sets.B, method, streams.options.fit)
+        result = solve(sets.A, sets.B, method, streams.options.fit, t_a=sets.t_a, t_b=sets.t_b)
     except AxxbError as err:
         err.message = f"A = {streams.a.name}, B = {streams.b.name}: {err.message}"
         err.args = (err.message,)

@@ -21,7 +21,16 @@ from axxb_cli.core.metrics import transform_difference
 from axxb_cli.core.solvers import solve
 from axxb_cli.errors import AxxbError
 
-ETH_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "eth-hand-eye"
+#: The shared recordings: ../shared/data/eth-hand-eye from the repository (or from a
+#: directory above it, for worktrees nested deeper).
+ETH_DIR = next(
+    (
+        parent / "shared" / "data" / "eth-hand-eye"
+        for parent in Path(__file__).resolve().parents[1:]
+        if (parent / "shared" / "data" / "eth-hand-eye").is_dir()
+    ),
+    Path(__file__).resolve().parents[2] / "shared" / "data" / "eth-hand-eye",
+)
 
 
 def _spd(rng: np.random.Generator, scale: np.ndarray) -> np.ndarray:
@@ -92,7 +101,7 @@ def test_swapping_the_streams_inverts_x(method: str) -> None:
     _, A, B = _noisy_problem(3)
     forward = solve(A, B, method)
     backward = solve(B, A, method)
-    assert forward.fit == backward.fit == "likelihood"
+    assert forward.fit == backward.fit == "gated"  # the default fit without times
     np.testing.assert_allclose(backward.X @ forward.X, np.eye(4), atol=1e-10)
 
 
@@ -254,7 +263,7 @@ def test_fallback_decision_does_not_depend_on_the_length_unit() -> None:
             A_s[:, :3, 3] *= scale
             B_s[:, :3, 3] *= scale
             scaled = solve(A_s, B_s, "batch")
-            assert scaled.fit == reference.fit == "likelihood"
+            assert scaled.fit == reference.fit == "gated"
             np.testing.assert_allclose(scaled.X[:3, :3], reference.X[:3, :3], atol=1e-8)
             np.testing.assert_allclose(scaled.X[:3, 3], scale * reference.X[:3, 3], rtol=1e-7)
 
@@ -282,8 +291,12 @@ def test_free_angle_fit_never_increases_the_divergence() -> None:
     refined = 0
     for _ in range(60):
         Q = se3.so3_exp(rng.normal(size=(1, 3)))[0]
-        cov_a = _spd(rng, np.array([0.3, 0.3, 0.3, 0.1, 0.1, 0.1]))
-        cov_a[:3, :3] = Q @ np.diag([0.05, 0.0501, 0.8]) @ Q.T
+        # positive definite with the rotation block Q diag Q^T: L L^T, L lower triangular
+        L = np.zeros((6, 6))
+        L[:3, :3] = np.linalg.cholesky(Q @ np.diag([0.05, 0.0501, 0.8]) @ Q.T)
+        L[3:, :3] = 0.1 * rng.normal(size=(3, 3))
+        L[3:, 3:] = np.linalg.cholesky(_spd(rng, np.full(6, 0.1))[:3, :3])
+        cov_a = L @ L.T
         cov_b = cov_a + 1e-3 * _spd(rng, np.ones(6)) / 6.0
         _, Q_a = np.linalg.eigh(cov_a[:3, :3])
         _, Q_b = np.linalg.eigh(cov_b[:3, :3])

@@ -327,9 +327,14 @@ def stream_options(func: F) -> F:
             type=click.Choice(FITS),
             default=CalibrationOptions.default("fit"),
             show_default=True,
-            help="Batch methods: how X is fitted to the covariances (Eq. 18). likelihood: "
-            "t_X, and R_X's free angle where Eq. (21) leaves one, by the Gaussian "
-            "likelihood of all of Eq. (18); paper: Eqs. (19)-(21) and (20b) as printed. "
+            help="Batch methods: how X is fitted to the covariances (Eq. 18). windows: "
+            "t_X by the Gaussian likelihood of all of Eq. (18); R_X by Eq. (21), or, where "
+            "Eq. (21)'s angle about the distinct eigenvector fits Eq. (18) 1.2 times worse "
+            "than the likelihood's (or the eigen-gap is below 1e-2), by the rotation "
+            "covariances of 4 time windows; gated: that angle by the likelihood instead; "
+            "halves: R_X from the two halves' rotation covariances everywhere; likelihood: "
+            "the angle by the likelihood only below the 1e-2 eigen-gap; paper: Eqs. "
+            "(19)-(21) and (20b) as printed. "
             "See docs/math.md.",
         ),
     ]

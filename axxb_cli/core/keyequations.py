@@ -2,8 +2,13 @@
 
 R_X by the eigen-decompositions of Eqs. (19)-(21) (four sign candidates, chosen by the
 Eq. (17) residual), t_X by the Gaussian likelihood of Eq. (18)
-(:mod:`axxb_cli.core.likelihood`) or the paper's Eq. (20b) (``fit="paper"``). Stacked
-over k problems, A and B in one array each, so that every step is one numpy call.
+(:mod:`axxb_cli.core.likelihood`) or the paper's Eq. (20b) (``fit="paper"``). R_X's
+angle about the distinct eigenvector is refitted by the likelihood (phi*) where the
+eigen-gap is below 1e-2 (``likelihood`` and the gated fits) or, for ``gated`` (and
+``windows`` / ``halves``, which are ``gated`` here: their time windows are applied by
+:mod:`axxb_cli.core.windows`), where J at Eq. (21)'s R_X exceeds FREE_ANGLE_GATE_RATIO
+times J at phi*. Stacked over k problems, A and B in one array each, so that every step
+is one numpy call.
 """
 
 from __future__ import annotations
@@ -19,7 +24,11 @@ from axxb_cli.core.likelihood import (
     DEFAULT_FIT,
     FITS,
     FREE_ANGLE_MIN_ERROR,
+    GATE_MAX_TURN_RAD,
+    GATED_FITS,
+    WINDOW_FITS,
     free_angle_error,
+    gate_fires,
     likelihood_joint,
     refine_free_angle,
 )
@@ -333,9 +342,10 @@ def solve_key_equations_joint(
         Q_a * (signs[picks] if uniform else signs[np.arange(k), picks])[:, None, :], Q_t[k:], out=R
     )
     t = None  # Eq. (20b), t = Q_A D u': only where the likelihood does not replace it
-    estimators = [fit] * k
+    # the window fits need the motions' times (core.windows); here they are "gated"
+    estimators = ["gated" if fit in WINDOW_FITS else fit] * k
     free_angle = [0.0] * k
-    if fit == "likelihood":  # the candidate stays the one Eq. (17) chose
+    if fit != "paper":  # likelihood, gated, halves: the candidate Eq. (17) chose
         t, used_list = likelihood_joint(R, covs)
         if t is None or False in used_list:
             t_paper = (Q_a @ candidate_du()[np.arange(k), picks][:, :, None])[:, :, 0]
@@ -349,19 +359,36 @@ def solve_key_equations_joint(
                         "so X comes from the paper's Eqs. (20b)-(21) as with --fit paper"
                     )
         # gaps below EIGENGAP_WARN (and so its warning) with Eq. (21) noisy in the pair
-        candidates = [
-            p
-            for p in range(k)
-            if min(gaps_a[p], gaps_b[p]) < EIGENGAP_WARN and errors[p] is None and used_list[p]
-        ]
-        if candidates:
-            noisy = free_angle_error(lam_a[candidates], lam_b[candidates]) > FREE_ANGLE_MIN_ERROR
-            candidates = [p for p, keep in zip(candidates, noisy.tolist(), strict=True) if keep]
+        # (the rotation spectra's mismatch is zero on exact data, for every mean, while J
+        # is not for batch1 / batch2, whose translations are not equivariant)
+        usable = [p for p in range(k) if errors[p] is None and used_list[p]]
+        if usable:
+            noisy = free_angle_error(lam_a[usable], lam_b[usable]) > FREE_ANGLE_MIN_ERROR
+            usable = [p for p, keep in zip(usable, noisy.tolist(), strict=True) if keep]
+        near = [p for p in usable if min(gaps_a[p], gaps_b[p]) < EIGENGAP_WARN]
+        # fit="gated" (and the window fits, whose start it is): phi* about the distinct
+        # eigenvector for every noisy problem, adopted by the gap rule above or where
+        # Eq. (21)'s R_X fits Eq. (18) more than FREE_ANGLE_GATE_RATIO times worse than phi*
+        candidates = usable if fit in GATED_FITS else near
         for p in candidates:
+            by_gap = p in near
+            # by the gate alone (a clear eigen-gap): only the turn nearest Eq. (21)'s R_X,
+            # whose sign choice Eqs. (21) and (17) fix there
             refined = refine_free_angle(
-                R[p], means[p], covs[p], means[k + p], covs[k + p], CANDIDATE_TIE_RATIO
+                R[p],
+                means[p],
+                covs[p],
+                means[k + p],
+                covs[k + p],
+                CANDIDATE_TIE_RATIO,
+                None if by_gap else GATE_MAX_TURN_RAD,
             )
             if refined is None:
+                continue
+            if not by_gap:
+                if gate_fires(refined.divergence_before, refined.divergence):
+                    # not a reason to distrust X: metrics.free_angle_rad says it turned
+                    R[p], t[p], free_angle[p] = refined.R, refined.t, refined.moved_rad
                 continue
             R[p], t[p], free_angle[p] = refined.R, refined.t, refined.moved_rad
             warnings[p].append(
@@ -451,9 +478,11 @@ def solve_key_equations(
 ) -> tuple[np.ndarray, dict[str, float], list[str]]:
     """X from the key equations (17)-(18): R_X by Eqs. (19)-(21), t_X by ``fit``.
 
-    ``fit``: ``likelihood`` (default; t_X, and R_X's free angle where Eq. (21) leaves
-    one, from the Gaussian likelihood of all of Eq. (18): :mod:`axxb_cli.core.likelihood`)
-    or ``paper`` (Eqs. 19-21 and 20b as printed).
+    ``fit``: ``likelihood`` (t_X, and R_X's free angle where Eq. (21) leaves one, from the
+    Gaussian likelihood of all of Eq. (18): :mod:`axxb_cli.core.likelihood`), ``gated``
+    (also the angle that the likelihood gate rejects; ``windows``, the default, and
+    ``halves`` are ``gated`` here, as they need the motions' times:
+    :mod:`axxb_cli.core.windows`) or ``paper`` (Eqs. 19-21 and 20b as printed).
     Candidate choice: each of the four rotations of Eq. (21) gets its translation from
     Eq. (20b) and is scored by the Eq. (17) rotation residual ||R_MA R - R R_MB||_F. The
     lowest wins unless the runner-up's score is within a factor CANDIDATE_TIE_RATIO

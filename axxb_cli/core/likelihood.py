@@ -26,6 +26,12 @@ treats A and B alike (solving BX' = X'A gives X' = X^-1 exactly).
   eigenvalues of the rotation covariance (nearly) coincide, every rotation by an angle
   phi about the third eigenvector satisfies Eq. (19) as well, and Eq. (21)'s eigenvectors
   pick phi by noise. phi is then chosen by minimising J over it.
+* The gate (``fit="gated"``, :func:`gate_fires`): phi* is computed for every problem whose
+  spectra mismatch and adopted also where J at Eq. (21)'s R_X exceeds
+  FREE_ANGLE_GATE_RATIO times J at phi*: a small systematic perturbation of Sigma_B turns
+  the eigenvectors of a near-equal (not only an equal) pair by dSigma_12 / (l_2 - l_1), and
+  the cross and translation blocks of Eq. (18) then reject Eq. (21)'s angle. On exact data
+  J at Eq. (21) is zero and the gate never fires.
 
 Where Sigma_A or Sigma_B is singular (motions without spread in some direction) J is
 undefined and the paper's Eqs. (20b) / (21) are kept.
@@ -48,8 +54,24 @@ LIKELIHOOD_MAX_CONDITION = 1e12
 
 #: How the batch methods fit X to Eq. (18): ``likelihood`` (t_X and R_X's free angle by
 #: J) or ``paper`` (Eqs. 19-21 and 20b as printed).
-FITS = ("likelihood", "paper")
-DEFAULT_FIT = "likelihood"
+#: ``windows`` (the default): ``gated``, and where the gate adopts phi* R_X from the
+#: rotation covariances of time windows (:mod:`axxb_cli.core.windows`, needs the motions'
+#: times); ``gated``: phi* wherever the gate says so; ``halves``: R_X from two time windows
+#: everywhere; ``likelihood``: phi* only below the 1e-2 eigen-gap; ``paper``: Eqs. 20b-21.
+FITS = ("windows", "gated", "halves", "likelihood", "paper")
+DEFAULT_FIT = "windows"
+#: The fits that compute the likelihood-optimal free angle phi* for every problem and
+#: adopt it where the gate (:func:`gate_fires`) or the gap rule says so; the window fits
+#: are ``gated`` where the motions' times are not known.
+GATED_FITS = ("windows", "gated", "halves")
+#: The fits that use time windows (:mod:`axxb_cli.core.windows`).
+WINDOW_FITS = ("windows", "halves")
+#: The gate of ``fit="gated"``: phi* replaces Eq. (21)'s angle when J at Eq. (21)'s R_X
+#: exceeds this multiple of J at phi* (docs/math.md: chosen from simulation).
+FREE_ANGLE_GATE_RATIO = 1.2
+#: Where only the gate (not the eigen-gap rule) adopts phi*, the turn from Eq. (21)'s R_X
+#: is limited to this (rad): with a clear gap Eqs. (21) and (17) fix the sign choice.
+GATE_MAX_TURN_RAD = 0.5 * math.pi
 #: First-order error (rad) of the eigenvectors of a near-degenerate pair above which
 #: their angle is fitted by J: |lambda_A - lambda_B| / (lambda_2 - lambda_1), the spectra's
 #: mismatch (which Eq. 18 makes zero, so it measures their noise) over the pair's gap.
@@ -167,16 +189,14 @@ def likelihood_with_fallback_joint(
     return np.where(ok[:, None], t, t_fallback), ok
 
 
-def likelihood_joint(R: np.ndarray, covs: np.ndarray) -> tuple[np.ndarray | None, list[bool]]:
-    """(t, ok): the likelihood translations (m, 3) where ``ok`` (m booleans), meaningless
-    elsewhere (:func:`likelihood_with_fallback_joint` puts the fallback there); t is None
-    when no problem is ok. ``covs`` (2m, 6, 6) = [Sigma_A; Sigma_B]."""
+def _normal_equations(
+    R: np.ndarray, covs: np.ndarray, inverses: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(G_f + G_r (m, 3, 3), h_f - h_r (m, 3, 1)): J(R, t) = J(R, 0) + t^T G t - 2 h^T t.
+
+    ``covs`` (2m, 6, 6) = [Sigma_A; Sigma_B] and their ``inverses``.
+    """
     m = R.shape[0]
-    inverses = se3.stack_inv(covs)
-    well = se3._quiet_call(_well_conditioned, covs, inverses).tolist()
-    ok_list = [a and b for a, b in zip(well[:m], well[m:], strict=True)]
-    if True not in ok_list:
-        return None, ok_list
     # Only [P^2; P^3] (the v columns of P) and [S^1, S^2] (the omega rows of S) enter:
     # parts[:, :2] = those of Sigma^-1, parts[:, 2:] = those of Sigma, for every set. The
     # B ones rotated into A's frame: Ad(R) S Ad(R)^T has blocks R S_ij R^T, all four at once.
@@ -195,6 +215,20 @@ def likelihood_joint(R: np.ndarray, covs: np.ndarray) -> tuple[np.ndarray | None
     terms = _quadratic_terms(parts[:, :2], S)  # (2m, 12)
     normal = (terms[m:, :9] + terms[:m, :9]).reshape(m, 3, 3)
     rhs = (terms[m:, 9:] - terms[:m, 9:])[..., None]
+    return normal, rhs
+
+
+def likelihood_joint(R: np.ndarray, covs: np.ndarray) -> tuple[np.ndarray | None, list[bool]]:
+    """(t, ok): the likelihood translations (m, 3) where ``ok`` (m booleans), meaningless
+    elsewhere (:func:`likelihood_with_fallback_joint` puts the fallback there); t is None
+    when no problem is ok. ``covs`` (2m, 6, 6) = [Sigma_A; Sigma_B]."""
+    m = R.shape[0]
+    inverses = se3.stack_inv(covs)
+    well = se3._quiet_call(_well_conditioned, covs, inverses).tolist()
+    ok_list = [a and b for a, b in zip(well[:m], well[m:], strict=True)]
+    if True not in ok_list:
+        return None, ok_list
+    normal, rhs = _normal_equations(R, covs, inverses)
     if False not in ok_list:  # the common case
         t = se3.stack_solve(normal, rhs)[..., 0]
         if math.isfinite(np.add.reduce(t, axis=None)):
@@ -219,6 +253,14 @@ def jeffreys_divergence(
     target = Ad @ cov_b @ np.swapaxes(Ad, -1, -2)
     both = se3.stack_solve(np.concatenate([target, model]), np.concatenate([model, target]))
     return np.trace(both[:m], axis1=-2, axis2=-1) + np.trace(both[m:], axis1=-2, axis2=-1) - 12.0
+
+
+def gate_fires(divergence_eq21: float, divergence_best: float) -> bool:
+    """Whether ``fit="gated"`` adopts phi*: J(Eq. 21) > FREE_ANGLE_GATE_RATIO J(phi*).
+
+    On exact data both are zero (Eq. 21 is exact) and the gate never fires.
+    """
+    return divergence_eq21 > FREE_ANGLE_GATE_RATIO * divergence_best
 
 
 def _closest_pair(lam_a: np.ndarray, lam_b: np.ndarray) -> np.ndarray:
@@ -258,12 +300,61 @@ class FreeAngleFit:
     divergence_before: float  # J at the Eq. (21) R with its likelihood t
 
 
+#: Angles at which the profile of J over the free angle is sampled (:class:`_AngleProfile`).
+_PROFILE_SAMPLES = np.arange(5) * (2.0 * np.pi / 5)
+
+
+def _angle_basis(phi: np.ndarray) -> np.ndarray:
+    """(..., 5): 1, cos phi, sin phi, cos 2 phi, sin 2 phi."""
+    return np.stack(
+        [np.ones_like(phi), np.cos(phi), np.sin(phi), np.cos(2 * phi), np.sin(2 * phi)], -1
+    )
+
+
+class _AngleProfile:
+    """J(R(phi), t(phi)) minimised over t, in closed form for all phi at once.
+
+    R(phi) = Q_A Rot_k(phi) W Q_B^T has entries in span{1, cos phi, sin phi}, so every
+    entry of Ad(R) Sigma_B Ad(R)^T and of its inverse, and with them J(R, 0), G and h of
+    :func:`_normal_equations` (linear in those), are trigonometric polynomials of degree 2
+    in phi: five samples per family determine them exactly. The profile is then
+    J*(phi) = J(R, 0) - h^T G^-1 h, one 3 x 3 solve per angle.
+    """
+
+    def __init__(self, rotations, cov_a: np.ndarray, cov_b: np.ndarray) -> None:
+        samples = np.broadcast_to(_PROFILE_SAMPLES, (2, 5))
+        R = rotations(samples).reshape(10, 3, 3)
+        ca, cb = np.broadcast_to(cov_a, (10, 6, 6)), np.broadcast_to(cov_b, (10, 6, 6))
+        covs = np.concatenate([ca, cb])
+        inverses = se3.stack_inv(covs)
+        well = se3._quiet_call(_well_conditioned, covs[[0, 10]], inverses[[0, 10]])
+        # J is a divergence (>= 0) only for positive definite covariances; linearized
+        # bootstrap replicates can be slightly indefinite
+        definite = np.linalg.eigvalsh(np.stack([cov_a, cov_b]))[:, 0] > 0
+        self.ok = bool(well.all() and definite.all())
+        normal, rhs = _normal_equations(R, covs, inverses)
+        c = jeffreys_divergence(R, np.zeros((10, 3)), ca, cb)
+        values = np.concatenate([c[:, None], normal.reshape(10, 9), rhs.reshape(10, 3)], 1)
+        self.coefficients = np.linalg.solve(
+            _angle_basis(_PROFILE_SAMPLES), values.reshape(2, 5, 13)
+        )
+
+    def __call__(self, phi: np.ndarray) -> np.ndarray:
+        """J* at angles phi (2, n) of the two families, (2, n)."""
+        values = _angle_basis(phi) @ self.coefficients  # (2, n, 13)
+        G = values[..., 1:10].reshape(*phi.shape, 3, 3)
+        h = values[..., 10:, None]
+        return values[..., 0] - (np.swapaxes(h, -1, -2) @ se3.stack_solve(G, h))[..., 0, 0]
+
+
 def _profile(R: np.ndarray, cov_a: np.ndarray, cov_b: np.ndarray) -> tuple[np.ndarray, ...]:
     """(t, J) with t the likelihood translation of each R (m, 3, 3) for one problem."""
     m = R.shape[0]
     ca = np.broadcast_to(cov_a, (m, 6, 6))
     cb = np.broadcast_to(cov_b, (m, 6, 6))
-    t = translation_likelihood(R, ca, cb)
+    t, ok = likelihood_joint(R, np.concatenate([ca, cb]))
+    if t is None or False in ok:  # J undefined: refine_free_angle gives up
+        return np.zeros((m, 3)), np.full(m, np.nan)
     return t, jeffreys_divergence(R, t, ca, cb)
 
 
@@ -274,6 +365,7 @@ def refine_free_angle(
     mean_b: np.ndarray,
     cov_b: np.ndarray,
     tie_ratio: float = 0.5,
+    max_turn: float | None = None,
 ) -> FreeAngleFit | None:
     """R_X with the angle that Eqs. (19)-(21) leave free chosen by the likelihood J.
 
@@ -290,6 +382,8 @@ def refine_free_angle(
     those with J no larger than R0's are admissible, and among them the Eq. (17) rotation
     residual |R_MA R - R R_MB| decides, then (within ``tie_ratio``, as in Eq. 21's choice)
     the Eq. (17) translation residual. The result's J is never larger than R0's.
+
+    ``max_turn`` (rad), when given, admits only candidates at most that far from R0.
 
     Returns None when no candidate lowers J by more than round-off (then Eq. (21)'s R0
     stands: on exact data it already makes J zero) or when J is undefined.
@@ -311,8 +405,10 @@ def refine_free_angle(
 
     step = 2.0 * np.pi / FREE_ANGLE_STEPS
     grid = np.broadcast_to(np.arange(FREE_ANGLE_STEPS) * step - np.pi, (2, FREE_ANGLE_STEPS))
-    _, J = _profile(rotations(grid).reshape(-1, 3, 3), cov_a, cov_b)
-    J = J.reshape(2, FREE_ANGLE_STEPS)
+    profile = _AngleProfile(rotations, cov_a, cov_b)
+    if not profile.ok:
+        return None
+    J = profile(grid)
     if not np.isfinite(J).all():
         return None
     best = np.argmin(J, axis=1)
@@ -323,8 +419,7 @@ def refine_free_angle(
     # polish: a finer grid of +-1 step around each, then a parabola through the best three
     offsets = np.linspace(-step, step, FREE_ANGLE_POLISH_STEPS)
     fine = centres[..., None] + offsets  # (2, 2, P)
-    _, J_fine = _profile(rotations(fine.reshape(2, -1)).reshape(-1, 3, 3), cov_a, cov_b)
-    J_fine = J_fine.reshape(2, 2, -1)
+    J_fine = profile(fine.reshape(2, -1)).reshape(2, 2, -1)
     i = np.clip(np.argmin(J_fine, axis=2), 1, FREE_ANGLE_POLISH_STEPS - 2)
     left, mid, right = (
         np.take_along_axis(J_fine, (i + d)[..., None], 2)[..., 0] for d in (-1, 0, 1)
@@ -342,7 +437,12 @@ def refine_free_angle(
         return None
     # Eq. (17) decides between the candidates J cannot tell apart; only candidates that fit
     # Eq. (18) at least as well as R0 are admissible, so the result never has a larger J.
-    admissible = np.flatnonzero(J_best <= J0[0])
+    admissible = J_best <= J0[0]
+    if max_turn is not None:  # only turns of at most max_turn from R0
+        admissible &= se3.rotation_angle(R0.T[None] @ R) <= max_turn
+    admissible = np.flatnonzero(admissible)
+    if admissible.size == 0:
+        return None
     R, t, J_best = R[admissible], t[admissible], J_best[admissible]
     X = se3.make_transform(R, t)
     rot_cost = np.linalg.norm(mean_a[:3, :3] @ R - R @ mean_b[:3, :3], axis=(1, 2))
