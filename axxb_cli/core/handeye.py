@@ -54,6 +54,7 @@ __all__ = [
     "axis_spread",
     "daniilidis",
     "horaud",
+    "lstsq_stacked",
     "park",
     "quaternions",
     "translation_lsq",
@@ -160,15 +161,19 @@ def _right_matrix(q: np.ndarray) -> np.ndarray:
     )
 
 
-def _lstsq_normal(M: np.ndarray, b: np.ndarray) -> np.ndarray:
+def lstsq_stacked(M: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Least-squares solution of the stacked system ``M_i x = b_i`` (M (n, r, k), b (n, r)).
 
     Normal equations with Jacobi (column) scaling, solved by an eigen-decomposition so
     that a rank-deficient system gives the minimum-norm solution (what a least-squares
-    SVD solve gives) instead of noise.
+    SVD solve gives) instead of noise. Much faster than ``numpy.linalg.lstsq`` on tall
+    systems; the squared condition number is harmless at the scales met here (columns
+    are equilibrated first).
     """
-    N = np.einsum("nri,nrj->ij", M, M)
-    g = np.einsum("nri,nr->i", M, b)
+    k = M.shape[-1]
+    flat = M.reshape(-1, k)
+    N = flat.T @ flat
+    g = flat.T @ b.reshape(-1)
     d = np.sqrt(np.diag(N))
     d = np.where(d > 0, d, 1.0)
     Ns = N / d[:, None] / d[None, :]
@@ -186,7 +191,7 @@ def translation_lsq(A: np.ndarray, B: np.ndarray, R_X: np.ndarray) -> np.ndarray
     """
     M = _EYE3 - A[:, :3, :3]
     b = A[:, :3, 3] - B[:, :3, 3] @ R_X.T
-    return _lstsq_normal(M, b)
+    return lstsq_stacked(M, b)
 
 
 def _normalise_rotation(M: np.ndarray) -> np.ndarray:
@@ -229,7 +234,7 @@ def tsai(A: np.ndarray, B: np.ndarray, select: bool = True) -> np.ndarray:
         keep = (norm_a >= low) & (norm_b >= low) & (norm_a <= high) & (norm_b <= high)
         if np.count_nonzero(keep) >= 2 and not np.all(keep):
             A, B, p_a, p_b = A[keep], B[keep], p_a[keep], p_b[keep]
-    p_prime = _lstsq_normal(se3.so3_hat(p_a + p_b), p_b - p_a)
+    p_prime = lstsq_stacked(se3.so3_hat(p_a + p_b), p_b - p_a)
     p_x = 2.0 * p_prime / np.sqrt(1.0 + p_prime @ p_prime)
     half = 0.5 * p_x  # q_x's vector part: sin(theta / 2) n
     w = np.sqrt(max(0.0, 1.0 - half @ half))
@@ -296,7 +301,7 @@ def andreff(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     M[:, 9:, 9:] = _EYE3 - R_a
     b = np.zeros((n, 12))
     b[:, 9:] = A[:, :3, 3]
-    x = _lstsq_normal(M, b)
+    x = lstsq_stacked(M, b)
     R = _normalise_rotation(x[:9].reshape(3, 3))
     return se3.make_transform(R, x[9:])
 
