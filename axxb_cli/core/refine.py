@@ -244,9 +244,7 @@ def _as_stack(name: str, M: np.ndarray) -> np.ndarray:
     return M
 
 
-def refine_motions(
-    A: np.ndarray, B: np.ndarray, X0: np.ndarray, loss: str = "huber"
-) -> Refinement:
+def refine_motions(A: np.ndarray, B: np.ndarray, X0: np.ndarray, loss: str = "huber") -> Refinement:
     """Refine X on paired motions (n, 4, 4): residual of ``A_i X`` against ``X B_i``.
 
     Rotation residual: rotation vector of ``(X B_i)^-1 A_i X`` restricted to rotation,
