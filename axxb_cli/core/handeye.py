@@ -327,6 +327,8 @@ def daniilidis(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     singular values (here: eigenvectors of its 8x8 Gram matrix), ``lambda_1 v_7 + lambda_2
     v_8``; the constraints ``q^T q' = 0`` and ``q^T q = 1`` fix lambda (Eqs. 34-35: a
     quadratic in s = lambda_1 / lambda_2, the root with the larger ``|q|^2`` taken).
+    The rotation and translation rows share one SVD, so on noisy data the answer depends
+    on the length unit (as in the paper and OpenCV).
     """
     A, B = _check(A, B)
     a, a_dual = _dual_quaternions(A)
