@@ -93,31 +93,47 @@ def all_pairs(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     P = np.asarray(P, dtype=np.float64)
     Q = np.asarray(Q, dtype=np.float64)
     i, j = np.triu_indices(P.shape[0], k=1)
-    P_inv = se3.inverse(P)
-    Q_inv = se3.inverse(Q)
-    return P_inv[j] @ P[i], Q_inv[j] @ Q[i]
+    return _relative(P, i, j), _relative(Q, i, j)
+
+
+def _relative(T: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """T_j^-1 T_i for index arrays i, j (rotation and translation parts only)."""
+    R_jt = np.swapaxes(T[j, :3, :3], 1, 2)
+    out = np.zeros((i.shape[0], 4, 4))
+    out[:, :3, :3] = R_jt @ T[i, :3, :3]
+    out[:, :3, 3] = (R_jt @ (T[i, :3, 3] - T[j, :3, 3])[:, :, None])[:, :, 0]
+    out[:, 3, 3] = 1.0
+    return out
 
 
 def quaternions(R: np.ndarray) -> np.ndarray:
     """Unit quaternions ``(..., 4)`` = (w, x, y, z) of rotations, with w >= 0.
 
-    Built from the closed-form logarithm (angle in [0, pi]), so that q and the rotation
-    vector agree exactly and the sign is the same for conjugate rotations (A and B of one
-    motion have the same angle, hence the same w).
+    ``w = sqrt(1 + tr R) / 2`` and ``v = vee(R - R^T) / (4 w)`` where w is not small (angles
+    below about 150 deg); otherwise from the closed-form logarithm (angle in [0, pi],
+    exact near pi). w >= 0 everywhere, so conjugate rotations (A and B of one motion, which
+    have the same angle) get the same sign.
     """
-    omega = se3.so3_log(R)
-    theta = np.sqrt(np.einsum("...i,...i->...", omega, omega))
-    half = 0.5 * theta
-    # sin(theta / 2) / theta, with its series near 0
-    with np.errstate(invalid="ignore", divide="ignore"):
-        coefficient = np.where(theta > 1e-4, np.sin(half) / np.where(theta > 0, theta, 1.0), 0.5)
-    small = theta <= 1e-4
-    if np.any(small):
-        coefficient = np.where(small, 0.5 - theta * theta / 48.0, coefficient)
-    q = np.empty((*omega.shape[:-1], 4))
-    q[..., 0] = np.cos(half)
-    q[..., 1:] = coefficient[..., None] * omega
-    return q
+    R = np.asarray(R, dtype=np.float64)
+    lead = R.shape[:-2]
+    flat = R.reshape(-1, 3, 3)
+    trace = flat[:, 0, 0] + flat[:, 1, 1] + flat[:, 2, 2]
+    q = np.empty((flat.shape[0], 4))
+    w = 0.5 * np.sqrt(np.maximum(1.0 + trace, 0.0))
+    q[:, 0] = w
+    fast = w > 0.25
+    inv = 0.25 / np.where(fast, w, 1.0)
+    q[:, 1] = (flat[:, 2, 1] - flat[:, 1, 2]) * inv
+    q[:, 2] = (flat[:, 0, 2] - flat[:, 2, 0]) * inv
+    q[:, 3] = (flat[:, 1, 0] - flat[:, 0, 1]) * inv
+    if not np.all(fast):
+        slow = ~fast
+        omega = se3.so3_log(flat[slow])
+        theta = np.sqrt(np.einsum("ni,ni->n", omega, omega))
+        half = 0.5 * theta
+        q[slow, 0] = np.cos(half)
+        q[slow, 1:] = (np.sin(half) / theta)[:, None] * omega  # theta > 2.6 here
+    return q.reshape(*lead, 4)
 
 
 def _quaternion_to_rotation(q: np.ndarray) -> np.ndarray:
@@ -161,6 +177,13 @@ def _right_matrix(q: np.ndarray) -> np.ndarray:
     )
 
 
+_QUATERNION_BASIS = np.eye(4)
+#: L(e_i)^T R(e_j) for the unit quaternions e_i: (4, 4, 4, 4).
+_LR_BASIS = np.einsum(
+    "iab,jac->ijbc", _left_matrix(_QUATERNION_BASIS), _right_matrix(_QUATERNION_BASIS)
+)
+
+
 def lstsq_stacked(M: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Least-squares solution of the stacked system ``M_i x = b_i`` (M (n, r, k), b (n, r)).
 
@@ -172,15 +195,7 @@ def lstsq_stacked(M: np.ndarray, b: np.ndarray) -> np.ndarray:
     """
     k = M.shape[-1]
     flat = M.reshape(-1, k)
-    N = flat.T @ flat
-    g = flat.T @ b.reshape(-1)
-    d = np.sqrt(np.diag(N))
-    d = np.where(d > 0, d, 1.0)
-    Ns = N / d[:, None] / d[None, :]
-    w, V = np.linalg.eigh(Ns)
-    keep = w > w[-1] * 1e-14
-    y = V[:, keep] @ ((V[:, keep].T @ (g / d)) / w[keep])
-    return y / d
+    return _solve_normal(flat.T @ flat, flat.T @ b.reshape(-1))
 
 
 def translation_lsq(A: np.ndarray, B: np.ndarray, R_X: np.ndarray) -> np.ndarray:
@@ -189,9 +204,24 @@ def translation_lsq(A: np.ndarray, B: np.ndarray, R_X: np.ndarray) -> np.ndarray
     Tsai & Lenz (1989) Eq. 15 (as ``(R_A - I) t_X = R_X t_B - t_A``), used alike by Park &
     Martin (1994, Sec. 3) and Horaud & Dornaika (1995, Sec. 7) after their rotation.
     """
-    M = _EYE3 - A[:, :3, :3]
+    R_a = A[:, :3, :3]
     b = A[:, :3, 3] - B[:, :3, 3] @ R_X.T
-    return lstsq_stacked(M, b)
+    n = A.shape[0]
+    S = R_a.sum(axis=0)
+    N = 2.0 * n * _EYE3 - S - S.T  # sum (I - R_A)^T (I - R_A)
+    g = b.sum(axis=0) - np.einsum("nji,nj->i", R_a, b)  # sum (I - R_A)^T b
+    return _solve_normal(N, g)
+
+
+def _solve_normal(N: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """x = N^+ g for a symmetric positive semi-definite normal matrix, Jacobi-scaled; the
+    minimum-norm solution when N is (numerically) singular."""
+    d = np.sqrt(np.diag(N))
+    d = np.where(d > 0, d, 1.0)
+    w, V = np.linalg.eigh(N / d[:, None] / d[None, :])
+    keep = w > w[-1] * 1e-14
+    y = V[:, keep] @ ((V[:, keep].T @ (g / d)) / w[keep])
+    return y / d
 
 
 def _normalise_rotation(M: np.ndarray) -> np.ndarray:
@@ -234,7 +264,12 @@ def tsai(A: np.ndarray, B: np.ndarray, select: bool = True) -> np.ndarray:
         keep = (norm_a >= low) & (norm_b >= low) & (norm_a <= high) & (norm_b <= high)
         if np.count_nonzero(keep) >= 2 and not np.all(keep):
             A, B, p_a, p_b = A[keep], B[keep], p_a[keep], p_b[keep]
-    p_prime = lstsq_stacked(se3.so3_hat(p_a + p_b), p_b - p_a)
+    # normal equations of skew(s) p' = d, s = p_a + p_b, d = p_b - p_a:
+    # sum skew(s)^T skew(s) = sum (|s|^2 I - s s^T), sum skew(s)^T d = sum d x s
+    s_ab = p_a + p_b
+    d_ab = p_b - p_a
+    S = s_ab.T @ s_ab
+    p_prime = _solve_normal(np.trace(S) * _EYE3 - S, np.cross(d_ab, s_ab).sum(axis=0))
     p_x = 2.0 * p_prime / np.sqrt(1.0 + p_prime @ p_prime)
     half = 0.5 * p_x  # q_x's vector part: sin(theta / 2) n
     w = np.sqrt(max(0.0, 1.0 - half @ half))
@@ -271,8 +306,11 @@ def horaud(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     A, B = _check(A, B)
     q_a = quaternions(A[:, :3, :3])
     q_b = quaternions(B[:, :3, :3])
-    D = _left_matrix(q_a) - _right_matrix(q_b)
-    S = np.einsum("nki,nkj->ij", D, D)
+    # sum (L(a) - R(b))^T (L(a) - R(b)) = 2 n I - (M + M^T) for unit quaternions, with
+    # M = sum L(a)^T R(b) bilinear in (a, b): M = sum_ij C_ij L(e_i)^T R(e_j), C = sum a b^T
+    C = q_a.T @ q_b
+    M = np.einsum("ij,ijkl->kl", C, _LR_BASIS)
+    S = 2.0 * A.shape[0] * np.eye(4) - M - M.T
     _, vectors = np.linalg.eigh(S)
     R = _quaternion_to_rotation(vectors[:, 0])
     return se3.make_transform(R, translation_lsq(A, B, R))
@@ -293,15 +331,25 @@ def andreff(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     A, B = _check(A, B)
     n = A.shape[0]
     R_a, R_b = A[:, :3, :3], B[:, :3, :3]
-    M = np.zeros((n, 12, 12))
-    M[:, :9, :9] = np.eye(9) - np.einsum("nij,nkl->nikjl", R_a, R_b).reshape(n, 9, 9)
-    t_b = B[:, :3, 3]
-    for row in range(3):  # I_3 (x) t_B^T: row r of R_X dotted with t_B
-        M[:, 9 + row, 3 * row : 3 * row + 3] = t_b
-    M[:, 9:, 9:] = _EYE3 - R_a
-    b = np.zeros((n, 12))
-    b[:, 9:] = A[:, :3, 3]
-    x = lstsq_stacked(M, b)
+    t_a, t_b = A[:, :3, 3], B[:, :3, 3]
+    # Normal equations of the stacked system, block by block (M_i = [[I - K_i, 0],
+    # [T_i, I - R_A]], K_i = R_A (x) R_B orthogonal, T_i = I_3 (x) t_B^T, b_i = (0, t_A)).
+    C = (R_a.reshape(n, 9).T @ R_b.reshape(n, 9)).reshape(3, 3, 3, 3)
+    K = C.transpose(0, 2, 1, 3).reshape(9, 9)  # sum_i R_A (x) R_B
+    S_a = R_a.sum(axis=0)
+    N = np.empty((12, 12))
+    N[:9, :9] = 2.0 * n * np.eye(9) - K - K.T + np.kron(_EYE3, t_b.T @ t_b)
+    # sum T^T (I - R_A): [(r, c), m] = sum t_B[c] (delta_rm - R_A[r, m])
+    cross = np.einsum("c,rm->rcm", t_b.sum(axis=0), _EYE3) - (
+        t_b.T @ R_a.reshape(n, 9)
+    ).reshape(3, 3, 3).transpose(1, 0, 2)
+    N[:9, 9:] = cross.reshape(9, 3)
+    N[9:, :9] = N[:9, 9:].T
+    N[9:, 9:] = 2.0 * n * _EYE3 - S_a - S_a.T
+    g = np.empty(12)
+    g[:9] = (t_a.T @ t_b).reshape(9)
+    g[9:] = t_a.sum(axis=0) - np.einsum("nji,nj->i", R_a, t_a)
+    x = _solve_normal(N, g)
     R = _normalise_rotation(x[:9].reshape(3, 3))
     return se3.make_transform(R, x[9:])
 
@@ -309,10 +357,21 @@ def andreff(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 def _dual_quaternions(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(q, q') of transforms: q with w >= 0, q' = 1/2 (0, t) * q."""
     q = quaternions(T[..., :3, :3])
-    t = np.zeros(q.shape)
-    t[..., 1:] = T[..., :3, 3]
-    q_dual = 0.5 * np.einsum("...ij,...j->...i", _left_matrix(t), q)
+    t = T[..., :3, 3]
+    q_dual = np.empty(q.shape)
+    q_dual[..., 0] = -0.5 * np.einsum("...i,...i->...", t, q[..., 1:])
+    q_dual[..., 1:] = 0.5 * (q[..., :1] * t + np.cross(t, q[..., 1:]))
     return q, q_dual
+
+
+def _skew_block(d: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """[d | skew(s)] (n, 3, 4) for vectors d, s (n, 3)."""
+    out = np.zeros((d.shape[0], 3, 4))
+    out[:, :, 0] = d
+    out[:, 0, 2], out[:, 0, 3] = -s[:, 2], s[:, 1]
+    out[:, 1, 1], out[:, 1, 3] = s[:, 2], -s[:, 0]
+    out[:, 2, 1], out[:, 2, 2] = -s[:, 1], s[:, 0]
+    return out
 
 
 def daniilidis(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -333,15 +392,15 @@ def daniilidis(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     A, B = _check(A, B)
     a, a_dual = _dual_quaternions(A)
     b, b_dual = _dual_quaternions(B)
-    n = A.shape[0]
-    S = np.zeros((n, 6, 8))
-    S[:, :3, 0] = a[:, 1:] - b[:, 1:]
-    S[:, :3, 1:4] = se3.so3_hat(a[:, 1:] + b[:, 1:])
-    S[:, 3:, 0] = a_dual[:, 1:] - b_dual[:, 1:]
-    S[:, 3:, 1:4] = se3.so3_hat(a_dual[:, 1:] + b_dual[:, 1:])
-    S[:, 3:, 4] = S[:, :3, 0]
-    S[:, 3:, 5:8] = S[:, :3, 1:4]
-    G = np.einsum("nki,nkj->ij", S, S)
+    # S_i = [[U, 0], [U', U]] with U = [a - b | skew(a + b)], U' = the same of a', b'
+    U = _skew_block(a[:, 1:] - b[:, 1:], a[:, 1:] + b[:, 1:]).reshape(-1, 4)
+    V = _skew_block(a_dual[:, 1:] - b_dual[:, 1:], a_dual[:, 1:] + b_dual[:, 1:]).reshape(-1, 4)
+    UU = U.T @ U
+    G = np.empty((8, 8))
+    G[:4, :4] = UU + V.T @ V
+    G[:4, 4:] = V.T @ U
+    G[4:, :4] = G[:4, 4:].T
+    G[4:, 4:] = UU
     _, vectors = np.linalg.eigh(G)
     v1, v2 = vectors[:, 1], vectors[:, 0]  # second-smallest and smallest (OpenCV's v7, v8)
     u1, w1, u2, w2 = v1[:4], v1[4:], v2[:4], v2[4:]
