@@ -7,7 +7,8 @@ threshold-free sibling (Rousseeuw 1984; breakdown point 50 %):
    :data:`MIN_AXIS_ANGLE_DEG` apart in both streams and whose angles exceed
    :data:`MIN_SAMPLE_ANGLE_DEG`, each solved in closed form (Park & Martin's rotation, the
    least-squares translation; batched over all hypotheses at once);
-2. every hypothesis is scored on every motion by the rotation angle of
+2. every hypothesis is scored (on all motions, or a seeded random subset of
+   :data:`SCORE_MOTIONS` of them) by the rotation angle of
    ``(X B_i)^-1 A_i X`` and the translation residual ``||t(A_i X) - t(X B_i)||``, each divided
    by the smallest median over the hypotheses (so that neither unit dominates), squared and
    summed; the hypothesis with the least median of that sum wins;
@@ -43,6 +44,7 @@ __all__ = [
     "MAX_ROUNDS",
     "MIN_AXIS_ANGLE_DEG",
     "MIN_SAMPLE_ANGLE_DEG",
+    "SCORE_MOTIONS",
     "POSE_INLIER_FRACTION",
     "Consensus",
     "consensus_motions",
@@ -52,6 +54,8 @@ __all__ = [
 
 #: Number of minimal-sample hypotheses.
 HYPOTHESES = 300
+#: Hypotheses are scored on at most this many motions (a seeded random subset).
+SCORE_MOTIONS = 256
 #: Minimal samples need axes at least this far apart (deg), in both streams.
 MIN_AXIS_ANGLE_DEG = 15.0
 #: ... and rotation angles above this (deg).
@@ -125,6 +129,27 @@ def motion_residuals(A: np.ndarray, B: np.ndarray, X: np.ndarray) -> tuple[np.nd
     diff = t_ax - t_xb
     trans = np.sqrt(np.einsum("kni,kni->kn", diff, diff))
     return (rot[0], trans[0]) if single else (rot, trans)
+
+
+def _hypothesis_residuals(
+    A: np.ndarray, B: np.ndarray, Xs: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`motion_residuals` for many hypotheses (k, 4, 4) at once, by BLAS products.
+
+    The rotation angle comes from the trace only, ``tr(R_B^T R_X^T R_A R_X) =
+    vec(R_A)^T (R_X (x) R_X) vec(R_B)`` (accurate to about 1e-8 rad near 0, ample for
+    ranking hypotheses); (k, n) arrays.
+    """
+    n, k = A.shape[0], Xs.shape[0]
+    R_x, t_x = Xs[:, :3, :3], Xs[:, :3, 3]
+    K = np.einsum("kai,kbj->kabij", R_x, R_x).reshape(k, 9, 9)
+    traces = np.einsum("knq,nq->kn", A[:, :3, :3].reshape(n, 9) @ K, B[:, :3, :3].reshape(n, 9))
+    rot = np.arccos(np.clip(0.5 * (traces - 1.0), -1.0, 1.0))
+    t_ax = (A[:, :3, :3].reshape(3 * n, 3) @ t_x.T).reshape(n, 3, k)  # R_A t_X
+    t_xb = (R_x.reshape(3 * k, 3) @ B[:, :3, 3].T).reshape(k, 3, n)  # R_X t_B
+    diff = t_ax.transpose(2, 0, 1) + A[None, :, :3, 3] - t_xb.transpose(0, 2, 1) - t_x[:, None, :]
+    trans = np.sqrt(np.einsum("kni,kni->kn", diff, diff))
+    return rot, trans
 
 
 def _minimal_samples(
@@ -220,7 +245,10 @@ def consensus_motions(
             f"{MIN_AXIS_ANGLE_DEG:g} deg apart: X is not determined (single-axis motion?)"
         )
     candidates = _minimal_solve(A, B, i, j)
-    rot, trans = motion_residuals(A, B, candidates)
+    # score on a seeded subset of at most SCORE_MOTIONS motions (the median of a random
+    # subset estimates the median of all; the final classification uses every motion)
+    scored = np.arange(n) if n <= SCORE_MOTIONS else np.sort(rng.choice(n, SCORE_MOTIONS, False))
+    rot, trans = _hypothesis_residuals(A[scored], B[scored], candidates)
     tiny = np.finfo(np.float64).tiny
     med_r = np.median(rot, axis=1)
     med_t = np.median(trans, axis=1)
@@ -229,14 +257,15 @@ def consensus_motions(
     combined = (rot / s_r) ** 2 + (trans / s_t) ** 2
     score = np.median(combined, axis=1)
     best = int(np.argmin(score))
-    sigma_r, sigma_t = _scales(rot[best], trans[best])
+    X = candidates[best]
+    rot_best, trans_best = motion_residuals(A, B, X)
+    sigma_r, sigma_t = _scales(rot_best, trans_best)
     floor_t = 1e-12 * max(float(np.median(np.linalg.norm(A[:, :3, 3], axis=1))), tiny)
 
     def classify(r: np.ndarray, s: np.ndarray, sr: float, st: float) -> np.ndarray:
         return _within(r, s, sr, st, floor_t)
 
-    mask = classify(rot[best], trans[best], sigma_r, sigma_t)
-    X = candidates[best]
+    mask = classify(rot_best, trans_best, sigma_r, sigma_t)
     rounds = 0
     for rounds in range(1, MAX_ROUNDS + 1):  # noqa: B007 - reported
         if np.count_nonzero(mask) < 2:

@@ -93,17 +93,7 @@ def all_pairs(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     P = np.asarray(P, dtype=np.float64)
     Q = np.asarray(Q, dtype=np.float64)
     i, j = np.triu_indices(P.shape[0], k=1)
-    return _relative(P, i, j), _relative(Q, i, j)
-
-
-def _relative(T: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """T_j^-1 T_i for index arrays i, j (rotation and translation parts only)."""
-    R_jt = np.swapaxes(T[j, :3, :3], 1, 2)
-    out = np.zeros((i.shape[0], 4, 4))
-    out[:, :3, :3] = R_jt @ T[i, :3, :3]
-    out[:, :3, 3] = (R_jt @ (T[i, :3, 3] - T[j, :3, 3])[:, :, None])[:, :, 0]
-    out[:, 3, 3] = 1.0
-    return out
+    return se3.inverse(P)[j] @ P[i], se3.inverse(Q)[j] @ Q[i]
 
 
 def quaternions(R: np.ndarray) -> np.ndarray:
@@ -340,9 +330,9 @@ def andreff(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     N = np.empty((12, 12))
     N[:9, :9] = 2.0 * n * np.eye(9) - K - K.T + np.kron(_EYE3, t_b.T @ t_b)
     # sum T^T (I - R_A): [(r, c), m] = sum t_B[c] (delta_rm - R_A[r, m])
-    cross = np.einsum("c,rm->rcm", t_b.sum(axis=0), _EYE3) - (
-        t_b.T @ R_a.reshape(n, 9)
-    ).reshape(3, 3, 3).transpose(1, 0, 2)
+    cross = np.einsum("c,rm->rcm", t_b.sum(axis=0), _EYE3) - (t_b.T @ R_a.reshape(n, 9)).reshape(
+        3, 3, 3
+    ).transpose(1, 0, 2)
     N[:9, 9:] = cross.reshape(9, 3)
     N[9:, :9] = N[:9, 9:].T
     N[9:, 9:] = 2.0 * n * _EYE3 - S_a - S_a.T
