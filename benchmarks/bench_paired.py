@@ -126,7 +126,7 @@ def main() -> str | None:
     print("\n2. robot-world P X = Y Q")
     print(header)
     for name, solver in robotworld.METHODS.items():
-        ours_ms, (X, Y) = timed(lambda solver=solver: solver(P, Q), args.repeat)
+        ours_ms, (X, _Y) = timed(lambda solver=solver: solver(P, Q), args.repeat)
         if cv2 is None:
             print(f"{name:<11} {ours_ms:8.3f}")
             continue

@@ -55,7 +55,7 @@ def test_exact_data_does_not_move() -> None:
 
 
 def test_exact_data_from_a_wrong_start_converges_to_the_truth() -> None:
-    t, P, Q = exact_streams()
+    _t, P, Q = exact_streams()
     X0 = X_TRUE @ se3.exp(START_ERROR)
     result = refine.refine_poses(P, Q, X0)  # Y0 from y_from_x of the wrong X0
     assert result.success
@@ -67,7 +67,7 @@ def test_exact_data_from_a_wrong_start_converges_to_the_truth() -> None:
 
 def test_refinement_improves_a_closed_form_start() -> None:
     rng = np.random.default_rng(30)
-    P, Q, X, Y = station(30, rng)
+    P, Q, _X, _Y = station(30, rng)
     P, Q = robot_noise(P, rng), camera_noise(Q, rng)
     A, B = handeye.all_pairs(P, Q)
     start = handeye.tsai(A, B)

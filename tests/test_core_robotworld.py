@@ -41,7 +41,7 @@ def close(T1: np.ndarray, T2: np.ndarray, tol: float) -> None:
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_equals_opencv_on_noisy_data(method: str, setup: str, seed: int) -> None:
     rng = np.random.default_rng(200 + seed)
-    P, Q, X, Y = station(20, rng, setup)
+    P, Q, X, _Y = station(20, rng, setup)
     P, Q = robot_noise(P, rng), camera_noise(Q, rng, scale=3.0)
     X_ours, Y_ours = robotworld.METHODS[method](P, Q)
     X_cv, Y_cv = opencv_xy(P, Q, method)
