@@ -120,6 +120,32 @@ class Refinement:
         return int(self.rotation_residual_rad.shape[0])
 
 
+@dataclass
+class _FitInfo:
+    sigma_r: float
+    sigma_t: float
+    cost: float
+    initial_cost: float
+    success: bool
+    message: str
+    nfev: int
+    passes: int
+    active_mask: np.ndarray
+
+    def fields(self) -> dict[str, object]:
+        """The Refinement fields these fill."""
+        return {
+            "sigma_rotation_rad": self.sigma_r,
+            "sigma_translation": self.sigma_t,
+            "cost": self.cost,
+            "initial_cost": self.initial_cost,
+            "success": self.success,
+            "message": self.message,
+            "nfev": self.nfev,
+            "passes": self.passes,
+        }
+
+
 def robust_sigma(components: np.ndarray) -> float:
     """1.4826 median |c|: the MAD about zero, a Gaussian-consistent scale of residuals."""
     components = np.asarray(components, dtype=np.float64)
@@ -144,7 +170,7 @@ def _fit(
     lower: np.ndarray | None = None,
     upper: np.ndarray | None = None,
     diff_step: np.ndarray | None = None,
-) -> tuple[np.ndarray, dict[str, object]]:
+) -> tuple[np.ndarray, _FitInfo]:
     """The pass loop: scales from the residuals at the current parameters, then a fit."""
     _check_loss(loss)
     p = np.zeros(n_params)
@@ -195,17 +221,17 @@ def _fit(
             break
     assert result is not None
     initial_cost = _robust_cost(fun(np.zeros(n_params)), loss)
-    info = {
-        "sigma_r": scale_r,
-        "sigma_t": scale_t,
-        "cost": float(result.cost),
-        "initial_cost": initial_cost,
-        "success": bool(result.status > 0 and np.all(np.isfinite(p))),
-        "message": str(result.message),
-        "nfev": nfev,
-        "passes": passes,
-        "active_mask": np.asarray(result.active_mask),
-    }
+    info = _FitInfo(
+        sigma_r=scale_r,
+        sigma_t=scale_t,
+        cost=float(result.cost),
+        initial_cost=initial_cost,
+        success=bool(result.status > 0 and np.all(np.isfinite(p))),
+        message=str(result.message),
+        nfev=nfev,
+        passes=passes,
+        active_mask=np.asarray(result.active_mask),
+    )
     return p, info
 
 
@@ -275,14 +301,7 @@ def refine_motions(A: np.ndarray, B: np.ndarray, X0: np.ndarray, loss: str = "hu
         offset=0.0,
         rotation_residual_rad=_angles(rot),
         translation_residual=_angles(trans),
-        sigma_rotation_rad=float(info["sigma_r"]),
-        sigma_translation=float(info["sigma_t"]),
-        cost=float(info["cost"]),
-        initial_cost=float(info["initial_cost"]),
-        success=bool(info["success"]),
-        message=str(info["message"]),
-        nfev=int(info["nfev"]),
-        passes=int(info["passes"]),
+        **info.fields(),  # type: ignore[arg-type]
     )
 
 
@@ -329,14 +348,7 @@ def refine_poses(
         offset=0.0,
         rotation_residual_rad=_angles(rot),
         translation_residual=_angles(trans),
-        sigma_rotation_rad=float(info["sigma_r"]),
-        sigma_translation=float(info["sigma_t"]),
-        cost=float(info["cost"]),
-        initial_cost=float(info["initial_cost"]),
-        success=bool(info["success"]),
-        message=str(info["message"]),
-        nfev=int(info["nfev"]),
-        passes=int(info["passes"]),
+        **info.fields(),  # type: ignore[arg-type]
     )
 
 
@@ -474,7 +486,7 @@ def refine_streams(
     p, info = _fit(residuals, n_params, loss, spread, lower, upper, diff_step)
     X, Y, offset = unpack(p)
     rot, trans = residuals(p)
-    at_bound = bool(estimate_offset and np.asarray(info["active_mask"])[12] != 0)
+    at_bound = bool(estimate_offset and info.active_mask[12] != 0)
     stamps_a = stamps_sparse + offset if b_sparse else stamps_sparse
     return Refinement(
         X=X,
@@ -482,14 +494,7 @@ def refine_streams(
         offset=float(offset),
         rotation_residual_rad=_angles(rot),
         translation_residual=_angles(trans),
-        sigma_rotation_rad=float(info["sigma_r"]),
-        sigma_translation=float(info["sigma_t"]),
-        cost=float(info["cost"]),
-        initial_cost=float(info["initial_cost"]),
-        success=bool(info["success"]),
-        message=str(info["message"]),
-        nfev=int(info["nfev"]),
-        passes=int(info["passes"]),
+        **info.fields(),  # type: ignore[arg-type]
         stamps=stamps_a,
         offset_at_bound=at_bound,
         info={
