@@ -197,3 +197,24 @@ def test_refined_x_beats_the_classical_methods_on_true_pairs(
             np.median([case["classical"][m][component] for case in recordings]) for m in methods
         )
         assert ours <= 1.2 * best
+
+
+def test_noisy_dense_camera_and_sparse_robot() -> None:
+    """The camera is the denser and the noisier stream: the smoother (robot) stream is
+    interpolated, so the cost is not rough in the offset, and the offset is still found."""
+    d = recording(0, rate_a=30.0, rate_b=200.0, offset=-0.02)
+    assert refine.roughness(d["t_a"], d["P"]) < refine.roughness(d["t_b"], d["Q"])
+    Q0 = interpolate_poses(d["t_b"], d["Q"], d["t_a"])
+    X0, _ = robotworld.shah(d["P"], Q0)
+    result = refine.refine_streams(d["t_a"], d["P"], d["t_b"], d["Q"], X0, offset0=0.0)
+    assert result.info["interpolated"] == "A"
+    assert abs(result.offset - d["offset"]) < 0.1 * d["period_fast"]
+    assert transform_difference(result.X, d["X"])[0] < 0.2 * transform_difference(X0, d["X"])[0]
+
+
+def test_roughness_measures_noise() -> None:
+    t, P, _ = exact_streams(step=0.005)
+    smooth = refine.roughness(t, P)
+    noisy = refine.roughness(t, robot_noise(P, np.random.default_rng(1), scale=10.0))
+    assert smooth < 1e-4
+    assert noisy > 10.0 * smooth

@@ -6,10 +6,10 @@ Three problems, one engine (``scipy.optimize.least_squares``, trust-region refle
 - :func:`refine_poses`: X and Y from paired absolute poses, residual of ``P_i X`` against
   ``Y Q_i`` (station data, or streams already paired in time);
 - :func:`refine_streams`: X, Y and the clock offset from two sampled pose trajectories
-  ``(t_a, P)`` and ``(t_b, Q)``: at the sparser stream's stamps the denser stream is
-  interpolated (slerp / linear, :func:`axxb_cli.core.interpolate.interpolate_poses`) at the
-  shifted instants, and the offset is a free parameter, as in ETH's hand_eye_calibration
-  batch optimiser (there with splines).
+  ``(t_a, P)`` and ``(t_b, Q)``: at one stream's stamps the other (by default the smoother
+  one) is interpolated (slerp / linear, :func:`axxb_cli.core.interpolate.interpolate_poses`)
+  at the shifted instants, and the offset is a free parameter, as in ETH's
+  hand_eye_calibration batch optimiser (there with splines).
 
 Residuals and weighting. Each sample i gives a rotation residual r_i (the rotation vector
 of the residual transform ``(Y Q_i)^-1 P_i X`` or ``(X B_i)^-1 A_i X``, radians) and a
@@ -25,7 +25,7 @@ until they settle (at most :data:`MAX_PASSES` passes), so a poor start (wrong of
 closed-form X) does not leave inflated scales behind.
 
 Parameters. ``X = X0 exp(dx)``, ``Y = Y0 exp(dy)`` (right perturbations, twists (omega, v)),
-``offset = offset0 + u T`` with T the denser stream's median period; the offset is
+``offset = offset0 + u T`` with T the interpolated stream's median period; the offset is
 bounded to ``offset0 +- max_shift``.
 
 Offset convention (as axxb_cli.core.sync and ``--time-offset``): the offset is **added to
@@ -53,6 +53,7 @@ __all__ = [
     "refine_poses",
     "refine_streams",
     "robust_sigma",
+    "roughness",
 ]
 
 #: Robust-loss thresholds in units of the noise scale. Huber at 3 sigma leaves 99.7 % of
@@ -70,10 +71,10 @@ SIGMA_FLOOR_ROT = 1e-12
 SIGMA_FLOOR_TRANS = 1e-12
 #: Default bound on the offset change, in multiples of the sparser stream's median period.
 MAX_SHIFT_PERIODS = 10.0
-#: A sample interval longer than this many median periods of the denser stream is a gap.
+#: A sample interval longer than this many median periods of the interpolated stream is a gap.
 GAP_FACTOR = 3.0
 #: At most this many samples enter :func:`refine_streams` (evenly thinned).
-MAX_SAMPLES = 3000
+MAX_SAMPLES = 1500
 
 
 @dataclass
@@ -367,6 +368,25 @@ def _usable(query: np.ndarray, t: np.ndarray, margin: float, max_gap: float) -> 
     return ok
 
 
+#: :func:`refine_streams` (``interpolate="auto"``): roughness within this factor is a tie.
+ROUGHNESS_TIE = 2.0
+
+
+def roughness(t: np.ndarray, poses: np.ndarray) -> float:
+    """Median rotation angle (rad) between the odd samples and the slerp of their even
+    neighbours: measurement noise plus the interpolation error at twice the sample
+    spacing. Unit-free; small for a smooth (or finely sampled, low-noise) stream."""
+    t = np.asarray(t, dtype=np.float64)
+    poses = np.asarray(poses, dtype=np.float64)
+    if t.shape[0] < 3:
+        return float("inf")
+    even_t, even = t[::2], poses[::2]
+    odd = np.arange(1, t.shape[0] - 1, 2)
+    predicted = interpolate_poses(even_t, even, t[odd])
+    R = np.einsum("nji,njk->nik", predicted[:, :3, :3], poses[odd, :3, :3])
+    return float(np.median(se3.rotation_angle(R)))
+
+
 def refine_streams(
     t_a: np.ndarray,
     P: np.ndarray,
@@ -381,6 +401,7 @@ def refine_streams(
     max_gap: float | None = None,
     loss: str = "huber",
     max_samples: int = MAX_SAMPLES,
+    interpolate: str = "auto",
 ) -> Refinement:
     """Refine X, Y and the clock offset on two sampled pose trajectories.
 
@@ -394,15 +415,19 @@ def refine_streams(
             :func:`axxb_cli.core.sync.estimate_offset`.
         estimate_offset: False keeps the offset fixed at ``offset0`` (X and Y only).
         max_shift: bound on |offset - offset0| (default :data:`MAX_SHIFT_PERIODS` periods of
-            the sparser stream). Samples whose interpolation window could leave the denser
-            stream, or cross one of its gaps, over that range are not used.
-        max_gap: a sample interval of the denser stream longer than this is a gap (default
-            :data:`GAP_FACTOR` times its median period).
+            the sparser stream). Samples whose interpolation window could leave the
+            interpolated stream, or cross one of its gaps, over that range are not used.
+        max_gap: a sample interval of the interpolated stream longer than this is a gap
+            (default :data:`GAP_FACTOR` times its median period).
         loss: robust loss, see the module docstring.
         max_samples: at most this many samples (evenly thinned).
+        interpolate: which stream is interpolated, ``"A"``, ``"B"`` or ``"auto"``: the
+            smoother one by :func:`roughness` (interpolating a noisy stream makes the cost
+            rough in the offset at the scale of its sample period), the denser one when
+            their roughness is within a factor :data:`ROUGHNESS_TIE`.
 
-    The residuals are evaluated at the sparser stream's samples (its poses as recorded);
-    the denser stream is interpolated at the corresponding instants on its own clock
+    The residuals are evaluated at the other stream's samples (its poses as recorded);
+    the interpolated stream is evaluated at the corresponding instants on its own clock
     (``t_b + offset`` on A's clock for B's samples, ``t_a - offset`` on B's clock for A's).
 
     Returns:
@@ -416,12 +441,22 @@ def refine_streams(
     if t_a.shape[0] != P.shape[0] or t_b.shape[0] != Q.shape[0]:
         raise ValueError("stamps and poses differ in length")
     X0 = np.asarray(X0, dtype=np.float64)
-    b_sparse = t_b.shape[0] <= t_a.shape[0]
+    # "sparse" below: the stream evaluated at its own stamps; "dense": the interpolated one
+    if interpolate == "auto":
+        rough_a, rough_b = roughness(t_a, P), roughness(t_b, Q)
+        if max(rough_a, rough_b) <= ROUGHNESS_TIE * min(rough_a, rough_b):
+            b_sparse = t_b.shape[0] <= t_a.shape[0]
+        else:
+            b_sparse = rough_a < rough_b
+    elif interpolate in ("A", "B"):
+        b_sparse = interpolate == "A"
+    else:
+        raise ValueError(f"interpolate must be 'auto', 'A' or 'B', not {interpolate!r}")
     t_sparse, t_dense = (t_b, t_a) if b_sparse else (t_a, t_b)
     dense_poses = P if b_sparse else Q
     sparse_poses = Q if b_sparse else P
     period_dense = _median_period(t_dense)
-    period_sparse = _median_period(t_sparse)
+    period_sparse = max(_median_period(t_a), _median_period(t_b))
     if max_shift is None:
         max_shift = MAX_SHIFT_PERIODS * period_sparse
     if not estimate_offset:
@@ -437,8 +472,8 @@ def refine_streams(
         index = index[np.linspace(0, index.shape[0] - 1, max_samples).round().astype(np.int64)]
     if index.shape[0] < 3:
         raise ValueError(
-            f"only {index.shape[0]} samples of the sparser stream lie inside the denser "
-            "stream's coverage (reduce max_shift or check the offset)"
+            f"only {index.shape[0]} samples of one stream lie inside the interpolated one's "
+            "coverage (reduce max_shift or check the offset)"
         )
     stamps_sparse = t_sparse[index]
     fixed = sparse_poses[index]
