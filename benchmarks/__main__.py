@@ -1,7 +1,8 @@
 """``python -m benchmarks [NAME ...] [--list] [-- ARGS]``: run ``bench_*.py`` ``main()``s.
 
-Modules are discovered in this package (``bench_ingest``, ``bench_solvers``, ...); NAME
-may be given with or without the ``bench_`` prefix (default: all). Each ``main()`` is
+Modules are discovered in this package (``bench_ingest``, ``bench_solvers``,
+``bench_paired``, ...); NAME may be given with or without the ``bench_`` prefix (default:
+all). Each ``main()`` is
 called with no arguments while ``sys.argv`` is ``[module, *ARGS]`` (so a module's own
 argument parser sees its defaults, or ARGS, e.g. ``-- --n 10000`` for a quick run) and
 prints its own table; a ``str`` it returns is printed too. A failing benchmark is
