@@ -16,13 +16,13 @@ Two families:
   t_X), :func:`daniilidis` (dual quaternions, one SVD).
 
 The estimators are the ones of OpenCV's ``cv2.calibrateHandEye`` (same equations, same
-weighting, same normalisation), so that fed the same motions they agree to rounding; the
-code is our own. Two deliberate differences, both where OpenCV is wrong or undefined:
-quaternions are taken with a non-negative scalar part for *every* motion (OpenCV's
-matrix-to-quaternion conversion picks the sign by the largest diagonal entry once the
-rotation angle exceeds 120 deg, which can give A and B opposite signs and breaks
-Tsai / Horaud / Daniilidis on such motions), and every rotation returned is projected onto
-SO(3) with det +1.
+weighting, same normalisation; checked against OpenCV 5.1, whose Tsai keeps only motions
+of 17-116 deg, see :data:`TSAI_P_RANGE`), so that fed the same motions they agree to
+rounding; the code is our own. Quaternions are taken with a non-negative scalar part for
+*every* motion (older OpenCV releases took the sign from the largest diagonal entry once
+the angle exceeded 120 deg, which can give A and B opposite signs and breaks Horaud and
+Daniilidis there; current OpenCV flips to w >= 0 as well), and every rotation returned is
+projected onto SO(3) with det +1.
 
 OpenCV's motions: from absolute poses (hand in base P_i, target in camera T_i = Q_i^-1)
 it forms all pairs i < j with ``A = P_j^-1 P_i`` and ``B = T_j T_i^-1 = Q_j^-1 Q_i``;
@@ -191,8 +191,8 @@ def lstsq_stacked(M: np.ndarray, b: np.ndarray) -> np.ndarray:
 def translation_lsq(A: np.ndarray, B: np.ndarray, R_X: np.ndarray) -> np.ndarray:
     """t_X by least squares on ``(I - R_A) t_X = t_A - R_X t_B`` over the stack.
 
-    Tsai & Lenz (1989) Eq. 15 (as ``(R_A - I) t_X = R_X t_B - t_A``), used alike by Park &
-    Martin (1994, Sec. 3) and Horaud & Dornaika (1995, Sec. 7) after their rotation.
+    Tsai & Lenz (1989) Eq. 15 (as ``(R_A - I) t_X = R_X t_B - t_A``), used alike after
+    their rotation by Park & Martin (1994) and Horaud & Dornaika (1995).
     """
     R_a = A[:, :3, :3]
     b = A[:, :3, 3] - B[:, :3, 3] @ R_X.T
@@ -224,7 +224,7 @@ def _normalise_rotation(M: np.ndarray) -> np.ndarray:
 
 
 #: :func:`tsai` keeps the motions whose ``|p| = 2 sin(theta / 2)`` lies in this range in both
-#: streams (rotation angles of about 17.3 to 116.4 deg), as OpenCV (4.10 and later) does.
+#: streams (rotation angles of about 17.3 to 116.4 deg), as current OpenCV (5.1) does.
 TSAI_P_RANGE = (0.3, 1.7)
 
 
@@ -232,15 +232,15 @@ def tsai(A: np.ndarray, B: np.ndarray, select: bool = True) -> np.ndarray:
     """Tsai & Lenz (1989), "A new technique for fully autonomous and efficient 3D robotics
     hand/eye calibration", IEEE Trans. Robotics and Automation 5(3): 345-358.
 
-    With the modified rotation vectors ``p = 2 sin(theta / 2) n`` of R_A and R_B (Eq. 9;
-    here from quaternions with w >= 0) and the Cayley-type vector
+    With the modified rotation vectors ``p = 2 sin(theta / 2) n`` of R_A and R_B (here from
+    quaternions with w >= 0) and the Cayley-type vector
     ``p'_X = tan(theta_X / 2) n_X``, each motion gives the linear equations
     ``skew(p_A + p_B) p'_X = p_B - p_A`` (Eq. 12), solved by least squares over the stack;
-    then ``p_X = 2 p'_X / sqrt(1 + |p'_X|^2)`` (Eq. 14), R_X from p_X (Eq. 10) and t_X from
+    then ``p_X = 2 p'_X / sqrt(1 + |p'_X|^2)`` (Eq. 14), R_X from p_X and t_X from
     Eq. 15 (:func:`translation_lsq`). Needs at least two motions with non-parallel axes.
 
     With ``select`` (default), only motions with ``|p|`` in :data:`TSAI_P_RANGE` in both
-    streams enter both systems, as in OpenCV 4.10+ (small rotations have poorly determined
+    streams enter both systems, as in current OpenCV (small rotations have poorly determined
     axes, and near pi the quaternion sign of A and B can disagree); when fewer than two
     motions pass, all are used.
     """
@@ -272,10 +272,10 @@ def park(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     group", IEEE Trans. Robotics and Automation 10(5): 717-721.
 
     With alpha_i = log R_A, beta_i = log R_B (rotation vectors), ``alpha_i = R_X beta_i``;
-    the least-squares rotation is ``R_X = (M^T M)^-1/2 M^T`` with ``M = sum beta_i alpha_i^T``
-    (Theorem 2 / Eq. 11), computed here as the orthogonal polar factor of M^T by SVD (equal
+    the least-squares rotation is ``R_X = (M^T M)^-1/2 M^T`` with ``M = sum beta_i alpha_i^T``,
+    computed here as the orthogonal polar factor of M^T by SVD (equal
     when M has full rank, and defined for two motions, where M has rank 2); t_X by least
-    squares on ``(I - R_A) t_X = t_A - R_X t_B`` (Eq. 12).
+    squares on ``(I - R_A) t_X = t_A - R_X t_B``.
     """
     A, B = _check(A, B)
     alpha = se3.so3_log(A[:, :3, :3])
@@ -286,12 +286,12 @@ def park(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 def horaud(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """Horaud & Dornaika (1995), "Hand-eye calibration", Int. J. Robotics Research 14(3):
-    195-210 (the linear quaternion solution of the rotation, Sec. 5).
+    195-210 (their linear quaternion solution of the rotation).
 
     ``R_A R_X = R_X R_B`` is ``q_A * q_X - q_X * q_B = (Q(q_A) - W(q_B)) q_X = 0`` with the
     left and right multiplication matrices Q and W (their Appendix A); q_X is the unit
-    eigenvector of the smallest eigenvalue of ``sum (Q(q_A) - W(q_B))^T (Q(q_A) - W(q_B))``
-    (Eq. 40's minimisation). t_X by least squares as in their Sec. 7 (:func:`translation_lsq`).
+    eigenvector of the smallest eigenvalue of ``sum (Q(q_A) - W(q_B))^T (Q(q_A) - W(q_B))``.
+    t_X by least squares (:func:`translation_lsq`).
     """
     A, B = _check(A, B)
     q_a = quaternions(A[:, :3, :3])

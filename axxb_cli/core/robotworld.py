@@ -63,9 +63,9 @@ def shah(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     In the paper's form ``A_i X' = Z B_i`` (A_i = Q_i^-1, B_i = P_i^-1): the rotations satisfy
     ``vec(R_Z) = (R_B (x) R_A) vec(R_X') `` for every i (column-major vec), so vec R_X' and
     vec R_Z are the right and left singular vectors of the largest singular value of
-    ``K = sum_i R_B (x) R_A`` (Sec. 3, Eqs. 11-14); each is rescaled to det +1 and projected
+    ``K = sum_i R_B (x) R_A``; each is rescaled to det +1 and projected
     onto SO(3). The translations follow by linear least squares on
-    ``-R_A t_X' + t_Z = t_A - R_Z t_B`` (Eq. 16).
+    ``-R_A t_X' + t_Z = t_A - R_Z t_B``.
 
     Returns:
         (X, Y): X the eye in the hand frame, Y B's reference frame in A's (``P_i X = Y Q_i``).
