@@ -194,12 +194,26 @@ def translation_lsq(A: np.ndarray, B: np.ndarray, R_X: np.ndarray) -> np.ndarray
     Tsai & Lenz (1989) Eq. 15 (as ``(R_A - I) t_X = R_X t_B - t_A``), used alike after
     their rotation by Park & Martin (1994) and Horaud & Dornaika (1995).
     """
+    return _translation(A, B, R_X)
+
+
+def _translation(
+    A: np.ndarray, B: np.ndarray, R_X: np.ndarray, weights: np.ndarray | None = None
+) -> np.ndarray:
+    """:func:`translation_lsq` with optional 0/1 (or any non-negative) motion weights."""
     R_a = A[:, :3, :3]
     b = A[:, :3, 3] - B[:, :3, 3] @ R_X.T
-    n = A.shape[0]
-    S = R_a.sum(axis=0)
-    N = 2.0 * n * _EYE3 - S - S.T  # sum (I - R_A)^T (I - R_A)
-    g = b.sum(axis=0) - np.einsum("nji,nj->i", R_a, b)  # sum (I - R_A)^T b
+    if weights is None:
+        count = float(A.shape[0])
+        S = R_a.sum(axis=0)
+        b_sum = b.sum(axis=0)
+    else:
+        count = float(weights.sum())
+        S = np.tensordot(weights, R_a, axes=1)
+        b = b * weights[:, None]
+        b_sum = b.sum(axis=0)
+    N = 2.0 * count * _EYE3 - S - S.T  # sum (I - R_A)^T (I - R_A)
+    g = b_sum - np.einsum("nji,nj->i", R_a, b)  # sum (I - R_A)^T b
     return _solve_normal(N, g)
 
 
@@ -253,7 +267,13 @@ def tsai(A: np.ndarray, B: np.ndarray, select: bool = True) -> np.ndarray:
         norm_b = np.sqrt(np.einsum("ni,ni->n", p_b, p_b))
         keep = (norm_a >= low) & (norm_b >= low) & (norm_a <= high) & (norm_b <= high)
         if np.count_nonzero(keep) >= 2 and not np.all(keep):
-            A, B, p_a, p_b = A[keep], B[keep], p_a[keep], p_b[keep]
+            weights = keep.astype(np.float64)
+            p_a = p_a * weights[:, None]  # dropped motions contribute nothing below
+            p_b = p_b * weights[:, None]
+        else:
+            weights = None
+    else:
+        weights = None
     # normal equations of skew(s) p' = d, s = p_a + p_b, d = p_b - p_a:
     # sum skew(s)^T skew(s) = sum (|s|^2 I - s s^T), sum skew(s)^T d = sum d x s
     s_ab = p_a + p_b
@@ -264,7 +284,7 @@ def tsai(A: np.ndarray, B: np.ndarray, select: bool = True) -> np.ndarray:
     half = 0.5 * p_x  # q_x's vector part: sin(theta / 2) n
     w = np.sqrt(max(0.0, 1.0 - half @ half))
     R = _quaternion_to_rotation(np.concatenate([[w], half]))
-    return se3.make_transform(R, translation_lsq(A, B, R))
+    return se3.make_transform(R, _translation(A, B, R, weights))
 
 
 def park(A: np.ndarray, B: np.ndarray) -> np.ndarray:
