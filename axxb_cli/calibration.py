@@ -59,6 +59,8 @@ class Calibration:
             ``uncertainty``), as :meth:`to_dict` writes them.
         findings: the checks' reasons to distrust X (:mod:`axxb_cli.verdict`); the
             :attr:`verdict` is the worst of them.
+        streams: the prepared streams X was solved from (after outliers and the clock
+            offset; ``streams.conditioned``: before them), for figures and trajectories.
     """
 
     X: np.ndarray
@@ -74,6 +76,14 @@ class Calibration:
     rejected: dict[str, list[float]] = field(default_factory=dict)
     sections: dict[str, Any] = field(default_factory=dict)
     findings: list[Finding] = field(default_factory=list)
+    streams: pipeline.Prepared | None = field(default=None, repr=False)
+
+    @property
+    def meaning(self) -> dict[str, str]:
+        """What X and Y are, in words with frame names (:func:`axxb_cli.setup.describe`)."""
+        from axxb_cli.setup import describe
+
+        return describe(self.frames, self.options.setup, self.options.b_measures)
 
     @property
     def verdict(self) -> str:
@@ -104,8 +114,20 @@ class Calibration:
             sections=self.sections,
         )
         document["warnings"] = list(self.warnings)
-        method = {"method": document.pop("method")}
-        return {**method, **verdict_entries(self.findings), **document}
+        robust = document.get("robust")
+        if isinstance(robust, dict):
+            for label, stamps in self.rejected.items():
+                if isinstance(robust.get(label), dict):
+                    robust[label]["rejected_t"] = [float(t) for t in stamps]
+        ordered: dict[str, Any] = {}
+        for key, value in document.items():
+            ordered[key] = value
+            if key == "warnings":
+                ordered["meaning"] = self.meaning
+                if self.options.unit:
+                    ordered["unit"] = self.options.unit
+        method = {"method": ordered.pop("method")}
+        return {**method, **verdict_entries(self.findings), **ordered}
 
     def __repr__(self) -> str:
         from axxb_cli.io.report import quaternion_xyzw
@@ -162,16 +184,22 @@ def resolve_options(options: CalibrationOptions | None, overrides: dict[str, Any
 
 
 def prepare_streams(a: Any, b: Any, options: CalibrationOptions) -> pipeline.Prepared:
-    """Steps 1 and 2 of the pipeline: conditioned, cleaned and synchronised streams."""
+    """Steps 1 and 2 of the pipeline: conditioned, cleaned and synchronised streams
+    (``conditioned``: the streams after step 1)."""
+    import dataclasses
+
     streams = pipeline.condition(as_stream(a, "A"), as_stream(b, "B"), options)
     pipeline.check_bootstrap_scheme(streams)
-    return pipeline.prepare(streams)
+    prepared = pipeline.prepare(streams)
+    return dataclasses.replace(prepared, conditioned=(streams.a, streams.b))
 
 
 def calibrate(
     a: Any,
     b: Any,
     options: CalibrationOptions | None = None,
+    *,
+    progress: Any = None,
     **overrides: Any,
 ) -> Calibration:
     """Solve AX = XB for X from two streams, as ``axxb solve A B`` does.
@@ -180,6 +208,7 @@ def calibrate(
         a, b: the hand (A) and eye (B) streams: :class:`~axxb_cli.core.stream.PoseStream`
             (from :func:`~axxb_cli.io.reader.read_stream`), or motion stacks (n, 4, 4),
             which are taken as motions A_i / B_j (as ``--kind motions``).
+        progress: called with the number of bootstrap replicates just done, or None.
         options: a :class:`~axxb_cli.options.CalibrationOptions`; keyword ``overrides``
             change single options (``calibrate(a, b, method="batch2", bootstrap=0)``).
 
@@ -203,7 +232,13 @@ def calibrate(
     spread = None
     if n_resamples:
         spread, section, more_warnings, summary = pipeline.bootstrap_section(
-            sets, result, n_resamples, opts.seed, pipeline.bootstrap_scheme(streams)
+            sets,
+            result,
+            n_resamples,
+            opts.seed,
+            pipeline.bootstrap_scheme(streams),
+            unit=opts.unit,
+            progress=progress,
         )
         sections["uncertainty"] = section
         warnings += more_warnings
@@ -221,4 +256,5 @@ def calibrate(
         inputs=pipeline.input_summary(streams),
         rejected=dict(streams.rejected),
         sections=sections,
+        streams=streams,
     )

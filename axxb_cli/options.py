@@ -29,6 +29,8 @@ DEFAULT_BOOTSTRAP = 200
 DEFAULT_MAX_DT = 0.05
 #: The default solver (``core.solvers.DEFAULT_METHOD``).
 DEFAULT_METHOD = "batch"
+#: Length units the output can name (``unit``).
+UNITS = ("m", "mm")
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,12 @@ class CalibrationOptions:
         invert_a, invert_b: invert every pose of A / B.
         start, end: keep only poses with start <= t <= end (seconds).
         hand_frame, eye_frame: names of X's parent and child frames in the output.
+        setup: ``eye-in-hand`` or ``eye-to-hand`` (with ``b_measures``): sets
+            ``invert_a`` / ``invert_b`` (:mod:`axxb_cli.setup`, docs/conventions.md).
+        b_measures: ``eye`` (B: the camera in the target / world) or ``target`` (B: the
+            target in the camera, as a marker detector reports it).
+        unit: the input's length unit (``m`` or ``mm``), named in the output; None:
+            unnamed ("input unit").
     """
 
     method: str = DEFAULT_METHOD
@@ -74,8 +82,12 @@ class CalibrationOptions:
     end: float | None = None
     hand_frame: str | None = None
     eye_frame: str | None = None
+    setup: str | None = None
+    b_measures: str | None = None
+    unit: str | None = None
 
     def __post_init__(self) -> None:
+        self._resolve_setup()
         for name, allowed in (
             ("fit", FITS),
             ("motions", CONSTRUCTIONS),
@@ -103,6 +115,42 @@ class CalibrationOptions:
             raise UsageError(
                 f"{option('end', f'{self.end:g}')} is before {option('start', f'{self.start:g}')}"
             )
+
+    def _resolve_setup(self) -> None:
+        """``setup`` + ``b_measures`` set the inversions (a raw inversion that disagrees
+        is an error: the rig is described twice, differently)."""
+        from axxb_cli.setup import B_MEASURES, SETUPS, inversions
+
+        if self.unit not in (*UNITS, None):
+            raise UsageError(f"unit={self.unit!r}: choose one of {', '.join(UNITS)}")
+        if self.setup is None and self.b_measures is None:
+            return
+        if self.setup not in SETUPS:
+            given = "no setup" if self.setup is None else f"setup={self.setup!r}"
+            raise UsageError(
+                f"{given}: {option('b_measures', str(self.b_measures))} needs "
+                f"{option('setup', 'eye-in-hand')} or {option('setup', 'eye-to-hand')}"
+            )
+        if self.b_measures not in B_MEASURES:
+            raise UsageError(
+                f"{option('setup', self.setup)} needs {option('b_measures', 'eye')} (B holds "
+                f"the camera in the target / world) or {option('b_measures', 'target')} (B "
+                "holds the target in the camera, as a marker detector reports it)"
+            )
+        invert_a, invert_b = inversions(self.setup, self.b_measures)
+        raw = (self.invert_a, self.invert_b)
+        if raw != (False, False) and raw != (invert_a, invert_b):
+            raise UsageError(
+                f"{option('setup', self.setup)} {option('b_measures', self.b_measures)} sets "
+                f"the inversions itself; leave out {option('invert_a')} / {option('invert_b')}"
+            )
+        object.__setattr__(self, "invert_a", invert_a)
+        object.__setattr__(self, "invert_b", invert_b)
+
+    @property
+    def unit_label(self) -> str:
+        """The input's length unit for the output's words (``mm``, ``m``, ``input unit``)."""
+        return self.unit or "input unit"
 
     @property
     def pairing_max_dt(self) -> float:

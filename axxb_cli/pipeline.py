@@ -68,6 +68,8 @@ class Prepared:
     trajectories: bool = False
     #: Stamps of the poses rejected as outliers, per stream (``a``, ``b``).
     rejected: dict[str, list[float]] = field(default_factory=dict)
+    #: The streams after step 1 (offset, inversions, window), before outliers and sync.
+    conditioned: tuple[PoseStream, PoseStream] | None = None
 
     @property
     def kind(self) -> str:
@@ -485,12 +487,19 @@ def bootstrap_scheme(streams: Prepared) -> str:
 
 
 def bootstrap_section(
-    sets: Any, result: Any, n_resamples: int, seed: int, scheme: str
+    sets: Any,
+    result: Any,
+    n_resamples: int,
+    seed: int,
+    scheme: str,
+    unit: str | None = None,
+    progress: Any = None,
 ) -> tuple[Any, dict[str, Any], list[str], list[str]]:
     """(Uncertainty or None, ``uncertainty`` section, warnings, summary) of the bootstrap.
 
     A bootstrap that fails (too few resamples solvable) does not fail the run: X stands,
-    and the section holds the reason.
+    and the section holds the reason. ``unit``: the input's length unit for the summary;
+    ``progress``: a callable taking the number of replicates done (where supported).
     """
     from axxb_cli.core import uncertainty
 
@@ -506,6 +515,7 @@ def bootstrap_section(
             t_a=sets.t_a,
             t_b=sets.t_b,
             fit=result.fit or "likelihood",
+            progress=progress,
         )
     except AxxbError as err:
         message = " ".join(str(err).split())
@@ -517,7 +527,9 @@ def bootstrap_section(
     summary = (
         f"uncertainty ({spread.n_resamples} bootstrap resamples, {spread.scheme}): rotation "
         f"{spread.rotation_std_deg:.3g} deg std (p95 {rot_p95:.3g} deg), translation "
-        f"{format_length(spread.translation_std)} std (p95 {format_length(trans_p95)}), "
-        "in the input's length unit"
+        f"{format_length(spread.translation_std)} {unit or ''} std (p95 "
+        f"{format_length(trans_p95)} {unit or ''})"
+        + ("" if unit else ", in the input's length unit")
     )
+    summary = " ".join(summary.replace(" )", ")").split())
     return spread, section, list(spread.warnings), [summary]

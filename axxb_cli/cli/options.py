@@ -20,8 +20,10 @@ from axxb_cli.options import (
     DEFAULT_MAX_DT,
     FITS,
     SYNC_MODES,
+    UNITS,
     CalibrationOptions,
 )
+from axxb_cli.setup import B_MEASURES, SETUPS
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -181,6 +183,18 @@ def split_options(kwargs: dict[str, Any]) -> tuple[ReadOptions, CalibrationOptio
     return ReadOptions(**read), CalibrationOptions(**calibration)
 
 
+def b_file_or_a(a_file: str, b_file: str | None, read: ReadOptions) -> str:
+    """B's file: as given, else A's when B is chosen by ``--b-topic`` or ``--b-frames``."""
+    if b_file is not None:
+        return b_file
+    if read.b_topic or read.b_frames:
+        return a_file
+    raise click.UsageError(
+        "give B's file, or --b-topic / --b-frames to read B from A's file "
+        f"(e.g. axxb solve {a_file} --a-frames base_link:tool0 --b-topic /target_pose)"
+    )
+
+
 def flag(name: str, value: str = "") -> str:
     """An option of a hint (:mod:`axxb_cli.errors`) spelled as this CLI's flag:
     ``--time-offset``, ``--sync auto``; boolean flags without their value."""
@@ -269,6 +283,30 @@ def stream_options(func: F) -> F:
             "--invert-b",
             is_flag=True,
             help="Invert every B pose (e.g. target-in-camera instead of camera-in-target).",
+        ),
+        click.option(
+            "--setup",
+            type=click.Choice(SETUPS),
+            default=None,
+            help="The rig in words (with --b-measures), instead of --invert-a/--invert-b: "
+            "eye-in-hand (camera on the gripper; X = camera in the hand) or eye-to-hand "
+            "(camera fixed, target on the gripper; X = camera in the robot base). See "
+            "docs/conventions.md.",
+        ),
+        click.option(
+            "--b-measures",
+            type=click.Choice(B_MEASURES),
+            default=None,
+            help="What B holds: eye (the camera's pose in the target / world frame: SLAM, a "
+            "tracker) or target (the target's pose in the camera, as a marker detector "
+            "reports it).",
+        ),
+        click.option(
+            "--unit",
+            type=click.Choice(UNITS),
+            default=None,
+            help="The input's length unit, named in the output (translations are never "
+            "rescaled).",
         ),
         click.option(
             "--sync",

@@ -17,7 +17,7 @@ from axxb_cli.cli.options import (
 
 @click.command(short_help="Solve AX = XB for X from two streams.")
 @click.argument("a_file", metavar="A")
-@click.argument("b_file", metavar="B")
+@click.argument("b_file", metavar="[B]", required=False)
 @click.option(
     "--method",
     "-m",
@@ -49,11 +49,25 @@ from axxb_cli.cli.options import (
 )
 @click.option("--hand-frame", metavar="NAME", help="Name of X's parent frame (the hand).")
 @click.option("--eye-frame", metavar="NAME", help="Name of X's child frame (the eye).")
+@click.option(
+    "--plot",
+    metavar="FILE",
+    help="Write a figure of the calibration (.png, .pdf or .svg): angular speeds after the "
+    "sync and the correlation curve, residuals over time with rejected poses, trajectories "
+    "in the hand's base, the bootstrap spread.",
+)
+@click.option(
+    "--save-trajectories",
+    metavar="DIR",
+    help="Write TUM files (for evo) into DIR: hand.tum (A), eye_as_hand.tum (Y Q X^-1: the "
+    "eye stream mapped to hand poses) and eye.tum (Y Q), on A's clock after the offset.",
+)
+@click.option("--quiet", "-q", is_flag=True, help="No notes or progress on stderr (warnings stay).")
 @stream_options
 @bootstrap_options
 def solve(
     a_file: str,
-    b_file: str,
+    b_file: str | None,
     method: str,
     fmt: str | None,
     output: str | None,
@@ -63,14 +77,18 @@ def solve(
     bootstrap: int | None,
     bootstrap_scheme: str | None,
     seed: int,
+    plot: str | None,
+    save_trajectories: str | None,
+    quiet: bool,
     **stream_kwargs: Any,
 ) -> None:
     """Solve AX = XB for X, the pose of the eye (B's body) in the hand (A's body) frame.
 
     A and B are files holding the hand and the eye streams: CSV (t x y z qx qy qz qw and
-    other layouts), ROS 1 .bag, ROS 2 bag directories or .mcap. The same log may be
-    given twice with different topics or TF frames. Files written by `axxb simulate` hold
-    motions already and say so in a header line.
+    other layouts), ROS 1 .bag, ROS 2 bag directories or .mcap. One log holding both
+    streams is given once (B is read from A's file when --b-topic or --b-frames says
+    which). Files written by `axxb simulate` hold motions already and say so in a header
+    line. --setup and --b-measures describe the rig in words (docs/conventions.md).
 
     Pose streams (recordings) go through the real-data pipeline by default: isolated
     outlier poses are rejected (--robust), the clock offset between the streams is
@@ -86,16 +104,18 @@ def solve(
       axxb solve hand.csv eye.csv --method batch2 -o X.yaml
       axxb solve hand.csv eye.csv --sync off --no-robust --bootstrap 0
       axxb solve hand.csv eye.csv --bootstrap 1000 --seed 3 -o X.json
-      axxb solve run.bag run.bag --a-frames base_link:tool0 --b-topic /camera/pose
+      axxb solve run.bag --a-frames base_link:tool0 --b-topic /target_pose \
+          --setup eye-in-hand --b-measures target --plot run.png
       axxb solve run.mcap run.mcap --a-topic /hand/pose --b-topic /eye/pose --format json
       axxb solve tum_hand.txt tracker.csv --invert-b --time-offset 0.12
       axxb solve hand.csv eye.csv --method kronecker --max-dt 0.02
     """
     from axxb_cli.calibration import calibrate
+    from axxb_cli.cli import progress
     from axxb_cli.cli.console import emit, note, result_format, warn
-    from axxb_cli.cli.options import split_options
+    from axxb_cli.cli.options import b_file_or_a, split_options
     from axxb_cli.cli.pipeline import read_streams
-    from axxb_cli.io.writers import dump, read_truth
+    from axxb_cli.io.writers import dump, read_truth, write_atomic
 
     if bootstrap == 1:
         raise click.BadParameter(
@@ -112,12 +132,39 @@ def solve(
         eye_frame=eye_frame,
     )
     read_options, options = split_options(stream_kwargs)
+    b_file = b_file_or_a(a_file, b_file, read_options)
+    plot_fmt = None
+    if plot:
+        from axxb_cli.figures import plot_format
+
+        plot_fmt = plot_format(plot)
     X_true = read_truth(truth) if truth else None
-    a, b = read_streams(a_file, b_file, read_options)
-    calibration = calibrate(a, b, options)
+    files = a_file if a_file == b_file else f"{a_file} and {b_file}"
+    with progress.status(f"reading {files}", enabled=not quiet):
+        a, b = read_streams(a_file, b_file, read_options)
+    total = options.bootstrap if options.bootstrap is not None else None
+    with progress.counter("bootstrap", total, enabled=not quiet) as sink:
+        calibration = calibrate(a, b, options, progress=sink)
     data = calibration.to_dict(truth=X_true)
     text = dump(data, out_format)
+    figure = None
+    if plot and plot_fmt:
+        from axxb_cli.figures import render, solve_figure
+
+        figure = render(solve_figure(calibration), plot_fmt)
     warn(data["warnings"])
-    for line in calibration.notes:
-        note(line)
+    if not quiet:
+        for line in calibration.notes:
+            note(line)
+        note(f"X: {calibration.meaning['X']}; Y: {calibration.meaning['Y']}")
+    if figure is not None and plot:
+        write_atomic(plot, figure)
+        if not quiet:
+            note(f"wrote {plot}")
+    if save_trajectories:
+        from axxb_cli.io.tum import save_trajectories as save
+
+        paths = save(save_trajectories, calibration)
+        if not quiet:
+            note(f"wrote {', '.join(str(p) for p in paths)}")
     emit(text, output)

@@ -302,6 +302,7 @@ def bootstrap(
     t_b: np.ndarray | None = None,
     block: float | None = None,
     fit: str = DEFAULT_FIT,
+    progress: Any = None,
 ) -> Uncertainty:
     """Bootstrap spread of X (the estimate from the full sets) for ``method``.
 
@@ -310,6 +311,7 @@ def bootstrap(
     as MotionSets built from pose streams carry them) or "independent" (the default
     without times, e.g. for motion files). Kronecker pairs are resampled as pairs (its A
     and B share the weights).
+    ``progress``: called with the number of replicates just done (a progress bar).
     Raises AxxbError for an unknown scheme, missing times or fewer than 2 resamples.
     """
     if scheme is None:
@@ -356,10 +358,14 @@ def bootstrap(
                 )
             except AxxbError:
                 failed += 1
+            if progress is not None:
+                progress(1)
     else:
         got, bad = _replicates_by_solve(A, B, wa, wb, method, fit)
         samples.extend(got)
         failed += bad
+        if progress is not None:
+            progress(wa.shape[0])
     if len(samples) < 2:
         raise AxxbError(
             f"the bootstrap failed: only {len(samples)} of {n_resamples} resamples could be "

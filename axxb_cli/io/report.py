@@ -83,13 +83,16 @@ def static_transform_publisher(X: np.ndarray, parent: str, child: str) -> dict[s
 
 
 def truth_errors(X: np.ndarray, X_true: np.ndarray) -> dict[str, float]:
-    """The paper's error metrics of X against a ground truth: Eqs. (47) and (48)."""
+    """X against a ground truth: the paper's Eq. (47) (radians and degrees), the absolute
+    translation error |t_X - t_true| (input unit) and Eq. (48) (relative)."""
     from axxb_cli.core.metrics import rotation_error, translation_error
 
     rot = rotation_error(X, X_true)
+    X, X_true = np.asarray(X, dtype=np.float64), np.asarray(X_true, dtype=np.float64)
     return {
         "rotation_rad": rot,
         "rotation_deg": math.degrees(rot),
+        "translation": float(np.linalg.norm(X[:3, 3] - X_true[:3, 3])),
         "translation_rel": translation_error(X, X_true),
     }
 
