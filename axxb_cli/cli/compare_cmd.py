@@ -20,7 +20,7 @@ from axxb_cli.cli.options import (
     stream_options,
 )
 
-EXPERIMENT_OPTIONS = ("generators", "rates", "trials", "n", "sigma", "seed", "plot")
+EXPERIMENT_OPTIONS = ("generators", "rates", "trials", "n", "sigma", "seed")
 
 
 @click.command(short_help="Compare the methods: paper experiment or your files.")
@@ -73,9 +73,12 @@ EXPERIMENT_OPTIONS = ("generators", "rates", "trials", "n", "sigma", "seed", "pl
 )
 @click.option(
     "--plot",
-    metavar="FILE.png",
-    help="Experiment: figure of error vs. rate as in the paper's Figs. 2-7.",
+    metavar="FILE",
+    help="Experiment: figure of error vs. rate as in the paper's Figs. 2-7 (.png). Files: "
+    "figure of the chosen method's calibration and every method's difference from it "
+    "(.png, .pdf or .svg).",
 )
+@click.option("--quiet", "-q", is_flag=True, help="Files: no notes on stderr (warnings stay).")
 @click.option("--truth", metavar="FILE", help="Files: ground-truth X, adds Eqs. (47)-(48).")
 @stream_options
 @click.pass_context
@@ -91,6 +94,7 @@ def compare(
     seed: int,
     output: str | None,
     plot: str | None,
+    quiet: bool,
     truth: str | None,
     **stream_kwargs: Any,
 ) -> None:
@@ -116,8 +120,13 @@ def compare(
       axxb compare hand.csv eye.csv -o all.json
       axxb compare run.bag run.bag --a-frames base:tool0 --b-topic /camera/pose
     """
+    if len(files) == 1 and (stream_kwargs.get("b_topic") or stream_kwargs.get("b_frames")):
+        files = (files[0], files[0])  # one log holds both streams
     if files and len(files) != 2:
-        raise click.UsageError("give no files (the paper's experiment) or exactly two: A B")
+        raise click.UsageError(
+            "give no files (the paper's experiment), two (A B), or one log with --b-topic / "
+            "--b-frames for B"
+        )
     if files:
         given = [
             name
@@ -128,7 +137,7 @@ def compare(
             raise click.UsageError(
                 f"--{given[0]} applies to the simulated experiment, not to files A B"
             )
-        _compare_files(files[0], files[1], methods, output, truth, stream_kwargs)
+        _compare_files(files[0], files[1], methods, output, truth, stream_kwargs, plot, quiet)
         return
     fit = stream_kwargs.pop("fit")  # applies to both
     given = [
@@ -223,7 +232,10 @@ def _compare_files(
     output: str | None,
     truth: str | None,
     stream_kwargs: dict[str, Any],
+    plot: str | None = None,
+    quiet: bool = False,
 ) -> None:
+    from axxb_cli.cli import progress
     from axxb_cli.cli.console import emit, note, result_format, warn
     from axxb_cli.cli.options import split_options
     from axxb_cli.cli.pipeline import read_streams
@@ -233,21 +245,74 @@ def _compare_files(
 
     out_format = result_format(output, None) if output else None
     read_options, options = split_options(stream_kwargs)
+    plot_fmt = None
+    if plot:
+        from axxb_cli.figures import plot_format
+
+        plot_fmt = plot_format(plot)
     X_true = read_truth(truth) if truth else None
-    a, b = read_streams(a_file, b_file, read_options)
+    files = a_file if a_file == b_file else f"{a_file} and {b_file}"
+    with progress.status(f"reading {files}", enabled=not quiet):
+        a, b = read_streams(a_file, b_file, read_options)
     comparison = compare_recordings(a, b, methods, options, truth=X_true)
+    figure = None
+    if plot and plot_fmt:
+        figure = _comparison_figure(a, b, comparison, methods, options, plot_fmt)
     warn(comparison.warnings)
     for method, result in comparison.methods.items():
         warn(f"{method}: {w}" for w in result.get("warnings", []))
     aligned = comparison.aligned
     if aligned is not None:
         warn(f"time-aligned: {w}" for w in aligned.get("warnings", []))
-    for line in comparison.notes:
-        note(line)
+    if not quiet:
+        for line in comparison.notes:
+            note(line)
+    if figure is not None and plot:
+        from axxb_cli.io.writers import write_atomic
+
+        write_atomic(plot, figure)
+        if not quiet:
+            note(f"wrote {plot}")
     if output and out_format:
         emit(dump(comparison.to_dict(), out_format), output)
-    text = format_method_results(comparison.methods)
+    unit = options.unit or "input units"
+    text = format_method_results(comparison.methods, unit)
     if aligned is not None and comparison.stability is not None:
-        text += "\n" + format_aligned(aligned, comparison.sections.get("sync"))
-        text += "\n" + format_stability(comparison.stability)
+        text += "\n" + format_aligned(aligned, comparison.sections.get("sync"), unit)
+        text += "\n" + format_stability(comparison.stability, unit)
     click.echo(text, nl=False)
+
+
+def _comparison_figure(
+    a: Any, b: Any, comparison: Any, methods: list[str], options: Any, fmt: str
+) -> bytes:
+    """The figure of ``compare A B --plot``: the chosen method (the ``--method`` of
+    solve, batch by default, when it ran; else the first that succeeded) calibrated as
+    ``solve`` does without the bootstrap, and every method's difference from it."""
+    from axxb_cli import pipeline
+    from axxb_cli.calibration import Calibration, calibrate
+    from axxb_cli.figures import compare_figure, render
+
+    chosen = getattr(comparison, "chosen", None) or options.method
+    if chosen not in comparison.transforms:
+        chosen = next(iter(comparison.transforms))
+    streams = comparison.streams
+    if streams is None:
+        calibration = calibrate(a, b, options.replace(method=chosen, bootstrap=0))
+    else:  # the streams compare prepared: solve the chosen method once more, no bootstrap
+        result, sets = pipeline.solve_prepared(streams, chosen)
+        calibration = Calibration(
+            X=result.X,
+            method=result.method,
+            result=result,
+            warnings=list(comparison.warnings),
+            notes=[],
+            uncertainty=None,
+            motions=sets,
+            options=streams.options.replace(method=chosen),
+            frames=pipeline.frame_names(streams),
+            rejected=dict(streams.rejected),
+            sections=dict(streams.sections),
+            streams=streams,
+        )
+    return render(compare_figure(comparison, calibration), fmt)

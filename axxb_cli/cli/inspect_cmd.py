@@ -65,6 +65,217 @@ def tf_tree_lines(tf: Mapping[str, Any]) -> list[str]:
     return lines
 
 
+#: A pose topic with more messages than this is not read for its frame_id and gaps.
+MAX_DETAIL_MESSAGES = 2_000_000
+#: A sample interval longer than this many median periods is a gap (as the sync's).
+GAP_FACTOR = 3.0
+_TOOL_WORDS = ("tool", "tcp", "flange", "ee", "end_effector", "gripper", "hand", "wrist")
+_EYE_WORDS = ("camera", "optical", "cam", "rgb", "depth")
+_B_WORDS = ("target", "marker", "aruco", "april", "tag", "board", "checker", "camera", "pose")
+
+
+def stamp_statistics(t: Any) -> dict[str, Any]:
+    """Count, duration, median rate and gaps (intervals > GAP_FACTOR median periods)."""
+    import numpy as np
+
+    t = np.asarray(t, dtype=np.float64)
+    out: dict[str, Any] = {"count": int(t.shape[0])}
+    if t.shape[0] < 2:
+        return {**out, "duration_s": 0.0, "median_rate_hz": None, "gaps": 0}
+    dt = np.diff(t)
+    median = float(np.median(dt))
+    gaps = dt[dt > GAP_FACTOR * median] if median > 0 else dt[:0]
+    out.update(
+        duration_s=float(t[-1] - t[0]),
+        median_rate_hz=(1.0 / median) if median > 0 else None,
+        gaps=int(gaps.shape[0]),
+        gap_total_s=float(gaps.sum()),
+        longest_gap_s=float(gaps.max()) if gaps.size else 0.0,
+    )
+    return out
+
+
+def _words(name: str | None, words: tuple[str, ...]) -> bool:
+    low = (name or "").lower()
+    return any(w in low for w in words)
+
+
+def _tf_paths(tf: Mapping[str, Any]) -> list[list[Mapping[str, Any]]]:
+    """Every root-to-frame path of the TF tree as lists of edges."""
+    edges = list(tf.get("edges") or [])
+    by_parent: dict[str, list[Mapping[str, Any]]] = {}
+    children = set()
+    for edge in edges:
+        by_parent.setdefault(edge["parent"], []).append(edge)
+        children.add(edge["child"])
+    roots = sorted({e["parent"] for e in edges} - children)
+    paths: list[list[Mapping[str, Any]]] = []
+
+    def walk(frame: str, path: list[Mapping[str, Any]], seen: set[str]) -> None:
+        for edge in by_parent.get(frame, []):
+            if edge["child"] in seen:
+                continue
+            longer = [*path, edge]
+            paths.append(longer)
+            walk(edge["child"], longer, seen | {edge["child"]})
+
+    for root in roots:
+        walk(root, [], {root})
+    return paths
+
+
+def suggest_a_frames(tf: Mapping[str, Any] | None) -> str | None:
+    """A base-to-tool chain ``PARENT:CHILD`` of the TF tree: from the parent of the first
+    moving edge to a tool-like frame (else the child of the last moving edge) on the
+    longest moving path; camera-like frames are not taken as the tool."""
+    if not tf:
+        return None
+    best: tuple[tuple[int, int, int], str] | None = None
+    for path in _tf_paths(tf):
+        moving = [k for k, e in enumerate(path) if not e["static"]]
+        if not moving:
+            continue
+        leaf = path[-1]["child"]
+        if _words(leaf, _EYE_WORDS):
+            continue
+        if path[-1]["static"] and not _words(leaf, _TOOL_WORDS):
+            continue  # a static frame after the arm: only when it looks like the tool
+        base = path[moving[0]]["parent"]
+        score = (int(_words(leaf, _TOOL_WORDS)), len(moving), len(path))
+        if best is None or score > best[0]:
+            best = (score, f"{base}:{leaf}")
+    return None if best is None else best[1]
+
+
+def calibration_details(path: str, description: Mapping[str, Any]) -> dict[str, Any]:
+    """Per pose topic its frame_id, child frame, stamps' count, duration, median rate
+    and gaps and the solve flags; the TF tree's suggested A chain; a suggested command.
+
+    Reads each pose topic (and the suggested TF chain) with the readers that ``solve``
+    uses (header stamps); a topic of more than MAX_DETAIL_MESSAGES messages is skipped.
+    """
+    from axxb_cli.io.reader import read_stream
+
+    topics: list[dict[str, Any]] = []
+    for topic in description.get("topics") or []:
+        if topic.get("kind") != "pose":
+            continue
+        name = topic["name"]
+        entry: dict[str, Any] = {"name": name, "msgtype": topic.get("msgtype")}
+        if (topic.get("count") or 0) > MAX_DETAIL_MESSAGES:
+            entry["skipped"] = f"more than {MAX_DETAIL_MESSAGES} messages"
+        else:
+            try:
+                stream = read_stream(path, topic=name)
+            except AxxbError as err:
+                entry["error"] = " ".join(str(err).split())
+            else:
+                entry["frame_id"] = stream.frame_id
+                entry["child_frame_id"] = stream.child_frame_id
+                entry.update(stamp_statistics(stream.t))
+        entry["as_a"] = f"--a-topic {name}"
+        entry["as_b"] = f"--b-topic {name}"
+        topics.append(entry)
+    out: dict[str, Any] = {"pose_topics": topics}
+    chain = suggest_a_frames(description.get("tf"))
+    if chain:
+        entry = {"frames": chain, "as_a": f"--a-frames {chain}"}
+        try:
+            entry.update(stamp_statistics(read_stream(path, frames=chain).t))
+        except AxxbError as err:
+            entry["error"] = " ".join(str(err).split())
+        out["a_chain"] = entry
+    candidates = [t for t in topics if "error" not in t and "skipped" not in t]
+    candidates.sort(
+        key=lambda t: (
+            _words(t["name"], _B_WORDS) or _words(t.get("frame_id"), _EYE_WORDS),
+            t.get("count", 0),
+        ),
+        reverse=True,
+    )
+    if chain and candidates:
+        b = candidates[0]
+        target_in_camera = _words(b.get("frame_id"), _EYE_WORDS)
+        measures = "target" if target_in_camera else "eye"
+        out["suggested"] = {
+            "a": f"--a-frames {chain}",
+            "b": f"--b-topic {b['name']}",
+            "b_measures": measures,
+            "why_b_measures": (
+                f"{b['name']} has frame_id {b.get('frame_id')}: the target in the camera"
+                if target_in_camera
+                else f"{b['name']} has frame_id {b.get('frame_id')}: the camera in that frame"
+            ),
+            "command": (
+                f"axxb solve {path} --a-frames {chain} --b-topic {b['name']} "
+                f"--setup eye-in-hand --b-measures {measures}"
+            ),
+        }
+    elif len(candidates) >= 2:
+        a, b = candidates[1], candidates[0]
+        out["suggested"] = {
+            "a": f"--a-topic {a['name']}",
+            "b": f"--b-topic {b['name']}",
+            "command": f"axxb solve {path} --a-topic {a['name']} --b-topic {b['name']}",
+        }
+    return out
+
+
+def _gaps(entry: Mapping[str, Any]) -> str:
+    n = entry.get("gaps")
+    if n is None:
+        return "-"
+    if not n:
+        return "none"
+    return f"{n} ({entry['gap_total_s']:.3g} s, longest {entry['longest_gap_s']:.3g} s)"
+
+
+def format_calibration(details: Mapping[str, Any]) -> str:
+    """The calibration part of ``axxb inspect``: pose topics, A chain, suggestion."""
+    from axxb_cli.cli.tables import format_table
+
+    text = ""
+    rows = []
+    for t in details.get("pose_topics") or []:
+        rows.append(
+            [
+                t["name"],
+                str(t.get("frame_id") or "-"),
+                str(t.get("child_frame_id") or "-"),
+                str(t.get("count", "-")),
+                "-" if t.get("duration_s") is None else f"{t['duration_s']:.3g} s",
+                _rate(t.get("median_rate_hz")),
+                _gaps(t),
+                f"{t['as_a']} | {t['as_b']}",
+            ]
+        )
+        if "error" in t or "skipped" in t:
+            rows[-1][1] = t.get("error") or t.get("skipped") or "-"
+    if rows:
+        text += "\n" + format_table(
+            ["topic", "frame_id", "child", "count", "duration", "median rate", "gaps", "solve flags (A | B)"],
+            rows,
+            "pose topics for calibration (header stamps; a gap is > 3 median periods):",
+            align="lllrrrll",
+        )
+    chain = details.get("a_chain")
+    if chain:
+        text += (
+            f"\nTF chain for A: {chain['frames']}: {chain.get('count', '-')} poses, "
+            f"{_rate(chain.get('median_rate_hz'))} median, gaps {_gaps(chain)}; "
+            f"{chain['as_a']}\n"
+        )
+    suggested = details.get("suggested")
+    if suggested:
+        text += f"\nsuggested: {suggested['command']}\n"
+        if "why_b_measures" in suggested:
+            text += (
+                f"  ({suggested['why_b_measures']}; use --setup eye-to-hand if the camera "
+                "is fixed and the target is on the hand)\n"
+            )
+    return text
+
+
 def format_description(path: str, description: Mapping[str, Any]) -> str:
     """Human-readable text of :func:`axxb_cli.io.reader.describe_source`'s dict."""
     from axxb_cli.cli.tables import format_table
@@ -97,7 +308,10 @@ def format_description(path: str, description: Mapping[str, Any]) -> str:
                 _seconds(topic.get("t_start")),
                 _seconds(topic.get("t_end")),
                 _rate(topic_rate(topic)),
-                {"pose": "--topic", "tf": "--frames"}.get(kind or "", "unsupported"),
+                {
+                    "pose": f"--a-topic / --b-topic {topic['name']}",
+                    "tf": "--a-frames / --b-frames PARENT:CHILD",
+                }.get(kind or "", "unsupported"),
             ]
         )
     text = "\n".join(lines) + "\n\n"
@@ -111,6 +325,9 @@ def format_description(path: str, description: Mapping[str, Any]) -> str:
     if tf:
         text += "\nTF tree (parent -> child; header stamps):\n"
         text += "\n".join("  " + line for line in tf_tree_lines(tf)) + "\n"
+    details = description.get("calibration")
+    if details:
+        text += format_calibration(details)
     return text
 
 
@@ -121,8 +338,10 @@ def format_description(path: str, description: Mapping[str, Any]) -> str:
 @click.option("--quat-order", type=click.Choice(QUAT_ORDERS), help="CSV quaternion order.")
 def inspect(file: str, as_json: bool, columns: str | None, quat_order: str | None) -> None:
     """Describe FILE: for logs its topics with message types, counts and time ranges and
-    the TF tree (/tf and /tf_static: parent -> child, static or dynamic, rates); for CSV
-    files the layout, rows, time range and rate.
+    the TF tree (/tf and /tf_static: parent -> child, static or dynamic, rates), then for
+    calibration each pose topic's frame_id, child frame, duration, median rate and gaps
+    with the solve flags, and a suggested `axxb solve` command (A from a base-to-tool TF
+    chain, B from a pose topic); for CSV files the layout, rows, time range and rate.
 
     \b
     Examples:
@@ -134,6 +353,8 @@ def inspect(file: str, as_json: bool, columns: str | None, quat_order: str | Non
     from axxb_cli.io.writers import to_json
 
     description = describe_source(file, columns=columns, quat_order=quat_order)
+    if "topics" in description:
+        description = {**description, "calibration": calibration_details(file, description)}
     if as_json:
         click.echo(to_json(description), nl=False)
     else:

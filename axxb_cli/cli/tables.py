@@ -132,13 +132,31 @@ def experiment_csv(records: Sequence[Mapping[str, Any]]) -> str:
 # --------------------------------------------------------------------------- user files
 
 
-def format_method_results(results: Mapping[str, Mapping[str, Any]]) -> str:
-    """Side-by-side text for ``axxb compare A B``: residuals, X, differences."""
+def _deg(value: float | None) -> str:
+    return "-" if value is None else f"{math.degrees(value):.4g}"
+
+
+def _length(value: float | None) -> str:
+    return "-" if value is None else f"{value:.4g}"
+
+
+def format_method_results(
+    results: Mapping[str, Mapping[str, Any]], unit: str = "input units"
+) -> str:
+    """Side-by-side text for ``axxb compare A B``: residuals, X, differences; rotations in
+    degrees, translations in the input's length unit (``unit`` names it)."""
     blocks = []
     has_truth = any("errors" in r for r in results.values())
-    headers = ["method", "n_a", "n_b", "rot. resid (rad)", "trans. resid", "cov. resid"]
+    headers = [
+        "method",
+        "n_a",
+        "n_b",
+        "rot. resid (deg)",
+        f"trans. resid ({unit})",
+        "cov. resid",
+    ]
     if has_truth:
-        headers += ["rot. err (rad)", "trans. err (rel)"]
+        headers += ["rot. err (deg)", f"trans. err ({unit})", "trans. err (rel)"]
     headers.append("warnings")
     rows = []
     for method, result in results.items():
@@ -150,13 +168,17 @@ def format_method_results(results: Mapping[str, Mapping[str, Any]]) -> str:
             method,
             str(result["n_a"]),
             str(result["n_b"]),
-            sci(metrics.get("rotation_residual_rad"), 3),
-            sci(metrics.get("translation_residual"), 3),
+            _deg(metrics.get("rotation_residual_rad")),
+            _length(metrics.get("translation_residual")),
             sci(metrics.get("covariance_residual"), 3),
         ]
         if has_truth:
             errors = result.get("errors", {})
-            row += [sci(errors.get("rotation_rad"), 3), sci(errors.get("translation_rel"), 3)]
+            row += [
+                _deg(errors.get("rotation_rad")),
+                _length(errors.get("translation")),
+                sci(errors.get("translation_rel"), 3),
+            ]
         row.append(str(len(result["warnings"])))
         rows.append(row)
     blocks.append(format_table(headers, rows, "residuals of Eqs. (17)-(18)"))
@@ -205,7 +227,7 @@ def format_method_results(results: Mapping[str, Mapping[str, Any]]) -> str:
             format_table(
                 ["", *names],
                 rows,
-                "pairwise differences: rotation (deg) / translation (input units)",
+                f"pairwise differences: rotation (deg) / translation ({unit})",
             )
         )
     return "\n".join(blocks)
@@ -222,7 +244,9 @@ def _seconds(value: float | None) -> str:
     return f"{value:+.3f} s"
 
 
-def format_aligned(aligned: Mapping[str, Any], sync: Mapping[str, Any] | None) -> str:
+def format_aligned(
+    aligned: Mapping[str, Any], sync: Mapping[str, Any] | None, unit: str = "input units"
+) -> str:
     """``axxb compare A B`` on pose streams: the time-aligned answer and each method's
     distance from it."""
     sync = sync or {}
@@ -258,12 +282,12 @@ def format_aligned(aligned: Mapping[str, Any], sync: Mapping[str, Any] | None) -
         text += "\n" + format_table(
             ["method", "rotation (deg)", "translation"],
             rows,
-            "each method against the time-aligned answer (translation in input units)",
+            f"each method against the time-aligned answer (translation in {unit})",
         )
     return text
 
 
-def format_stability(stability: Mapping[str, Any]) -> str:
+def format_stability(stability: Mapping[str, Any], unit: str = "input units") -> str:
     """``axxb compare A B`` on pose streams: first half against second half."""
     if "error" in stability:
         return f"stability (first half vs second half): failed: {stability['error']}\n"
@@ -285,7 +309,7 @@ def format_stability(stability: Mapping[str, Any]) -> str:
     text = format_table(
         ["method", "rotation (deg)", "translation", "n_a/n_b first", "n_a/n_b second"],
         rows,
-        "stability: X of the first half against X of the second half (translation in input units)",
+        f"stability: X of the first half against X of the second half (translation in {unit})",
     )
     for method, entry in stability.get("methods", {}).items():
         if "error" in entry:
