@@ -152,7 +152,7 @@ def sync_panel(a: PoseStream, b: PoseStream, sync: Mapping[str, Any] | None) -> 
     start, end = max(a.t[0], b.t[0]), min(a.t[-1], b.t[-1])
     if end <= start:
         start, end = min(a.t[0], b.t[0]), max(a.t[-1], b.t[-1])
-    n = min(int(math.floor((end - start) / step)) + 1, MAX_POINTS)
+    n = min(math.floor((end - start) / step) + 1, MAX_POINTS)
     t = np.linspace(start, end, max(n, 2))
     speeds = []
     for stream, period in ((a, period_a), (b, period_b)):
@@ -390,7 +390,10 @@ class FigureData:
 
 def _files(streams: Any) -> str:
     a, b = streams.a, streams.b
-    a_name, b_name = Path(a.source).name if a.source else "A", Path(b.source).name if b.source else "B"
+    a_name, b_name = (
+        Path(a.source).name if a.source else "A",
+        Path(b.source).name if b.source else "B",
+    )
     a_where = f" [{a.topic or a.frames}]" if (a.topic or a.frames) else ""
     b_where = f" [{b.topic or b.frames}]" if (b.topic or b.frames) else ""
     return f"A: {a_name}{a_where}  B: {b_name}{b_where}"
@@ -461,8 +464,13 @@ def render(data: FigureData, fmt: str = "png") -> bytes:
     """The figure as bytes in ``fmt`` (png, pdf, svg); matplotlib with the Agg backend."""
     import io
 
-    import matplotlib
-
+    try:
+        import matplotlib
+    except ImportError:
+        raise UsageError(
+            "--plot needs matplotlib, a dependency of axxb that is missing here; reinstall "
+            "axxb (pip install .) or pip install matplotlib"
+        ) from None
     matplotlib.use("Agg", force=True)
     from matplotlib.figure import Figure
 
@@ -474,7 +482,10 @@ def render(data: FigureData, fmt: str = "png") -> bytes:
     if data.trajectory is not None:
         panels.append(("trajectory", data.trajectory))
     if data.bootstrap is not None:
-        panels += [("bootstrap rotation", data.bootstrap), ("bootstrap translation", data.bootstrap)]
+        panels += [
+            ("bootstrap rotation", data.bootstrap),
+            ("bootstrap translation", data.bootstrap),
+        ]
     if data.angles is not None:
         panels.append(("angles", data.angles))
     if data.methods is not None:
@@ -496,9 +507,20 @@ def render(data: FigureData, fmt: str = "png") -> bytes:
             ax.plot(panel.offsets, panel.correlation, lw=0.8, color="0.3")
             if panel.chosen is not None:
                 state = "applied" if panel.applied else "not applied"
-                ax.axvline(panel.chosen, color="C3", lw=1.0, label=f"chosen {panel.chosen:+.4f} s ({state})")
+                ax.axvline(
+                    panel.chosen,
+                    color="C3",
+                    lw=1.0,
+                    label=f"chosen {panel.chosen:+.4f} s ({state})",
+                )
             if panel.runner_up is not None:
-                ax.axvline(panel.runner_up, color="C1", ls="--", lw=1.0, label=f"runner-up {panel.runner_up:+.4f} s")
+                ax.axvline(
+                    panel.runner_up,
+                    color="C1",
+                    ls="--",
+                    lw=1.0,
+                    label=f"runner-up {panel.runner_up:+.4f} s",
+                )
             ax.set(xlabel="offset added to B's stamps (s)", ylabel="correlation")
             ax.set_title("angular-speed correlation vs. clock offset", fontsize=10)
             ax.legend(fontsize=8)
@@ -539,11 +561,16 @@ def render(data: FigureData, fmt: str = "png") -> bytes:
                 ax.axvline(v, color="C3", lw=0.6, ls="--")
                 ax.axvline(-v, color="C3", lw=0.6, ls="--")
                 ax.text(v, ax.get_ylim()[1] * 0.9, f"p{p:g}", fontsize=7, color="C3")
-            ax.set(xlabel=f"translation deviation per axis ({unit}); lines: |dt| percentiles", ylabel="replicates")
+            ax.set(
+                xlabel=f"translation deviation per axis ({unit}); lines: |dt| percentiles",
+                ylabel="replicates",
+            )
             ax.set_title("bootstrap translation", fontsize=10)
             ax.legend(fontsize=8)
         elif kind == "angles":
-            bins = np.histogram_bin_edges(np.concatenate([panel.a_deg, panel.b_deg]), bins=30)
+            bins = np.histogram_bin_edges(
+                np.concatenate([panel.a_deg, panel.b_deg]), bins=30
+            ).tolist()
             ax.hist(panel.a_deg, bins=bins, histtype="step", density=True, label="A_i")
             ax.hist(panel.b_deg, bins=bins, histtype="step", density=True, label="B_j")
             ax.set(xlabel="motion rotation angle (deg)", ylabel="density")
@@ -567,7 +594,9 @@ def render(data: FigureData, fmt: str = "png") -> bytes:
             va="bottom",
         )
     bottom = min(0.4, (0.25 + 0.2 * len(data.notes)) / (3.3 * rows + 1.2))
-    figure.subplots_adjust(hspace=0.55, wspace=0.25, top=1 - 0.9 / (3.3 * rows + 1.2), bottom=bottom + 0.05)
+    figure.subplots_adjust(
+        hspace=0.55, wspace=0.25, top=1 - 0.9 / (3.3 * rows + 1.2), bottom=bottom + 0.05
+    )
     buffer = io.BytesIO()
     figure.savefig(buffer, format=fmt)
     return buffer.getvalue()

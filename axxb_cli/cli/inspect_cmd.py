@@ -253,7 +253,16 @@ def format_calibration(details: Mapping[str, Any]) -> str:
             rows[-1][1] = t.get("error") or t.get("skipped") or "-"
     if rows:
         text += "\n" + format_table(
-            ["topic", "frame_id", "child", "count", "duration", "median rate", "gaps", "solve flags (A | B)"],
+            [
+                "topic",
+                "frame_id",
+                "child",
+                "count",
+                "duration",
+                "median rate",
+                "gaps",
+                "solve flags (A | B)",
+            ],
             rows,
             "pose topics for calibration (header stamps; a gap is > 3 median periods):",
             align="lllrrrll",

@@ -190,7 +190,7 @@ def b_file_or_a(a_file: str, b_file: str | None, read: ReadOptions) -> str:
     if read.b_topic or read.b_frames:
         return a_file
     raise click.UsageError(
-        "give B's file, or --b-topic / --b-frames to read B from A's file "
+        "Missing argument 'B': give B's file, or --b-topic / --b-frames to read B from A's file "
         f"(e.g. axxb solve {a_file} --a-frames base_link:tool0 --b-topic /target_pose)"
     )
 
@@ -305,8 +305,7 @@ def stream_options(func: F) -> F:
             "--unit",
             type=click.Choice(UNITS),
             default=None,
-            help="The input's length unit, named in the output (translations are never "
-            "rescaled).",
+            help="The input's length unit, named in the output (translations are never rescaled).",
         ),
         click.option(
             "--sync",

@@ -156,7 +156,8 @@ def solve(
     if not quiet:
         for line in calibration.notes:
             note(line)
-        note(f"X: {calibration.meaning['X']}; Y: {calibration.meaning['Y']}")
+        if options.setup:
+            note(f"X: {calibration.meaning['X']}; Y: {calibration.meaning['Y']}")
     if figure is not None and plot:
         write_atomic(plot, figure)
         if not quiet:
