@@ -21,8 +21,8 @@ def experiment_figure_png(summary: Sequence[Mapping[str, Any]], trials: int) -> 
         import matplotlib
     except ImportError:
         raise AxxbError(
-            "--plot needs matplotlib, which is not installed; run pip install 'axxb[plot]' "
-            "(or pip install matplotlib)"
+            "--plot needs matplotlib, a dependency of axxb that is missing here; reinstall "
+            "axxb (pip install .) or pip install matplotlib"
         ) from None
     matplotlib.use("Agg", force=True)
     from matplotlib.figure import Figure
