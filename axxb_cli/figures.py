@@ -87,11 +87,25 @@ def estimate_y(X: np.ndarray, P: np.ndarray, Q: np.ndarray) -> np.ndarray:
 
 
 def calibration_y(calibration: Any, t: np.ndarray, P: np.ndarray, Q: np.ndarray) -> np.ndarray:
-    """``calibration.Y`` where the library provides it, else :func:`estimate_y`."""
-    Y = getattr(calibration, "Y", None)
-    if Y is not None:
-        return np.asarray(Y, dtype=np.float64)
-    return estimate_y(calibration.X, P, Q)
+    """``calibration.Y`` where the library provides it, else :func:`estimate_y`.
+
+    The figures need ``Y = P X Q^-1`` (B's frame in A's); a library Y is taken when it
+    (or its inverse, the other convention) is that transform to within 1 deg and 1 % of
+    the hand's excursion; otherwise the estimate from the pairs is used.
+    """
+    own = estimate_y(calibration.X, P, Q)
+    given = getattr(calibration, "Y", None)
+    if given is None:
+        return own
+    scale = max(float(np.ptp(P[:, :3, 3], axis=0).max()), 1e-9)
+    for candidate in (
+        np.asarray(given, dtype=np.float64),
+        _inv(np.asarray(given, dtype=np.float64)),
+    ):
+        angle = float(_angle_deg(candidate[:3, :3].T @ own[:3, :3]))
+        if angle < 1.0 and np.linalg.norm(candidate[:3, 3] - own[:3, 3]) < 0.01 * scale:
+            return candidate
+    return own
 
 
 def residuals(

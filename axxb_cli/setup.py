@@ -38,6 +38,10 @@ def _name(value: str | None, fallback: str) -> str:
     return value if value else fallback
 
 
+def _paren(value: str | None) -> str:
+    return f" ({value})" if value else ""
+
+
 def describe(
     frames: Mapping[str, str | None],
     setup: str | None = None,
@@ -59,29 +63,26 @@ def describe(
         out["b_measures"] = b_measures
     if setup == "eye-in-hand":
         out["X"] = (
-            f"pose of the camera ({_name(eye, 'eye')}) in the hand ({_name(hand, 'hand')}): "
+            f"pose of the camera{_paren(eye)} in the hand{_paren(hand)}: "
             f"T_{_name(hand, 'hand')}_{_name(eye, 'camera')}"
         )
         out["Y"] = (
-            f"pose of the target ({_name(b_ref, 'target')}) in the robot base "
-            f"({_name(a_ref, 'base')}): T_{_name(a_ref, 'base')}_{_name(b_ref, 'target')}"
+            f"pose of the target{_paren(b_ref)} in the robot base{_paren(a_ref)}: "
+            f"T_{_name(a_ref, 'base')}_{_name(b_ref, 'target')}"
         )
     elif setup == "eye-to-hand":
         out["X"] = (
-            f"pose of the camera ({_name(eye, 'camera')}) in the robot base "
-            f"({_name(hand, 'base')}): T_{_name(hand, 'base')}_{_name(eye, 'camera')}"
+            f"pose of the camera{_paren(eye)} in the robot base{_paren(hand)}: "
+            f"T_{_name(hand, 'base')}_{_name(eye, 'camera')}"
         )
         out["Y"] = (
-            f"pose of the target ({_name(b_ref, 'target')}) in the hand "
-            f"({_name(a_ref, 'hand')}): T_{_name(a_ref, 'hand')}_{_name(b_ref, 'target')}"
+            f"pose of the target{_paren(b_ref)} in the hand{_paren(a_ref)}: "
+            f"T_{_name(a_ref, 'hand')}_{_name(b_ref, 'target')}"
         )
     else:
         out["X"] = (
-            f"pose of B's body ({_name(eye, 'eye')}) in A's body ({_name(hand, 'hand')}): "
+            f"pose of B's body{_paren(eye)} in A's body{_paren(hand)}: "
             f"T_{_name(hand, 'hand')}_{_name(eye, 'eye')}"
         )
-        out["Y"] = (
-            f"pose of B's frame ({_name(b_ref, 'B reference')}) in A's frame "
-            f"({_name(a_ref, 'A reference')}): Y = P X Q^-1"
-        )
+        out["Y"] = f"pose of B's frame{_paren(b_ref)} in A's frame{_paren(a_ref)}: Y = P X Q^-1"
     return out

@@ -57,7 +57,7 @@ def test_inspect_lists_topics_and_the_tf_tree(tf_log) -> None:
     lines = text.splitlines()
     camera = next(line for line in lines if line.startswith("/camera/pose"))
     assert f" {N} " in camera
-    assert "--topic" in camera
+    assert "--a-topic / --b-topic /camera/pose" in camera  # the flags solve takes
     assert "TF tree" in text
     tree = text[text.index("TF tree") :].splitlines()
     assert any(line.strip() == "base" for line in tree)

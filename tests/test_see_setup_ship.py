@@ -508,3 +508,14 @@ def test_readme_quick_start_plot_command_runs(tmp_path):
     assert result.returncode == 0, result.stderr
     plot = args[args.index("--plot") + 1]
     _assert_png(tmp_path / plot)
+
+
+def test_library_y_is_used_in_either_convention_and_checked():
+    X, Y, P, Q = _exact_pairs(seed=4)
+    for given, expected in ((Y, Y), (np.linalg.inv(Y), Y)):
+        cal = SimpleNamespace(X=X, Y=given)
+        np.testing.assert_allclose(
+            figures.calibration_y(cal, P[:, 0, 0], P, Q), expected, atol=1e-9
+        )
+    wrong = SimpleNamespace(X=X, Y=rig.make_transform([1.0, 0, 0], [0, 0, 0]))
+    np.testing.assert_allclose(figures.calibration_y(wrong, P[:, 0, 0], P, Q), Y, atol=1e-9)

@@ -65,8 +65,9 @@ def tf_tree_lines(tf: Mapping[str, Any]) -> list[str]:
     return lines
 
 
-#: A pose topic with more messages than this is not read for its frame_id and gaps.
-MAX_DETAIL_MESSAGES = 2_000_000
+#: A pose topic (or /tf) with more messages than this is not read for its frame_id and
+#: gaps (inspect stays quick on long logs; solve reads them whole anyway).
+MAX_DETAIL_MESSAGES = 200_000
 #: A sample interval longer than this many median periods is a gap (as the sync's).
 GAP_FACTOR = 3.0
 _TOOL_WORDS = ("tool", "tcp", "flange", "ee", "end_effector", "gripper", "hand", "wrist")
@@ -180,10 +181,16 @@ def calibration_details(path: str, description: Mapping[str, Any]) -> dict[str, 
     chain = suggest_a_frames(description.get("tf"))
     if chain:
         entry = {"frames": chain, "as_a": f"--a-frames {chain}"}
-        try:
-            entry.update(stamp_statistics(read_stream(path, frames=chain).t))
-        except AxxbError as err:
-            entry["error"] = " ".join(str(err).split())
+        tf_messages = sum(
+            t.get("count") or 0 for t in description.get("topics") or [] if t.get("kind") == "tf"
+        )
+        if tf_messages > MAX_DETAIL_MESSAGES:
+            entry["skipped"] = f"more than {MAX_DETAIL_MESSAGES} TF messages"
+        else:
+            try:
+                entry.update(stamp_statistics(read_stream(path, frames=chain).t))
+            except AxxbError as err:
+                entry["error"] = " ".join(str(err).split())
         out["a_chain"] = entry
     candidates = [t for t in topics if "error" not in t and "skipped" not in t]
     candidates.sort(
@@ -268,7 +275,10 @@ def format_calibration(details: Mapping[str, Any]) -> str:
             align="lllrrrll",
         )
     chain = details.get("a_chain")
-    if chain:
+    if chain and ("skipped" in chain or "error" in chain):
+        reason = chain.get("skipped") or chain.get("error")
+        text += f"\nTF chain for A: {chain['frames']} ({reason}); {chain['as_a']}\n"
+    elif chain:
         text += (
             f"\nTF chain for A: {chain['frames']}: {chain.get('count', '-')} poses, "
             f"{_rate(chain.get('median_rate_hz'))} median, gaps {_gaps(chain)}; "
