@@ -36,7 +36,6 @@ class Comparison:
         warnings: the streams' warnings (reading, outliers, sync).
         notes: what the steps did.
         sections: the ``sync`` / ``robust`` sections of the prepared streams.
-        streams: the prepared streams (for figures).
     """
 
     methods: dict[str, dict[str, Any]]
@@ -46,7 +45,6 @@ class Comparison:
     warnings: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     sections: dict[str, Any] = field(default_factory=dict)
-    streams: pipeline.Prepared | None = field(default=None, repr=False)
 
     def differences(self) -> list[dict[str, Any]]:
         """Rotation (deg) and translation differences between every two methods' X."""
@@ -121,7 +119,6 @@ def compare_recordings(
         warnings=list(streams.warnings),
         notes=list(streams.notes),
         sections=dict(streams.sections),
-        streams=streams,
     )
 
 

@@ -465,7 +465,9 @@ def compare_figure(comparison: Any, calibration: Any) -> FigureData:
     """The figure of ``axxb compare A B --plot``: the chosen method's panels (``calibration``)
     and every method's difference from it."""
     data = solve_figure(calibration)
-    data.title = data.title.replace("axxb solve:", "axxb compare: chosen", 1)
+    data.title = data.title.replace("axxb solve:", "axxb compare: chosen", 1).replace(
+        f"verdict {calibration.verdict}", f"verdict {calibration.verdict} (without bootstrap)", 1
+    )
     data.methods = methods_panel(comparison.transforms, calibration.method)
     return data
 
@@ -585,7 +587,7 @@ def render(data: FigureData, fmt: str = "png") -> bytes:
             bins = np.histogram_bin_edges(
                 np.concatenate([panel.a_deg, panel.b_deg]), bins=30
             ).tolist()
-            ax.hist(panel.a_deg, bins=bins, histtype="step", density=True, label="A_i")
+            ax.hist(panel.a_deg, bins=bins, histtype="step", density=True, lw=2.5, label="A_i")
             ax.hist(panel.b_deg, bins=bins, histtype="step", density=True, label="B_j")
             ax.set(xlabel="motion rotation angle (deg)", ylabel="density")
             ax.set_title("motion angles (equal in distribution when AX = XB)", fontsize=10)

@@ -288,31 +288,13 @@ def _comparison_figure(
 ) -> bytes:
     """The figure of ``compare A B --plot``: the chosen method (the ``--method`` of
     solve, batch by default, when it ran; else the first that succeeded) calibrated as
-    ``solve`` does without the bootstrap, and every method's difference from it."""
-    from axxb_cli import pipeline
-    from axxb_cli.calibration import Calibration, calibrate
+    ``solve`` does without the bootstrap (so that the title's verdict is the pipeline's
+    own), and every method's difference from it."""
+    from axxb_cli.calibration import calibrate
     from axxb_cli.figures import compare_figure, render
 
     chosen = getattr(comparison, "chosen", None) or options.method
     if chosen not in comparison.transforms:
         chosen = next(iter(comparison.transforms))
-    streams = comparison.streams
-    if streams is None:
-        calibration = calibrate(a, b, options.replace(method=chosen, bootstrap=0))
-    else:  # the streams compare prepared: solve the chosen method once more, no bootstrap
-        result, sets = pipeline.solve_prepared(streams, chosen)
-        calibration = Calibration(
-            X=result.X,
-            method=result.method,
-            result=result,
-            warnings=list(comparison.warnings),
-            notes=[],
-            uncertainty=None,
-            motions=sets,
-            options=streams.options.replace(method=chosen),
-            frames=pipeline.frame_names(streams),
-            rejected=dict(streams.rejected),
-            sections=dict(streams.sections),
-            streams=streams,
-        )
+    calibration = calibrate(a, b, options.replace(method=chosen, bootstrap=0))
     return render(compare_figure(comparison, calibration), fmt)
