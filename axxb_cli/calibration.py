@@ -61,6 +61,8 @@ class Calibration:
             :attr:`verdict` is the worst of them.
         streams: the prepared streams X was solved from (after outliers and the clock
             offset; ``streams.conditioned``: before them), for figures and trajectories.
+        a, b: the streams as X was solved from: conditioned, cleaned of outliers and
+            (B) shifted by the clock offset; None when not kept.
     """
 
     X: np.ndarray
@@ -76,6 +78,8 @@ class Calibration:
     rejected: dict[str, list[float]] = field(default_factory=dict)
     sections: dict[str, Any] = field(default_factory=dict)
     findings: list[Finding] = field(default_factory=list)
+    a: PoseStream | None = None
+    b: PoseStream | None = None
     streams: pipeline.Prepared | None = field(default=None, repr=False)
 
     @property
@@ -128,6 +132,18 @@ class Calibration:
                     ordered["unit"] = self.options.unit
         method = {"method": ordered.pop("method")}
         return {**method, **verdict_entries(self.findings), **ordered}
+
+    def aligned(self) -> Any:
+        """The time-aligned correspondence answer on the streams X was solved from
+        (:func:`axxb_cli.core.sync.time_aligned_solution`: pairs by time, kronecker)."""
+        from axxb_cli.core import sync
+
+        if self.a is None or self.b is None or self.a.kind != "poses":
+            raise UsageError("the time-aligned answer needs the pose streams")
+        max_dt = self.options.max_dt
+        if max_dt is None:
+            max_dt = sync.default_max_dt(self.a, self.b)
+        return sync.time_aligned_solution(self.a, self.b, offset=0.0, max_dt=max_dt)
 
     def __repr__(self) -> str:
         from axxb_cli.io.report import quaternion_xyzw
@@ -257,4 +273,6 @@ def calibrate(
         rejected=dict(streams.rejected),
         sections=sections,
         streams=streams,
+        a=streams.a,
+        b=streams.b,
     )
