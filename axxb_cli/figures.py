@@ -187,9 +187,8 @@ def sync_panel(a: PoseStream, b: PoseStream, sync: Mapping[str, Any] | None) -> 
     chosen = sync.get("estimated_offset_s")
     chosen_corr = sync.get("correlation")
     runner_up = runner_corr = None
-    if offsets.size:
-        peak = float(offsets[int(np.argmax(ncc))]) if chosen is None else float(chosen)
-        far = np.abs(offsets - peak) > core_sync.PEAK_EXCLUSION
+    if offsets.size and chosen is not None:  # no estimate (sync off, skipped): no runner-up
+        far = np.abs(offsets - float(chosen)) > core_sync.PEAK_EXCLUSION
         if far.any():
             k = int(np.argmax(np.where(far, ncc, -np.inf)))
             runner_up, runner_corr = float(offsets[k]), float(ncc[k])
@@ -426,6 +425,10 @@ def _time_panels(data: FigureData, calibration: Any) -> None:
         data.sync = sync_panel(streams.a, streams.b, sync)
     except Exception as err:  # a panel never fails the run
         data.notes.append(f"no sync panel: {' '.join(str(err).split())}")
+    if sync.get("note"):
+        data.notes.append(f"sync {sync.get('mode')}: {' '.join(str(sync['note']).split())}")
+    elif sync.get("mode") == "off":
+        data.notes.append("sync off: no clock offset estimated; B's stamps as given")
     try:
         pairs = aligned(calibration)
     except Exception as err:
@@ -539,7 +542,12 @@ def render(data: FigureData, fmt: str = "png") -> bytes:
                 )
             ax.set(xlabel="offset added to B's stamps (s)", ylabel="correlation")
             ax.set_title("angular-speed correlation vs. clock offset", fontsize=10)
-            ax.legend(fontsize=8)
+            if panel.chosen is not None:
+                ax.legend(fontsize=8)
+            else:
+                ax.text(
+                    0.02, 0.92, "no offset estimated (see note)", transform=ax.transAxes, fontsize=8
+                )
         elif kind in ("rotation residual", "translation residual"):
             rotation = kind.startswith("rotation")
             values = panel.rotation_deg if rotation else panel.translation

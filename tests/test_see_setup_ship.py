@@ -519,3 +519,16 @@ def test_library_y_is_used_in_either_convention_and_checked():
         )
     wrong = SimpleNamespace(X=X, Y=rig.make_transform([1.0, 0, 0], [0, 0, 0]))
     np.testing.assert_allclose(figures.calibration_y(wrong, P[:, 0, 0], P, Q), Y, atol=1e-9)
+
+
+def test_sync_panel_without_an_estimate_marks_nothing(rigs):
+    path, _ = rigs["eye-in-hand"]
+    a = read_stream(path, frames="base_link:tool0")
+    b = read_stream(path, topic="/target_pose")
+    cal = calibrate(a, b, invert_b=True, bootstrap=0, sync="off")
+    data = figures.solve_figure(cal)
+    assert data.sync is not None and data.sync.chosen is None and data.sync.runner_up is None
+    assert any(note.startswith("sync off") for note in data.notes)
+    # the curve itself still peaks at the true offset: the user can see the sync is needed
+    peak = data.sync.offsets[int(np.argmax(data.sync.correlation))]
+    assert peak == pytest.approx(rig.CLOCK_OFFSET, abs=0.02)
