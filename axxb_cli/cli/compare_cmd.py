@@ -119,6 +119,8 @@ def compare(
       axxb compare sim/A.csv sim/B.csv --truth sim/truth.yaml
       axxb compare hand.csv eye.csv -o all.json
       axxb compare run.bag run.bag --a-frames base:tool0 --b-topic /camera/pose
+      axxb compare run.bag --a-frames base_link:tool0 --b-topic /target_pose
+          --setup eye-in-hand --b-measures target --plot methods.png
     """
     if len(files) == 1 and (stream_kwargs.get("b_topic") or stream_kwargs.get("b_frames")):
         files = (files[0], files[0])  # one log holds both streams

@@ -104,7 +104,7 @@ def solve(
       axxb solve hand.csv eye.csv --method batch2 -o X.yaml
       axxb solve hand.csv eye.csv --sync off --no-robust --bootstrap 0
       axxb solve hand.csv eye.csv --bootstrap 1000 --seed 3 -o X.json
-      axxb solve run.bag --a-frames base_link:tool0 --b-topic /target_pose \
+      axxb solve run.bag --a-frames base_link:tool0 --b-topic /target_pose
           --setup eye-in-hand --b-measures target --plot run.png
       axxb solve run.mcap run.mcap --a-topic /hand/pose --b-topic /eye/pose --format json
       axxb solve tum_hand.txt tracker.csv --invert-b --time-offset 0.12
