@@ -532,3 +532,15 @@ def test_sync_panel_without_an_estimate_marks_nothing(rigs):
     # the curve itself still peaks at the true offset: the user can see the sync is needed
     peak = data.sync.offsets[int(np.argmax(data.sync.correlation))]
     assert peak == pytest.approx(rig.CLOCK_OFFSET, abs=0.02)
+
+
+def test_inspect_on_mcap_suggests_the_same(tmp_path):
+    path = tmp_path / "run.mcap"
+    rig.write_rig(path, "eye-to-hand", fmt="mcap")
+    out = run(["inspect", path]).stdout
+    assert "camera_optical" in out and "2 (1.33 s, longest 0.833 s)" in out
+    assert (
+        f"suggested: axxb solve {path} --a-frames base_link:tool0 --b-topic /target_pose "
+        "--setup eye-in-hand --b-measures target"
+    ) in out
+    assert "use --setup eye-to-hand if the camera is fixed" in out
