@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 
 #: The files :func:`save_trajectories` writes, and what each holds.
 TRAJECTORY_FILES = {
-    "hand.tum": "the hand stream A as used (after outliers): P_i, hand in base",
+    "hand.tum": "the hand stream A as used (after inversion and outliers): P_i",
     "eye_as_hand.tum": "the eye stream mapped to hand poses in the hand's base: Y Q_j X^-1",
     "eye.tum": "the eye (B's body) in the hand's base: Y Q_j",
 }
