@@ -468,7 +468,7 @@ def test_suggest_a_frames_prefers_the_tool():
 # --------------------------------------------------------------------------- progress
 
 
-def test_progress_only_on_terminals():
+def test_progress_only_on_terminals(rigs, tmp_path):
     from axxb_cli.cli import progress
 
     class Tty(io.StringIO):
@@ -481,8 +481,12 @@ def test_progress_only_on_terminals():
     sink.close()
     assert "bootstrap 3/3" in sink.stream.getvalue()
     assert not progress.interactive(io.StringIO())
-    result = run(["solve", SAMPLE / "A.csv", SAMPLE / "B.csv", "--quiet"])
-    assert result.stderr == ""
+    path, _ = rigs["eye-in-hand"]
+    flags = [path, *A_FLAGS, "--invert-b", "--bootstrap", "5", "-o", tmp_path / "X.yaml"]
+    loud = run(["solve", *flags])
+    assert "clock offset" in loud.stderr and "\r" not in loud.stderr  # notes, no progress
+    assert run(["solve", *flags, "--quiet"]).stderr == ""
+    assert yaml.safe_load((tmp_path / "X.yaml").read_text())["X"]
 
 
 # --------------------------------------------------------------------------- README

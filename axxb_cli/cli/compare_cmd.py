@@ -276,7 +276,12 @@ def _compare_files(
         if not quiet:
             note(f"wrote {plot}")
     if output and out_format:
-        emit(dump(comparison.to_dict(), out_format), output)
+        if quiet and output != "-":
+            from axxb_cli.io.writers import write_atomic
+
+            write_atomic(output, dump(comparison.to_dict(), out_format))
+        else:
+            emit(dump(comparison.to_dict(), out_format), output)
     unit = options.unit or "input units"
     text = format_method_results(comparison.methods, unit)
     if aligned is not None and comparison.stability is not None:

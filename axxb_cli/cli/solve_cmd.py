@@ -168,4 +168,7 @@ def solve(
         paths = save(save_trajectories, calibration)
         if not quiet:
             note(f"wrote {', '.join(str(p) for p in paths)}")
-    emit(text, output)
+    if quiet and output and output != "-":
+        write_atomic(output, text)  # as emit, without its note
+    else:
+        emit(text, output)
