@@ -548,3 +548,15 @@ def test_inspect_on_mcap_suggests_the_same(tmp_path):
         "--setup eye-in-hand --b-measures target"
     ) in out
     assert "use --setup eye-to-hand if the camera is fixed" in out
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_y_is_what_the_words_say(rigs, setup):
+    """Y: the target in the base (eye-in-hand), the marker in the hand (eye-to-hand)."""
+    path, truth = rigs[setup]
+    a = read_stream(path, frames="base_link:tool0")
+    b = read_stream(path, topic="/target_pose")
+    cal = calibrate(a, b, setup=setup, b_measures="target", bootstrap=0)
+    Y = figures.aligned(cal).Y
+    assert rotation_deg(Y[:3, :3], truth["Y"][:3, :3]) < 0.5
+    assert np.linalg.norm(Y[:3, 3] - truth["Y"][:3, 3]) < 0.01
