@@ -162,10 +162,19 @@ def resolve_options(options: CalibrationOptions | None, overrides: dict[str, Any
 
 
 def prepare_streams(a: Any, b: Any, options: CalibrationOptions) -> pipeline.Prepared:
-    """Steps 1 and 2 of the pipeline: conditioned, cleaned and synchronised streams."""
-    streams = pipeline.condition(as_stream(a, "A"), as_stream(b, "B"), options)
-    pipeline.check_bootstrap_scheme(streams)
-    return pipeline.prepare(streams)
+    """Steps 1 and 2 of the pipeline: conditioned, cleaned and synchronised streams, and
+    the orientation check (:func:`axxb_cli.checks.orientation_step`)."""
+    from axxb_cli import checks
+
+    a, b = as_stream(a, "A"), as_stream(b, "B")
+    checks.refuse_same_source(a, b)
+
+    def run(opts: CalibrationOptions) -> pipeline.Prepared:
+        streams = pipeline.condition(a, b, opts)
+        pipeline.check_bootstrap_scheme(streams)
+        return pipeline.prepare(streams)
+
+    return checks.orientation_step(run(options), redo=run)
 
 
 def calibrate(
@@ -216,9 +225,10 @@ def calibrate(
         notes=notes,
         uncertainty=spread,
         motions=sets,
-        options=opts,
+        options=streams.options,
         frames=pipeline.frame_names(streams),
         inputs=pipeline.input_summary(streams),
         rejected=dict(streams.rejected),
         sections=sections,
+        findings=list(streams.findings),
     )

@@ -20,6 +20,14 @@ CONSTRUCTIONS = ("uniform", "reference", "consecutive")
 #: How the batch methods fit Eq. (18) (``core.likelihood.FITS``).
 FITS = ("likelihood", "paper")
 SYNC_MODES = ("off", "auto")
+#: The orientation check (``core.orientation``): ``given`` keeps the inversions as given
+#: and warns about a wrong one; ``auto`` applies the choice that fits.
+ORIENT_MODES = ("given", "auto")
+#: Largest clock offset (seconds) ``sync='auto'`` applies without an explicit
+#: ``max_offset``: recorders on one machine or NTP-synced machines differ by milliseconds,
+#: drivers that stamp on arrival by tens to hundreds of milliseconds, and a larger estimate
+#: is far more often a periodic motion's wrong peak than a real offset.
+DEFAULT_MAX_OFFSET = 2.0
 #: Bootstrap schemes (``core.uncertainty.SCHEMES``).
 BOOTSTRAP_SCHEMES = ("blocks", "independent")
 #: Resamples of the bootstrap for recordings when ``bootstrap`` is None
@@ -56,6 +64,11 @@ class CalibrationOptions:
         invert_a, invert_b: invert every pose of A / B.
         start, end: keep only poses with start <= t <= end (seconds).
         hand_frame, eye_frame: names of X's parent and child frames in the output.
+        orient: ``given`` (default): keep ``invert_a`` / ``invert_b`` and warn (verdict
+            unusable) when the other parity fits the data far better; ``auto``: apply
+            the choice that fits, and report it (docs/troubleshooting.md).
+        max_offset: the largest clock offset (seconds) ``sync='auto'`` may apply; None:
+            :data:`DEFAULT_MAX_OFFSET`. A larger estimate is refused (SyncError).
     """
 
     method: str = DEFAULT_METHOD
@@ -74,6 +87,8 @@ class CalibrationOptions:
     end: float | None = None
     hand_frame: str | None = None
     eye_frame: str | None = None
+    orient: str = "given"
+    max_offset: float | None = None
 
     def __post_init__(self) -> None:
         for name, allowed in (
@@ -81,17 +96,20 @@ class CalibrationOptions:
             ("motions", CONSTRUCTIONS),
             ("sync", (*SYNC_MODES, None)),
             ("bootstrap_scheme", (*BOOTSTRAP_SCHEMES, None)),
+            ("orient", ORIENT_MODES),
         ):
             value = getattr(self, name)
             if value not in allowed:
                 choices = ", ".join(str(v) for v in allowed if v is not None)
                 raise UsageError(f"{name}={value!r}: choose one of {choices}")
-        for name in ("time_offset", "max_dt", "start", "end"):
+        for name in ("time_offset", "max_dt", "start", "end", "max_offset"):
             value = getattr(self, name)
             if value is not None and not math.isfinite(float(value)):
                 raise UsageError(f"{name}={value!r}: give a finite number of seconds")
         if self.max_dt is not None and self.max_dt < 0:
             raise UsageError(f"max_dt={self.max_dt!r}: give a tolerance >= 0 seconds")
+        if self.max_offset is not None and self.max_offset <= 0:
+            raise UsageError(f"max_offset={self.max_offset!r}: give a bound > 0 seconds")
         if self.bootstrap is not None and (self.bootstrap < 0 or self.bootstrap == 1):
             raise UsageError(
                 f"bootstrap={self.bootstrap}: 1 resample cannot give a spread; give 0 (off) "
@@ -103,6 +121,11 @@ class CalibrationOptions:
             raise UsageError(
                 f"{option('end', f'{self.end:g}')} is before {option('start', f'{self.start:g}')}"
             )
+
+    @property
+    def sync_max_offset(self) -> float:
+        """The largest offset ``sync='auto'`` applies: ``max_offset`` or the default."""
+        return DEFAULT_MAX_OFFSET if self.max_offset is None else float(self.max_offset)
 
     @property
     def pairing_max_dt(self) -> float:

@@ -68,6 +68,8 @@ class Prepared:
     trajectories: bool = False
     #: Stamps of the poses rejected as outliers, per stream (``a``, ``b``).
     rejected: dict[str, list[float]] = field(default_factory=dict)
+    #: The checks' reasons to distrust X (:class:`axxb_cli.verdict.Finding`).
+    findings: list[Any] = field(default_factory=list)
 
     @property
     def kind(self) -> str:

@@ -18,7 +18,9 @@ from axxb_cli.options import (
     CONSTRUCTIONS,
     DEFAULT_BOOTSTRAP,
     DEFAULT_MAX_DT,
+    DEFAULT_MAX_OFFSET,
     FITS,
+    ORIENT_MODES,
     SYNC_MODES,
     CalibrationOptions,
 )
@@ -280,6 +282,25 @@ def stream_options(func: F) -> F:
             "the streams better, or the poses are independent draws rather than a trajectory "
             "(the output's sync.note says why). Default: auto for pose streams; motion files "
             "have no time.",
+        ),
+        click.option(
+            "--max-offset",
+            type=float,
+            default=None,
+            metavar="SECONDS",
+            help=f"--sync auto: the largest clock offset it may apply (default "
+            f"{DEFAULT_MAX_OFFSET:g} s); a larger estimate is refused, as is one that removes "
+            "more than half of the time both streams cover.",
+        ),
+        click.option(
+            "--orient",
+            type=click.Choice(ORIENT_MODES),
+            default=CalibrationOptions.default("orient"),
+            show_default=True,
+            help="Pose streams: the four inversion choices (--invert-a, --invert-b) are tested "
+            "on the time-aligned pairs. given: keep the flags as given and warn (verdict "
+            "unusable) when another choice fits far better; auto: apply the choice that fits "
+            "and report it.",
         ),
         click.option(
             "--robust/--no-robust",

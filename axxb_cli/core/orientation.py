@@ -1,0 +1,219 @@
+"""Which way round are the poses? The four inversion choices tested on the data.
+
+A pose stream can hold the pose of the body in its frame or the inverse (a marker
+detector reports the target in the camera, where the eye stream needs the camera in the
+target). Forgetting an inversion gives a wrong X without any solver noticing: with
+motions relative to one reference pose, a stream inverted by mistake is conjugate to the
+*inverse* motions, whose covariance (Eq. 18) is the same, so only the means (Eq. 17)
+differ, and little (docs/troubleshooting.md).
+
+The decisive test uses the time-aligned pairs (P_i, Q_i) (after the clock sync): for each
+choice (P or P^-1, Q or Q^-1), kronecker's RMS rotation residual of the spread motions
+P_i^-1 P_j, Q_i^-1 Q_j (:func:`axxb_cli.core.sync.kronecker_residual`). Corresponding
+motions of the right choice fit A X = X B up to the noise; the wrong ones do not fit any X,
+because a motion of an inverted stream is seen in the moving frame where the other is
+seen in the fixed one.
+
+The four choices form two classes that fit exactly alike: inverting *both* streams turns
+Q = Y P X into Q^-1 = X^-1 P^-1 Y^-1, again of the form Q' = Y' P' X' (with X' = Y^-1): the
+data cannot tell eye-in-hand from the dual problem. So the test tells whether the *parity*
+of the inversions is right; which of the two fixes (flip A or flip B) is meant is a matter
+of what X should be (:func:`preferred_fix`).
+
+Streams that cannot be paired (independent draws, too few pairs) get the X-free fallback:
+the batch method on each choice's motion sets, scored by the rotation residual of Eq. (17)
+(the only part that differs between the classes).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from axxb_cli.core.stream import PoseStream
+from axxb_cli.errors import AxxbError
+
+#: (flip A, flip B) relative to the streams as given, in report order.
+FLIPS: tuple[tuple[bool, bool], ...] = ((False, False), (False, True), (True, False), (True, True))
+#: The given choice is called a mistake when its residual is more than this many times the
+#: best other choice's. Measured on the realistic recordings (tests/recordings.py; seeds
+#: 0-9, eye-in-hand and eye-to-hand, docs/troubleshooting.md): the right parity's pair
+#: residual is 0.1-0.4 deg against 6-25 deg for the wrong one (ratio >= 20); with correct
+#: flags the given/best ratio stays <= 1.05 (the dual choice fits alike). 4 leaves a wide
+#: margin on both sides.
+MISTAKE_RATIO = 4.0
+#: ... and more than this much worse in absolute terms (rad): below it both choices fit
+#: within the noise of good trackers, and the motions cannot tell (small rotations).
+MISTAKE_MIN_DIFFERENCE = math.radians(1.0)
+#: Fewer time-aligned pairs than this: the unpaired fallback.
+MIN_PAIRS = 20
+#: At most this many pairs enter each choice's residual (the sparser stream is thinned).
+MAX_PAIRS = 2000
+
+
+@dataclass
+class OrientationTest:
+    """The outcome of :func:`check_orientation`.
+
+    Attributes:
+        basis: ``pairs`` (time-aligned pairs, kronecker residual) or ``motions`` (the
+            unpaired fallback, Eq. 17 rotation residual of the batch method).
+        residuals: (flip A, flip B) -> residual (rad) of that choice; inf when it could
+            not be solved.
+        n_pairs: time-aligned pairs used (``pairs`` basis), else 0.
+        reason: why the fallback was used, or None.
+    """
+
+    basis: str
+    residuals: dict[tuple[bool, bool], float]
+    n_pairs: int = 0
+    reason: str | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def given(self) -> float:
+        """The residual of the streams as given."""
+        return self.residuals[(False, False)]
+
+    @property
+    def best_flip(self) -> tuple[bool, bool]:
+        """The flip of the other parity class with the smaller residual (one stream)."""
+        return min(((False, True), (True, False)), key=lambda f: self.residuals[f])
+
+    @property
+    def best_other(self) -> float:
+        """The better residual of the other parity class (one stream flipped)."""
+        return self.residuals[self.best_flip]
+
+    @property
+    def mistaken(self) -> bool:
+        """True when flipping one stream fits much better than the streams as given."""
+        given, other = self.given, self.best_other
+        if not math.isfinite(other):
+            return False
+        if not math.isfinite(given):
+            return True
+        return given > MISTAKE_RATIO * other and given - other > MISTAKE_MIN_DIFFERENCE
+
+
+def _flipped(stream: PoseStream, flip: bool) -> PoseStream:
+    from axxb_cli.core.motions import invert_stream
+
+    return invert_stream(stream) if flip else stream
+
+
+def pair_residuals(
+    a: PoseStream, b: PoseStream, max_dt: float
+) -> tuple[dict[tuple[bool, bool], float], int]:
+    """Kronecker's RMS rotation residual (rad) on the time-aligned pairs, per flip.
+
+    The pairs are made once (B already on A's clock); inverting a pose commutes with
+    interpolating it, so each choice inverts the paired poses. Raises AxxbError when
+    fewer than :data:`MIN_PAIRS` pairs form.
+    """
+    from axxb_cli.core import se3
+    from axxb_cli.core.motions import pair_by_time
+    from axxb_cli.core.sync import _thin_sparser, kronecker_residual
+
+    fit_a, fit_b = _thin_sparser(a, b, MAX_PAIRS)
+    _, poses_a, poses_b, _ = pair_by_time(fit_a, fit_b, max_dt)
+    n = int(poses_a.shape[0])
+    if n < MIN_PAIRS:
+        raise AxxbError(f"only {n} time-aligned pairs within {max_dt:g} s")
+    inverse = {"a": se3.inverse(poses_a), "b": se3.inverse(poses_b)}
+    out: dict[tuple[bool, bool], float] = {}
+    for flip_a, flip_b in FLIPS:
+        try:
+            out[(flip_a, flip_b)] = kronecker_residual(
+                inverse["a"] if flip_a else poses_a, inverse["b"] if flip_b else poses_b
+            )[1]
+        except AxxbError:
+            out[(flip_a, flip_b)] = math.inf
+    return out, n
+
+
+def motion_residuals(
+    a: PoseStream, b: PoseStream, construction: str, fit: str
+) -> dict[tuple[bool, bool], float]:
+    """The X-free fallback: the batch method's Eq. (17) rotation residual per flip."""
+    from axxb_cli.core.motions import build_motions
+    from axxb_cli.core.solvers import solve
+
+    out: dict[tuple[bool, bool], float] = {}
+    for flip_a, flip_b in FLIPS:
+        try:
+            sets = build_motions(_flipped(a, flip_a), _flipped(b, flip_b), construction)
+            result = solve(sets.A, sets.B, "batch", fit)
+            out[(flip_a, flip_b)] = float(result.metrics["rotation_residual_rad"])
+        except AxxbError:
+            out[(flip_a, flip_b)] = math.inf
+    return out
+
+
+def check_orientation(
+    a: PoseStream,
+    b: PoseStream,
+    max_dt: float,
+    paired: bool = True,
+    construction: str = "uniform",
+    fit: str = "likelihood",
+) -> OrientationTest:
+    """Residuals of the four inversion choices of two pose streams (module docstring).
+
+    ``a``, ``b``: the streams as the pipeline has them (inversions as given applied,
+    outliers removed, B on A's clock). ``paired``: whether the streams are sampled
+    trajectories that time-aligned pairs can be made of; otherwise, or when too few pairs
+    form, the unpaired fallback is used.
+    """
+    reason = None if paired else "the streams are not sampled trajectories"
+    if paired:
+        try:
+            residuals, n = pair_residuals(a, b, max_dt)
+            return OrientationTest("pairs", residuals, n_pairs=n)
+        except AxxbError as err:
+            reason = " ".join(str(err).split())
+    return OrientationTest("motions", motion_residuals(a, b, construction, fit), reason=reason)
+
+
+# --------------------------------------------------------------------------- which fix
+
+#: Substrings of a frame name that mark a camera (a detector's ``header.frame_id``).
+CAMERA_WORDS = ("camera", "optical", "cam_", "_cam")
+
+
+def looks_like_camera(frame: str | None) -> bool:
+    """Whether a frame name names a camera (``camera_color_optical_frame``, ``cam_0``)."""
+    if not frame:
+        return False
+    name = frame.lower()
+    return any(word in name for word in CAMERA_WORDS) or name in ("cam", "camera")
+
+
+def preferred_fix(given: tuple[bool, bool], b_reference: str | None) -> tuple[bool, bool]:
+    """The flip (of A, of B) that fixes a wrong parity, of the two that fit alike.
+
+    Flip B, unless B is already inverted and was given in a camera frame (a detector's
+    output, ``header.frame_id`` a camera): a detector's poses are always inverted
+    (conventions.md: eye-in-hand and eye-to-hand both take ``--invert-b`` on them), so
+    then the missing inversion is A's (eye-to-hand). ``given``: (invert_a, invert_b);
+    ``b_reference``: B's frame as read (its ``frame_id``), before any inversion.
+    """
+    if given[1] and looks_like_camera(b_reference):
+        return (True, False)
+    return (False, True)
+
+
+def residuals_as_choices(
+    test: OrientationTest, given: tuple[bool, bool]
+) -> dict[tuple[bool, bool], float]:
+    """The residuals keyed by the absolute choice (invert_a, invert_b)."""
+    return {
+        (given[0] != flip_a, given[1] != flip_b): value
+        for (flip_a, flip_b), value in test.residuals.items()
+    }
+
+
+def finite_or_none(value: float) -> float | None:
+    return float(value) if np.isfinite(value) else None
