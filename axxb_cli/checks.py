@@ -187,23 +187,130 @@ def candidates(source: str) -> str:
     return "; ".join(parts)
 
 
-def refuse_same_source(a: PoseStream, b: PoseStream, describe: bool = True) -> None:
+def refuse_same_source(a: PoseStream, b: PoseStream) -> None:
     """UsageError when A and B are the same stream (see the module docstring)."""
     if not same_source(a, b):
         return
-    where = b.name or "the same array"
-    if a is b and not a.source:
+    if not a.source:
         raise UsageError(
             "A and B are the same stream object: AX = XB needs the hand's and the eye's "
             "poses; pass two streams"
         )
-    listed = candidates(a.source) if describe else ""
+    from axxb_cli.io.reader import detect_format
+
+    what = "AX = XB needs two different streams"
+    if detect_format(a.source) == "csv":
+        raise UsageError(f"A and B are both {a.name}: {what}; give the other stream's file")
+    listed = candidates(a.source)
     offer = f"; the file has {listed}" if listed else ""
     raise UsageError(
-        f"A and B are both {where}: AX = XB needs two different streams (a topic read for "
-        "both, e.g. --a-frames forgotten on a log with /tf and one pose topic); give A with "
-        f"--a-frames PARENT:CHILD or --a-topic (frames= / topic=){offer}"
+        f"A and B are both {a.name}: {what} (one topic read for both, e.g. --a-frames "
+        "forgotten on a log with /tf and one pose topic); give A with --a-frames "
+        f"PARENT:CHILD or --a-topic TOPIC (frames= / topic= of read_stream){offer}"
     )
 
 
 __all__ = ["orientation_step", "refuse_same_source", "same_source"]
+
+
+# --------------------------------------------------------------------------- sync honesty
+
+#: The second correlation peak is a real ambiguity when its pairs' residual is at most
+#: this many times the chosen offset's. Measured on the realistic recordings
+#: (tests/recordings.py, seeds 0-3, both cameras): the second peak of a smooth, aperiodic
+#: motion is the main peak's flank and pairs 4.9-7.5 times worse; a periodic motion's
+#: second peak pairs 1.0-1.2 times as well (tests/test_silent_mistakes.py).
+AMBIGUITY_RESIDUAL_RATIO = 2.0
+#: An applied offset may not remove more than this fraction of the time both streams
+#: cover before the shift.
+MAX_OVERLAP_LOSS = 0.5
+
+
+def overlap_seconds(a: PoseStream, b: PoseStream) -> float:
+    """Seconds both streams cover (0 when they do not overlap)."""
+    if len(a) == 0 or len(b) == 0:
+        return 0.0
+    return max(0.0, float(min(a.t[-1], b.t[-1]) - max(a.t[0], b.t[0])))
+
+
+def refuse_offset(a: PoseStream, b: PoseStream, offset: float, options: Any) -> None:
+    """SyncError when an estimated clock offset must not be applied silently.
+
+    Refused: an offset that leaves less than half of the time both streams cover
+    (:data:`MAX_OVERLAP_LOSS`), streams that never overlap, and an offset larger than
+    ``max_offset`` (default :data:`axxb_cli.options.DEFAULT_MAX_OFFSET`).
+    """
+    from axxb_cli.core.sync import shift_stream
+    from axxb_cli.errors import SyncError, option
+    from axxb_cli.pipeline import format_seconds
+
+    before = overlap_seconds(a, b)
+    after = overlap_seconds(a, shift_stream(b, offset))
+    estimated = f"the estimated clock offset {format_seconds(offset)}"
+    fix = f"pass {option('time_offset')} SECONDS if you know the offset, or {option('sync', 'off')}"
+    if before > 0 and after < (1.0 - MAX_OVERLAP_LOSS) * before:
+        raise SyncError(
+            f"{estimated} would leave {after:.1f} s of the {before:.1f} s both streams cover "
+            "(more than half of the data dropped): more likely a periodic motion's wrong "
+            f"correlation peak than the clocks' offset; {fix}"
+        )
+    bound = options.sync_max_offset
+    if abs(offset) <= bound:
+        return
+    if before <= 0:
+        raise SyncError(
+            f"{a.name} and {b.name} never overlap in time ({a.t[0]:.3f} .. {a.t[-1]:.3f} s and "
+            f"{b.t[0]:.3f} .. {b.t[-1]:.3f} s) and {estimated} exceeds {bound:g} s; two clocks "
+            f"that far apart (epoch vs boot time?) need {option('time_offset')} SECONDS "
+            f"(or {option('max_offset')} SECONDS to accept the estimate)"
+        )
+    raise SyncError(
+        f"{estimated} exceeds the bound of {bound:g} s for an automatic offset: more likely a "
+        f"periodic motion's wrong correlation peak than the clocks' offset; {fix}, or "
+        f"{option('max_offset')} SECONDS to accept offsets that large"
+    )
+
+
+def sort_ambiguity(
+    a: PoseStream, b: PoseStream, estimate: Any, max_dt: float
+) -> tuple[list[str], list[str], dict[str, Any]]:
+    """(warnings, notes, section entries) for the estimate's ambiguity.
+
+    The correlation's second peak is tested on the pairs (kronecker residual, the best of
+    the peak's grid offset and its two neighbours): a warning only when it pairs the
+    streams nearly as well (:data:`AMBIGUITY_RESIDUAL_RATIO`), else a note.
+    """
+    from axxb_cli.core import sync
+    from axxb_cli.pipeline import format_seconds
+
+    ambiguous = [w for w in estimate.warnings if w.startswith(sync.AMBIGUOUS_MESSAGE)]
+    others = [w for w in estimate.warnings if w not in ambiguous]
+    second = float(estimate.second_offset)
+    best = estimate.residual_rad
+    if not ambiguous or not math.isfinite(second) or best is None:
+        return list(estimate.warnings), [], {}
+    step = float(estimate.grid_step)
+    tried = {
+        second + k * step: sync.pair_residual(a, b, second + k * step, max_dt) for k in (-1, 0, 1)
+    }
+    at_offset = min(tried, key=lambda k: tried[k])
+    residual = tried[at_offset] if math.isfinite(tried[at_offset]) else None
+    entries: dict[str, Any] = {
+        "second_offset_s": float(at_offset),
+        "second_residual_rad": None if residual is None else float(residual),
+    }
+    at = (
+        f"another offset, {format_seconds(at_offset)}, correlates almost as well "
+        f"({estimate.second_correlation:.2f} vs {estimate.correlation:.2f})"
+    )
+    pairs = f"pair residual {_deg(residual if residual is not None else math.inf)} vs {_deg(best)}"
+    if residual is not None and residual <= AMBIGUITY_RESIDUAL_RATIO * best:
+        entries["ambiguous"] = True
+        message = (
+            f"{sync.AMBIGUOUS_MESSAGE}: {at} and pairs the streams nearly as well ({pairs}); "
+            "the motion may be periodic: check it or pass --time-offset (time_offset)"
+        )
+        return [*others, message], [], entries
+    entries["ambiguous"] = False
+    note = f"{at} but pairs the streams far worse ({pairs}): the offset is not ambiguous"
+    return others, [note], entries

@@ -245,11 +245,18 @@ def _synchronise(
         section["residual_without_rad"] = at_zero if math.isfinite(at_zero) else None
         residual = estimate.residual_rad
         if auto.applied:
+            from axxb_cli import checks
+
+            checks.refuse_offset(a, b, estimate.offset, streams.options)
+            more_warnings, more_notes, entries = checks.sort_ambiguity(a, b, estimate, max_dt)
+            section.update(entries)
+            section["warnings"] = more_warnings
+            notes.extend(more_notes)
             b = sync.shift_stream(b, estimate.offset)
             section["applied"] = True
             section["offset_s"] = float(estimate.offset)
             section["total_offset_s"] = given + float(estimate.offset)
-            warnings.extend(estimate.warnings)
+            warnings.extend(more_warnings)
             total = (
                 f"; {format_seconds(given + estimate.offset)} with --time-offset" if given else ""
             )

@@ -50,6 +50,9 @@ def read_streams(a_path: str, b_path: str, options: ReadOptions) -> tuple[Any, A
             raise
         streams.append(stream)
     a, b = streams
+    from axxb_cli.checks import refuse_same_source
+
+    refuse_same_source(a, b)
     if a.kind != b.kind:
         raise UsageError(
             f"{a.source} holds {a.kind} but {b.source} holds {b.kind}; "

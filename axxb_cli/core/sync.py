@@ -55,6 +55,10 @@ HALF_WINDOW_FACTOR = 3.0
 PEAK_EXCLUSION = 0.5
 #: Correlation below which the offset estimate is reported as unreliable.
 WEAK_CORRELATION = 0.5
+#: A second peak above this fraction of the peak makes the correlation ambiguous.
+AMBIGUOUS_FRACTION = 0.9
+#: How the ambiguity warning starts (the pipeline checks it on the pairs).
+AMBIGUOUS_MESSAGE = "the clock offset is ambiguous"
 #: Upper bound on grid points, to keep the FFT small on very long recordings.
 MAX_GRID_POINTS = 2_000_000
 
@@ -74,6 +78,8 @@ class OffsetEstimate:
         method: how the final value was obtained ("xcorr" or "xcorr+residual").
         residual_rad: RMS rotation residual of kronecker on the aligned pairs, when refined.
         warnings: reasons to distrust the estimate.
+        second_offset: the offset of the second peak (``second_correlation``), NaN when
+            there is none.
     """
 
     offset: float
@@ -85,6 +91,7 @@ class OffsetEstimate:
     method: str = "xcorr"
     residual_rad: float | None = None
     warnings: list[str] = field(default_factory=list)
+    second_offset: float = float("nan")
 
     def as_dict(self) -> dict[str, object]:
         """Plain-Python summary for YAML / JSON output."""
@@ -92,6 +99,9 @@ class OffsetEstimate:
             "offset_s": float(self.offset),
             "correlation": float(self.correlation),
             "second_correlation": float(self.second_correlation),
+            "second_offset_s": float(self.second_offset)
+            if np.isfinite(self.second_offset)
+            else None,
             "overlap_s": float(self.overlap),
             "grid_step_s": float(self.grid_step),
             "half_window_s": float(self.half_window),
@@ -260,16 +270,17 @@ def estimate_offset(
     offset = float(offsets[k] + delta * step)
     far = allowed & (np.abs(offsets - offsets[k]) > PEAK_EXCLUSION)
     second = float(ncc[far].max()) if far.any() else float("nan")
+    second_offset = float(offsets[np.argmax(np.where(far, ncc, -np.inf))]) if far.any() else second
     warnings: list[str] = []
     if peak < WEAK_CORRELATION:
         warnings.append(
             f"the angular speeds of the two streams correlate weakly (peak {peak:.2f}); "
             "the clock offset may be wrong: check the result or pass --time-offset"
         )
-    if np.isfinite(second) and second > 0.9 * peak:
+    if np.isfinite(second) and second > AMBIGUOUS_FRACTION * peak:
         warnings.append(
-            f"the clock offset is ambiguous: another offset correlates almost as well "
-            f"({second:.2f} vs {peak:.2f}); the motion may be periodic"
+            f"{AMBIGUOUS_MESSAGE}: another offset, {second_offset:+.3f} s, correlates almost "
+            f"as well ({second:.2f} vs {peak:.2f} at {offset:+.3f} s); the motion may be periodic"
         )
     return OffsetEstimate(
         offset=offset,
@@ -279,6 +290,7 @@ def estimate_offset(
         grid_step=step,
         half_window=h,
         warnings=warnings,
+        second_offset=second_offset,
     )
 
 
