@@ -199,7 +199,11 @@ def refuse_same_source(a: PoseStream, b: PoseStream) -> None:
     from axxb_cli.io.reader import detect_format
 
     what = "AX = XB needs two different streams"
-    if detect_format(a.source) == "csv":
+    try:
+        fmt = detect_format(a.source)
+    except AxxbError:  # an in-memory stream named after a file that is not there
+        fmt = "csv"
+    if fmt == "csv":
         raise UsageError(f"A and B are both {a.name}: {what}; give the other stream's file")
     listed = candidates(a.source)
     offer = f"; the file has {listed}" if listed else ""
@@ -219,7 +223,7 @@ __all__ = ["orientation_step", "refuse_same_source", "same_source"]
 #: this many times the chosen offset's. Measured on the realistic recordings
 #: (tests/recordings.py, seeds 0-3, both cameras): the second peak of a smooth, aperiodic
 #: motion is the main peak's flank and pairs 4.9-7.5 times worse; a periodic motion's
-#: second peak pairs 1.0-1.2 times as well (tests/test_silent_mistakes.py).
+#: second peak (tests/test_silent_mistakes.py: 4 s period, 1 % aperiodic) pairs 1.19 times as well.
 AMBIGUITY_RESIDUAL_RATIO = 2.0
 #: An applied offset may not remove more than this fraction of the time both streams
 #: cover before the shift.

@@ -46,7 +46,7 @@ from axxb_cli.io.logwriters import DynamicTransform, StaticTransform, write_log
 
 #: Seconds to add to the camera's stamps to put them on the robot's clock.
 CLOCK_OFFSET = 0.035
-DURATION = 60.0
+DURATION = 45.0
 TF_RATE = 200.0
 CAMERA_RATE = 30.0
 N_OUTLIERS = 5

@@ -8,8 +8,8 @@ motions relative to one reference pose, a stream inverted by mistake is conjugat
 differ, and little (docs/troubleshooting.md).
 
 The decisive test uses the time-aligned pairs (P_i, Q_i) (after the clock sync): for each
-choice (P or P^-1, Q or Q^-1), kronecker's RMS rotation residual of the spread motions
-P_i^-1 P_j, Q_i^-1 Q_j (:func:`axxb_cli.core.sync.kronecker_residual`). Corresponding
+choice (P or P^-1, Q or Q^-1), the median rotation residual of A X = X B over the spread
+motions P_i^-1 P_j, Q_i^-1 Q_j with kronecker's X (:func:`median_pair_residual`). Corresponding
 motions of the right choice fit A X = X B up to the noise; the wrong ones do not fit any X,
 because a motion of an inverted stream is seen in the moving frame where the other is
 seen in the fixed one.
@@ -107,7 +107,7 @@ def _flipped(stream: PoseStream, flip: bool) -> PoseStream:
 def pair_residuals(
     a: PoseStream, b: PoseStream, max_dt: float
 ) -> tuple[dict[tuple[bool, bool], float], int]:
-    """Kronecker's RMS rotation residual (rad) on the time-aligned pairs, per flip.
+    """The median pair residual (:func:`median_pair_residual`, rad) per flip.
 
     The pairs are made once (B already on A's clock); inverting a pose commutes with
     interpolating it, so each choice inverts the paired poses. Raises AxxbError when
@@ -115,7 +115,7 @@ def pair_residuals(
     """
     from axxb_cli.core import se3
     from axxb_cli.core.motions import pair_by_time
-    from axxb_cli.core.sync import _thin_sparser, kronecker_residual
+    from axxb_cli.core.sync import _thin_sparser
 
     fit_a, fit_b = _thin_sparser(a, b, MAX_PAIRS)
     _, poses_a, poses_b, _ = pair_by_time(fit_a, fit_b, max_dt)
@@ -126,12 +126,27 @@ def pair_residuals(
     out: dict[tuple[bool, bool], float] = {}
     for flip_a, flip_b in FLIPS:
         try:
-            out[(flip_a, flip_b)] = kronecker_residual(
+            out[(flip_a, flip_b)] = median_pair_residual(
                 inverse["a"] if flip_a else poses_a, inverse["b"] if flip_b else poses_b
-            )[1]
+            )
         except AxxbError:
             out[(flip_a, flip_b)] = math.inf
     return out, n
+
+
+def median_pair_residual(poses_a: np.ndarray, poses_b: np.ndarray) -> float:
+    """Median rotation residual (rad) of A_k X = X B_k over spread motions of aligned
+    poses, X from kronecker: the median, unlike the RMS, ignores a few gross outliers
+    (detections kept with ``robust=False``)."""
+    from axxb_cli.core import se3
+    from axxb_cli.core.solvers import solve
+    from axxb_cli.core.sync import paired_spread_motions
+
+    A, B = paired_spread_motions(poses_a, poses_b)
+    R = solve(A, B, "kronecker").X[:3, :3]
+    left = A[:, :3, :3] @ R
+    right = R @ B[:, :3, :3]
+    return float(np.median(se3.rotation_angle(np.swapaxes(left, 1, 2) @ right)))
 
 
 def motion_residuals(
