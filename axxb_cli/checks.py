@@ -221,8 +221,8 @@ __all__ = ["orientation_step", "refuse_same_source", "same_source"]
 
 #: The second correlation peak is a real ambiguity when its pairs' residual is at most
 #: this many times the chosen offset's. Measured on the realistic recordings
-#: (tests/recordings.py, seeds 0-3, both cameras): the second peak of a smooth, aperiodic
-#: motion is the main peak's flank and pairs 4.9-7.5 times worse; a periodic motion's
+#: (tests/recordings.py, seeds 0-5, both cameras, 45 s): the second peak of a smooth, aperiodic
+#: motion is the main peak's flank and pairs 5.8-10.1 times worse; a periodic motion's
 #: second peak (tests/test_silent_mistakes.py: 4 s period, 1 % aperiodic) pairs 1.19 times as well.
 AMBIGUITY_RESIDUAL_RATIO = 2.0
 #: An applied offset may not remove more than this fraction of the time both streams
