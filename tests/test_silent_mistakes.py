@@ -310,3 +310,30 @@ def test_huge_offset_between_streams_that_never_overlap_is_an_error() -> None:
     assert abs(cal.sync["offset_s"] + 100_000.0) < 0.002
     rotation, translation = x_error(cal.X, X_SYNC)
     assert rotation < 0.5 and translation < 0.005
+
+
+def test_unpaired_fallback_on_independent_draws(tmp_path: Any) -> None:
+    """Simulated logs hold independent draws (no trajectory to pair by time): the
+    orientation test falls back to the batch method's Eq. (17) residual per choice."""
+    from axxb_cli.io.reader import read_stream
+
+    out = tmp_path / "sim"
+    made = run_cli(
+        "simulate", "--seed", "2", "--format", "bag", "--noise-rot", "0.01",
+        "--noise-trans", "0.01", "--out", out,
+    )  # fmt: skip
+    assert made.exit_code == 0, made.stderr
+    a = read_stream(out / "sim.bag", topic="/hand/pose")
+    b = read_stream(out / "sim.bag", topic="/eye/pose")
+    right = calibrate(a, b)
+    section = right.sections["orientation"]
+    assert section["basis"] == "motions" and section["mistaken"] is False
+    assert not [f for f in right.findings if f.check == "orientation"]
+    wrong = calibrate(a, b, invert_b=True)
+    assert wrong.verdict == "unusable"
+    [finding] = [f for f in wrong.findings if f.check == "orientation"]
+    assert "drop --invert-b (invert_b=False)" in finding.reason
+    assert "Eq. (17) rotation residual (batch, unpaired)" in finding.reason
+    given = residual_of(wrong.sections["orientation"], (False, True))
+    fixed = residual_of(wrong.sections["orientation"], (False, False))
+    assert given > MISTAKE_RATIO * fixed and fixed < 1.0  # measured: 0.40 vs 12.97 deg
