@@ -23,17 +23,20 @@ Correct flags: eye-in-hand ``--a-frames base_link:tool0 --b-topic /camera/target
 
 Use::
 
-    from recordings import realistic_recording_log
+    from recordings import realistic_recording_log, simulate
     rec = realistic_recording_log(tmp_path / "run.bag", "bag")["eye_in_hand"]
     run_cli("solve", rec.path, rec.path, *rec.args())        # rec.X is the truth
+    sim = simulate(seed=3)                                    # in memory, no log
+    sim.hand, sim.cameras["eye_to_hand"].detections, sim.cameras["eye_to_hand"].X
 
 Tests share the logs through the session fixtures in ``tests/conftest.py``
-(``realistic_logs``, ``realistic_streams``). Writing one 60 s recording takes 2-5 s
+(``realistic_logs``, ``realistic_streams``). Writing one 45 s recording takes 2-5 s
 (TF is serialized message by message), reading its TF back 2-4 s: share them.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,6 +44,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from axxb_cli.core import se3
+from axxb_cli.core.interpolate import interpolate_poses
 from axxb_cli.core.stream import PoseStream
 from axxb_cli.io.logwriters import DynamicTransform, StaticTransform, write_log
 
@@ -171,7 +175,11 @@ def _look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
 
 
 def _detections(
-    clean_of: object, t_tf: np.ndarray, hand: np.ndarray, rng: np.random.Generator, duration: float
+    clean_of: Callable[[np.ndarray], np.ndarray],
+    t_tf: np.ndarray,
+    hand: np.ndarray,
+    rng: np.random.Generator,
+    duration: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(camera stamps, noisy detections, outlier stamps) of one camera at CAMERA_RATE."""
     t_true = START + 0.4 + np.arange(int((duration - 0.8) * CAMERA_RATE)) / CAMERA_RATE
@@ -181,7 +189,7 @@ def _detections(
         start = rng.uniform(t_true[0] + 5, t_true[-1] - 5)
         keep &= ~((t_true > start) & (t_true < start + rng.uniform(0.6, 1.4)))
     t_true = t_true[keep]
-    clean = clean_of(se3_interpolate(t_tf, hand, t_true))  # type: ignore[operator]
+    clean = clean_of(interpolate_poses(t_tf, hand, t_true))
     noisy = clean.copy()
     rot_noise = Rotation.from_rotvec(rng.normal(scale=np.radians(0.25), size=(len(t_true), 3)))
     noisy[:, :3, :3] = clean[:, :3, :3] @ rot_noise.as_matrix()
@@ -195,7 +203,33 @@ def _detections(
     return t_camera, noisy, t_camera[bad]
 
 
-def simulate(seed: int = 0, duration: float = DURATION) -> dict[str, object]:
+@dataclass
+class Camera:
+    """One camera's detections (as written: camera clock, noise, outliers) and its X."""
+
+    detections: PoseStream
+    X: np.ndarray
+    outlier_times: np.ndarray
+
+
+@dataclass
+class Simulated:
+    """A recording in memory (:func:`simulate`).
+
+    Attributes:
+        hand: the true tool0-in-base_link poses at the TF stamps (``hand.t``).
+        edges: the six joint edges' poses (``_LINKS[k] -> _LINKS[k + 1]``) at ``hand.t``.
+        static: the static edges (parent, child, pose).
+        cameras: per setup, the :class:`Camera`.
+    """
+
+    hand: PoseStream
+    edges: list[np.ndarray]
+    static: list[tuple[str, str, np.ndarray]]
+    cameras: dict[str, Camera]
+
+
+def simulate(seed: int = 0, duration: float = DURATION) -> Simulated:
     """The recording's streams and truth in memory (see the module docstring)."""
     rng = np.random.default_rng(seed)
     t_tf = START + np.arange(int(duration * TF_RATE)) / TF_RATE
@@ -210,12 +244,6 @@ def simulate(seed: int = 0, duration: float = DURATION) -> dict[str, object]:
         hand = hand @ edge
     hand = hand @ wrist_flange @ flange_tool0  # T_base_link_tool0
     nominal = hand[len(hand) // 2]
-    out: dict[str, object] = {
-        "hand": PoseStream(t_tf, hand, frame_id="base_link", child_frame_id="tool0"),
-        "edges": edges,
-        "t_tf": t_tf,
-        "static": [("wrist_3_link", "flange", wrist_flange), ("flange", "tool0", flange_tool0)],
-    }
     # eye-in-hand: a camera on the flange, 6 cm off axis, looking at a fixed target
     X = _transform((0.05, -0.17, 1.62), (0.035, -0.062, 0.048))  # camera in tool0
     target = nominal @ X @ _transform((0.0, 0.0, 0.3), (0.02, -0.01, 0.45))
@@ -231,23 +259,51 @@ def simulate(seed: int = 0, duration: float = DURATION) -> dict[str, object]:
     def marker_in_camera(hand_at: np.ndarray) -> np.ndarray:
         return se3.inverse(camera) @ hand_at @ marker  # T_base_camera^-1 T_base_tool0 ...
 
+    cameras = {}
     for setup, truth, clean_of in (
         ("eye_in_hand", X, target_in_camera),
         ("eye_to_hand", camera, marker_in_camera),
     ):
         t_camera, noisy, outliers = _detections(clean_of, t_tf, hand, rng, duration)
-        out[setup] = {
-            "detections": PoseStream(t_camera, noisy, frame_id=CAMERA_FRAMES[setup]),
-            "X": truth,
-            "outlier_times": outliers,
-        }
-    return out
+        detections = PoseStream(t_camera, noisy, frame_id=CAMERA_FRAMES[setup])
+        cameras[setup] = Camera(detections, truth, outliers)
+    return Simulated(
+        hand=PoseStream(t_tf, hand, frame_id="base_link", child_frame_id="tool0"),
+        edges=edges,
+        static=[("wrist_3_link", "flange", wrist_flange), ("flange", "tool0", flange_tool0)],
+        cameras=cameras,
+    )
 
 
-def se3_interpolate(t: np.ndarray, poses: np.ndarray, t_query: np.ndarray) -> np.ndarray:
-    from axxb_cli.core.interpolate import interpolate_poses
-
-    return interpolate_poses(t, poses, t_query)
+def _write(path: Path, fmt: str, sim: Simulated, setups: tuple[str, ...]) -> dict[str, Recording]:
+    """Write the arm's TF and the ``setups``' detection topics as ``fmt``."""
+    if fmt not in FORMATS:
+        raise ValueError(f"format {fmt!r}: choose one of {FORMATS}")
+    t_tf = sim.hand.t
+    dynamic = [
+        DynamicTransform(_LINKS[k], _LINKS[k + 1], PoseStream(t_tf, sim.edges[k])) for k in range(6)
+    ]
+    write_log(
+        path,
+        {DETECTION_TOPICS[name]: sim.cameras[name].detections for name in setups},
+        fmt,
+        frame_id={DETECTION_TOPICS[name]: CAMERA_FRAMES[name] for name in setups},
+        tf=dynamic,
+        tf_static=[StaticTransform(p, c, pose) for p, c, pose in sim.static],
+    )
+    return {
+        name: Recording(
+            path=path,
+            fmt=fmt,
+            setup=name,
+            X=sim.cameras[name].X,
+            offset=CLOCK_OFFSET,
+            hand=sim.hand,
+            detections=sim.cameras[name].detections,
+            outlier_times=sim.cameras[name].outlier_times,
+        )
+        for name in setups
+    }
 
 
 def realistic_recording_log(
@@ -258,40 +314,7 @@ def realistic_recording_log(
     Returns the two setups' :class:`Recording` (keys ``eye_in_hand``, ``eye_to_hand``),
     which share the log and the arm's TF.
     """
-    if fmt not in FORMATS:
-        raise ValueError(f"format {fmt!r}: choose one of {FORMATS}")
-    data = simulate(seed, duration)
-    t_tf = np.asarray(data["t_tf"])
-    edges = list(data["edges"])  # type: ignore[call-overload]
-    dynamic = [
-        DynamicTransform(_LINKS[k], _LINKS[k + 1], PoseStream(t_tf, edges[k])) for k in range(6)
-    ]
-    static = [StaticTransform(p, c, pose) for p, c, pose in data["static"]]  # type: ignore[attr-defined]
-    path = Path(path)
-    setups: dict[str, dict[str, object]] = {name: data[name] for name in SETUPS}  # type: ignore[misc]
-    write_log(
-        path,
-        {DETECTION_TOPICS[name]: setups[name]["detections"] for name in SETUPS},  # type: ignore[misc]
-        "mcap" if fmt == "mcap" else "bag",
-        frame_id=CAMERA_FRAMES,
-        tf=dynamic,
-        tf_static=static,
-    )
-    hand = data["hand"]
-    assert isinstance(hand, PoseStream)
-    return {
-        name: Recording(
-            path=path,
-            fmt=fmt,
-            setup=name,
-            X=np.asarray(setups[name]["X"]),
-            offset=CLOCK_OFFSET,
-            hand=hand,
-            detections=setups[name]["detections"],  # type: ignore[arg-type]
-            outlier_times=np.asarray(setups[name]["outlier_times"]),
-        )
-        for name in SETUPS
-    }
+    return _write(Path(path), fmt, simulate(seed, duration), SETUPS)
 
 
 def single_topic_log(path: str | Path, fmt: str = "bag", seed: int = 0) -> Recording:
@@ -300,29 +323,4 @@ def single_topic_log(path: str | Path, fmt: str = "bag", seed: int = 0) -> Recor
     The log where forgetting ``--a-frames`` makes the reader take the one pose topic for
     both A and B (the same-source mistake).
     """
-    data = simulate(seed, 20.0)
-    t_tf = np.asarray(data["t_tf"])
-    edges = list(data["edges"])  # type: ignore[call-overload]
-    dynamic = [
-        DynamicTransform(_LINKS[k], _LINKS[k + 1], PoseStream(t_tf, edges[k])) for k in range(6)
-    ]
-    static = [StaticTransform(p, c, pose) for p, c, pose in data["static"]]  # type: ignore[attr-defined]
-    eye = data["eye_in_hand"]
-    path = Path(path)
-    write_log(
-        path,
-        {DETECTION_TOPICS["eye_in_hand"]: eye["detections"]},  # type: ignore[index]
-        "mcap" if fmt == "mcap" else "bag",
-        frame_id=CAMERA_FRAMES["eye_in_hand"],
-        tf=dynamic,
-        tf_static=static,
-    )
-    return Recording(
-        path=path,
-        fmt=fmt,
-        setup="eye_in_hand",
-        X=np.asarray(eye["X"]),  # type: ignore[index]
-        offset=CLOCK_OFFSET,
-        hand=data["hand"],  # type: ignore[arg-type]
-        detections=eye["detections"],  # type: ignore[index]
-    )
+    return _write(Path(path), fmt, simulate(seed, 20.0), ("eye_in_hand",))["eye_in_hand"]

@@ -153,12 +153,11 @@ def test_orientation_check_across_seeds_no_false_alarm_and_no_miss() -> None:
     ratios_right, ratios_wrong = [], []
     for seed in range(1, 7):
         data = simulate(seed, 40.0)
-        hand = data["hand"]
+        hand = data.hand
         for setup in SETUPS:
-            detections = data[setup]["detections"]  # type: ignore[index]
-            b = sync.shift_stream(detections, CLOCK_OFFSET)
+            b = sync.shift_stream(data.cameras[setup].detections, CLOCK_OFFSET)
             inv_a, _ = CORRECT[setup]
-            a = PoseStream(hand.t, se3.inverse(hand.poses)) if inv_a else hand  # type: ignore[union-attr]
+            a = PoseStream(hand.t, se3.inverse(hand.poses)) if inv_a else hand
             right = check_orientation(a, PoseStream(b.t, se3.inverse(b.poses)), 0.015)
             wrong = check_orientation(a, b, 0.015)  # --invert-b forgotten
             assert not right.mistaken and wrong.mistaken, (seed, setup)
@@ -179,11 +178,10 @@ def test_same_source_from_a_log_is_refused_listing_candidates(tmp_path: Any) -> 
 
 
 def test_same_stream_object_is_refused() -> None:
-    data = simulate(0, 20.0)
-    hand = data["hand"]
+    hand = simulate(0, 20.0).hand
     with pytest.raises(UsageError, match="same stream"):
         calibrate(hand, hand)
-    copy = PoseStream(hand.t, hand.poses, source="hand.csv")  # type: ignore[union-attr]
+    copy = PoseStream(hand.t, hand.poses, source="hand.csv")
     with pytest.raises(UsageError, match=r"A and B are both hand\.csv"):
         calibrate(copy, copy.replace())
 
@@ -307,7 +305,7 @@ def test_huge_offset_between_streams_that_never_overlap_is_an_error() -> None:
         calibrate(a, b, bootstrap=0)
     assert "time_offset" in str(err.value)
     cal = calibrate(a, b, bootstrap=0, max_offset=2e5)  # explicitly accepted
-    assert abs(cal.sync["offset_s"] + 100_000.0) < 0.002
+    assert cal.sync is not None and abs(cal.sync["offset_s"] + 100_000.0) < 0.002
     rotation, translation = x_error(cal.X, X_SYNC)
     assert rotation < 0.5 and translation < 0.005
 
