@@ -106,7 +106,18 @@ def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None =
     )
     section = _section(test, given, options.orient)
     if not test.mistaken:
-        return dataclasses.replace(streams, sections={**streams.sections, SECTION: section})
+        warnings = list(streams.warnings)
+        reference = _reference_frame(streams.b)
+        if test.confirmed and not given[1] and orientation.looks_like_camera(reference):
+            warnings.append(
+                f"B's poses are given in a camera frame ({reference}: a detector's pose of "
+                "what the camera sees) and are not inverted, so X is the pose of the observed "
+                "target or marker, not of the camera; for the camera's pose "
+                f"{_fix_text((True, True), given)} (fits alike: docs/conventions.md)"
+            )
+        return dataclasses.replace(
+            streams, warnings=warnings, sections={**streams.sections, SECTION: section}
+        )
     flip = orientation.preferred_fix(given, _reference_frame(streams.b))
     other = (not flip[0], not flip[1])
     fixed = (given[0] != flip[0], given[1] != flip[1])

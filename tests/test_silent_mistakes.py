@@ -335,3 +335,19 @@ def test_unpaired_fallback_on_independent_draws(tmp_path: Any) -> None:
     given = residual_of(wrong.sections["orientation"], (False, True))
     fixed = residual_of(wrong.sections["orientation"], (False, False))
     assert given > MISTAKE_RATIO * fixed and fixed < 1.0  # measured: 0.40 vs 12.97 deg
+
+
+def test_uninverted_detector_poses_are_named_even_when_they_fit(
+    realistic_logs: dict[str, Any], realistic_streams: dict[str, Any]
+) -> None:
+    """Eye-to-hand without any inversion fits AX = XB (X = marker in tool0), but B is a
+    camera's detections: a warning says X is the marker's pose and how to get the camera's."""
+    rec = realistic_logs["bag"]["eye_to_hand"]
+    streams = realistic_streams["bag"]
+    cal = calibrate(streams["hand"], streams["eye_to_hand"], bootstrap=0)
+    assert not [f for f in cal.findings if f.check == "orientation"]
+    [warning] = [w for w in cal.warnings if "not of the camera" in w]
+    assert "cell_camera_optical_frame" in warning
+    assert "add --invert-a (invert_a=True) and add --invert-b (invert_b=True)" in warning
+    # indeed X is then the marker in tool0: the camera's pose is far away
+    assert x_error(cal.X, rec.X)[0] > 10.0

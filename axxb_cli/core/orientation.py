@@ -97,6 +97,17 @@ class OrientationTest:
             return True
         return given > MISTAKE_RATIO * other and given - other > MISTAKE_MIN_DIFFERENCE
 
+    @property
+    def confirmed(self) -> bool:
+        """True when the streams as given fit much better than flipping one (the mirror
+        of :attr:`mistaken`): the parity is right and the data say so."""
+        given, other = self.given, self.best_other
+        if not math.isfinite(given):
+            return False
+        if not math.isfinite(other):
+            return True
+        return other > MISTAKE_RATIO * given and other - given > MISTAKE_MIN_DIFFERENCE
+
 
 def _flipped(stream: PoseStream, flip: bool) -> PoseStream:
     from axxb_cli.core.motions import invert_stream
