@@ -109,7 +109,9 @@ class CalibrationOptions:
         if self.max_dt is not None and self.max_dt < 0:
             raise UsageError(f"max_dt={self.max_dt!r}: give a tolerance >= 0 seconds")
         if self.max_offset is not None and self.max_offset <= 0:
-            raise UsageError(f"max_offset={self.max_offset!r}: give a bound > 0 seconds")
+            raise UsageError(
+                f"{option('max_offset', f'{self.max_offset:g}')}: give a bound > 0 seconds"
+            )
         if self.bootstrap is not None and (self.bootstrap < 0 or self.bootstrap == 1):
             raise UsageError(
                 f"bootstrap={self.bootstrap}: 1 resample cannot give a spread; give 0 (off) "
