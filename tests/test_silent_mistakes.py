@@ -351,3 +351,15 @@ def test_uninverted_detector_poses_are_named_even_when_they_fit(
     assert "add --invert-a (invert_a=True) and add --invert-b (invert_b=True)" in warning
     # indeed X is then the marker in tool0: the camera's pose is far away
     assert x_error(cal.X, rec.X)[0] > 10.0
+
+
+def test_orient_and_max_offset_are_checked() -> None:
+    assert CalibrationOptions().orient == "given" and CalibrationOptions().max_offset is None
+    assert CalibrationOptions().sync_max_offset == 2.0
+    with pytest.raises(UsageError, match="choose one of given, auto"):
+        CalibrationOptions(orient="guess")
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(UsageError, match="max_offset"):
+            CalibrationOptions(max_offset=bad)
+    result = run_cli("solve", "a.csv", "b.csv", "--orient", "guess")
+    assert result.exit_code == 2 and "guess" in result.stderr
