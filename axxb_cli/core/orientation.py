@@ -38,11 +38,12 @@ from axxb_cli.errors import AxxbError
 #: (flip A, flip B) relative to the streams as given, in report order.
 FLIPS: tuple[tuple[bool, bool], ...] = ((False, False), (False, True), (True, False), (True, True))
 #: The given choice is called a mistake when its residual is more than this many times the
-#: best other choice's. Measured on the realistic recordings (tests/recordings.py; seeds
-#: 0-9, eye-in-hand and eye-to-hand, docs/troubleshooting.md): the right parity's pair
-#: residual is 0.1-0.4 deg against 6-25 deg for the wrong one (ratio >= 20); with correct
-#: flags the given/best ratio stays <= 1.05 (the dual choice fits alike). 4 leaves a wide
-#: margin on both sides.
+#: best other choice's. Measured on the realistic recordings (tests/recordings.py: noise
+#: 0.25 deg per detection, outliers kept; seeds 0-9, eye-in-hand and eye-to-hand;
+#: ``python tests/measure_silent_mistakes.py orientation 0 10``): the right parity's median
+#: pair residual is 0.53-0.58 deg, the wrong one's 7.1-23.7 deg, so the ratio given/other
+#: is <= 0.08 with the right flags and >= 12.8 with a forgotten one. On the ETH PrimeSense
+#: recording: 1.23 vs 11.2 deg (ratio 9). 4 sits between, with a margin on both sides.
 MISTAKE_RATIO = 4.0
 #: ... and more than this much worse in absolute terms (rad): below it both choices fit
 #: within the noise of good trackers, and the motions cannot tell (small rotations).
