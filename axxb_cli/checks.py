@@ -122,7 +122,7 @@ def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None =
     other = (not flip[0], not flip[1])
     fixed = (given[0] != flip[0], given[1] != flip[1])
     basis = (
-        "time-aligned pair residual (kronecker)"
+        "median time-aligned pair residual (X by kronecker)"
         if test.basis == "pairs"
         else "Eq. (17) rotation residual (batch, unpaired)"
     )
