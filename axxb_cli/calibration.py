@@ -201,13 +201,22 @@ def resolve_options(options: CalibrationOptions | None, overrides: dict[str, Any
 
 def prepare_streams(a: Any, b: Any, options: CalibrationOptions) -> pipeline.Prepared:
     """Steps 1 and 2 of the pipeline: conditioned, cleaned and synchronised streams
-    (``conditioned``: the streams after step 1)."""
+    (``conditioned``: the streams after step 1), and the orientation check
+    (:func:`axxb_cli.checks.orientation_step`)."""
     import dataclasses
 
-    streams = pipeline.condition(as_stream(a, "A"), as_stream(b, "B"), options)
-    pipeline.check_bootstrap_scheme(streams)
-    prepared = pipeline.prepare(streams)
-    return dataclasses.replace(prepared, conditioned=(streams.a, streams.b))
+    from axxb_cli import checks
+
+    a, b = as_stream(a, "A"), as_stream(b, "B")
+    checks.refuse_same_source(a, b)
+
+    def run(opts: CalibrationOptions) -> pipeline.Prepared:
+        streams = pipeline.condition(a, b, opts)
+        pipeline.check_bootstrap_scheme(streams)
+        prepared = pipeline.prepare(streams)
+        return dataclasses.replace(prepared, conditioned=(streams.a, streams.b))
+
+    return checks.orientation_step(run(options), redo=run)
 
 
 def calibrate(
@@ -267,7 +276,7 @@ def calibrate(
         notes=notes,
         uncertainty=spread,
         motions=sets,
-        options=opts,
+        options=streams.options,
         frames=pipeline.frame_names(streams),
         inputs=pipeline.input_summary(streams),
         rejected=dict(streams.rejected),
@@ -275,4 +284,5 @@ def calibrate(
         streams=streams,
         a=streams.a,
         b=streams.b,
+        findings=list(streams.findings),
     )

@@ -20,6 +20,14 @@ CONSTRUCTIONS = ("uniform", "reference", "consecutive")
 #: How the batch methods fit Eq. (18) (``core.likelihood.FITS``).
 FITS = ("windows", "gated", "halves", "likelihood", "paper")
 SYNC_MODES = ("off", "auto")
+#: The orientation check (``core.orientation``): ``given`` keeps the inversions as given
+#: and warns about a wrong one; ``auto`` applies the choice that fits.
+ORIENT_MODES = ("given", "auto")
+#: Largest clock offset (seconds) ``sync='auto'`` applies without an explicit
+#: ``max_offset``: recorders on one machine or NTP-synced machines differ by milliseconds,
+#: drivers that stamp on arrival by tens to hundreds of milliseconds, and a larger estimate
+#: is far more often a periodic motion's wrong peak than a real offset.
+DEFAULT_MAX_OFFSET = 2.0
 #: Bootstrap schemes (``core.uncertainty.SCHEMES``).
 BOOTSTRAP_SCHEMES = ("blocks", "independent")
 #: Resamples of the bootstrap for recordings when ``bootstrap`` is None
@@ -65,6 +73,11 @@ class CalibrationOptions:
             target in the camera, as a marker detector reports it).
         unit: the input's length unit (``m`` or ``mm``), named in the output; None:
             unnamed ("input unit").
+        orient: ``given`` (default): keep ``invert_a`` / ``invert_b`` and warn (verdict
+            unusable) when the other parity fits the data far better; ``auto``: apply
+            the choice that fits, and report it (docs/troubleshooting.md).
+        max_offset: the largest clock offset (seconds) ``sync='auto'`` may apply; None:
+            :data:`DEFAULT_MAX_OFFSET`. A larger estimate is refused (SyncError).
     """
 
     method: str = DEFAULT_METHOD
@@ -86,6 +99,8 @@ class CalibrationOptions:
     setup: str | None = None
     b_measures: str | None = None
     unit: str | None = None
+    orient: str = "given"
+    max_offset: float | None = None
 
     def __post_init__(self) -> None:
         self._resolve_setup()
@@ -94,17 +109,22 @@ class CalibrationOptions:
             ("motions", CONSTRUCTIONS),
             ("sync", (*SYNC_MODES, None)),
             ("bootstrap_scheme", (*BOOTSTRAP_SCHEMES, None)),
+            ("orient", ORIENT_MODES),
         ):
             value = getattr(self, name)
             if value not in allowed:
                 choices = ", ".join(str(v) for v in allowed if v is not None)
                 raise UsageError(f"{name}={value!r}: choose one of {choices}")
-        for name in ("time_offset", "max_dt", "start", "end"):
+        for name in ("time_offset", "max_dt", "start", "end", "max_offset"):
             value = getattr(self, name)
             if value is not None and not math.isfinite(float(value)):
                 raise UsageError(f"{name}={value!r}: give a finite number of seconds")
         if self.max_dt is not None and self.max_dt < 0:
             raise UsageError(f"max_dt={self.max_dt!r}: give a tolerance >= 0 seconds")
+        if self.max_offset is not None and self.max_offset <= 0:
+            raise UsageError(
+                f"{option('max_offset', f'{self.max_offset:g}')}: give a bound > 0 seconds"
+            )
         if self.bootstrap is not None and (self.bootstrap < 0 or self.bootstrap == 1):
             raise UsageError(
                 f"bootstrap={self.bootstrap}: 1 resample cannot give a spread; give 0 (off) "
@@ -152,6 +172,11 @@ class CalibrationOptions:
     def unit_label(self) -> str:
         """The input's length unit for the output's words (``mm``, ``m``, ``input unit``)."""
         return self.unit or "input unit"
+
+    @property
+    def sync_max_offset(self) -> float:
+        """The largest offset ``sync='auto'`` applies: ``max_offset`` or the default."""
+        return DEFAULT_MAX_OFFSET if self.max_offset is None else float(self.max_offset)
 
     @property
     def pairing_max_dt(self) -> float:

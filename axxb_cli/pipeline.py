@@ -70,6 +70,8 @@ class Prepared:
     rejected: dict[str, list[float]] = field(default_factory=dict)
     #: The streams after step 1 (offset, inversions, window), before outliers and sync.
     conditioned: tuple[PoseStream, PoseStream] | None = None
+    #: The checks' reasons to distrust X (:class:`axxb_cli.verdict.Finding`).
+    findings: list[Any] = field(default_factory=list)
 
     @property
     def kind(self) -> str:
@@ -245,11 +247,18 @@ def _synchronise(
         section["residual_without_rad"] = at_zero if math.isfinite(at_zero) else None
         residual = estimate.residual_rad
         if auto.applied:
+            from axxb_cli import checks
+
+            checks.refuse_offset(a, b, estimate.offset, streams.options)
+            more_warnings, more_notes, entries = checks.sort_ambiguity(a, b, estimate, max_dt)
+            section.update(entries)
+            section["warnings"] = more_warnings
+            notes.extend(more_notes)
             b = sync.shift_stream(b, estimate.offset)
             section["applied"] = True
             section["offset_s"] = float(estimate.offset)
             section["total_offset_s"] = given + float(estimate.offset)
-            warnings.extend(estimate.warnings)
+            warnings.extend(more_warnings)
             total = (
                 f"; {format_seconds(given + estimate.offset)} with --time-offset" if given else ""
             )

@@ -1,0 +1,331 @@
+"""Checks for the user's common silent mistakes, as warnings, findings and errors.
+
+* :func:`orientation_step`: a forgotten (or extra) ``invert_a`` / ``invert_b``
+  (:mod:`axxb_cli.core.orientation` tests the four choices); a warning that names the
+  exact fix and a :class:`~axxb_cli.verdict.Finding` of level ``unusable``, or with
+  ``orient='auto'`` the fix applied and reported.
+* :func:`refuse_same_source`: A and B read from the same source (same file, topic and
+  frames), e.g. a bag with /tf and one pose topic when ``--a-frames`` was forgotten: a
+  UsageError listing the other candidates in the file.
+
+Messages name options both as the CLI's flags and as keywords (``--invert-b``
+(``invert_b=True``)), since warnings are plain text read by both.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from axxb_cli.core.stream import PoseStream
+from axxb_cli.errors import AxxbError, UsageError
+from axxb_cli.pipeline import Prepared
+from axxb_cli.verdict import Finding
+
+#: Output key of the check's section.
+SECTION = "orientation"
+
+
+def _flag_change(stream: str, given: bool) -> str:
+    """``add --invert-b (invert_b=True)`` / ``drop --invert-a (invert_a=False)``."""
+    verb = "drop" if given else "add"
+    return f"{verb} --invert-{stream} (invert_{stream}={not given})"
+
+
+def _fix_text(flip: tuple[bool, bool], given: tuple[bool, bool]) -> str:
+    parts = [_flag_change(s, g) for s, f, g in zip("ab", flip, given, strict=True) if f]
+    return " and ".join(parts)
+
+
+def _deg(value: float) -> str:
+    return "inf" if not math.isfinite(value) else f"{math.degrees(value):.2f} deg"
+
+
+def _reference_frame(stream: PoseStream) -> str | None:
+    """The frame a stream's poses are given in, as read (before any inversion)."""
+    if stream.frames and ":" in stream.frames:
+        return stream.frames.split(":", 1)[0]
+    return stream.frame_id
+
+
+def _section(test: Any, given: tuple[bool, bool], mode: str) -> dict[str, Any]:
+    from axxb_cli.core.orientation import finite_or_none, residuals_as_choices
+
+    choices = residuals_as_choices(test, given)
+    section: dict[str, Any] = {
+        "mode": mode,
+        "basis": test.basis,
+        "given": {"invert_a": given[0], "invert_b": given[1]},
+        "residuals": [
+            {
+                "invert_a": ia,
+                "invert_b": ib,
+                "residual_deg": finite_or_none(math.degrees(value)),
+            }
+            for (ia, ib), value in sorted(choices.items())
+        ],
+        "mistaken": bool(test.mistaken),
+        "applied": False,
+    }
+    if test.basis == "pairs":
+        section["pairs"] = test.n_pairs
+    if test.reason:
+        section["note"] = f"unpaired test: {test.reason}"
+    return section
+
+
+def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None = None) -> Prepared:
+    """The orientation check on prepared pose streams (after outliers and sync).
+
+    ``redo(options)``: re-runs condition and prepare with other options (``orient='auto'``
+    re-prepares the streams with the inversions that fit, since the clock sync's
+    refinement depends on them). Returns the streams with the warning, finding, note and
+    ``orientation`` section added.
+    """
+    from axxb_cli.core import orientation
+    from axxb_cli.pipeline import sync_max_dt
+
+    options = streams.options
+    if streams.kind != "poses":
+        return streams
+    given = (bool(options.invert_a), bool(options.invert_b))
+    try:
+        max_dt = sync_max_dt(streams)
+    except AxxbError:  # too short to have a median period: nothing to test
+        return streams
+    test = orientation.check_orientation(
+        streams.a,
+        streams.b,
+        max_dt,
+        paired=streams.trajectories,
+        construction=options.motions,
+        fit=options.fit,
+    )
+    section = _section(test, given, options.orient)
+    if not test.mistaken:
+        warnings = list(streams.warnings)
+        reference = _reference_frame(streams.b)
+        if test.confirmed and not given[1] and orientation.looks_like_camera(reference):
+            warnings.append(
+                f"B's poses are given in a camera frame ({reference}: a detector's pose of "
+                "what the camera sees) and are not inverted, so X is the pose of the observed "
+                "target or marker, not of the camera; for the camera's pose "
+                f"{_fix_text((True, True), given)} (fits alike: docs/conventions.md)"
+            )
+        return dataclasses.replace(
+            streams, warnings=warnings, sections={**streams.sections, SECTION: section}
+        )
+    flip = orientation.preferred_fix(given, _reference_frame(streams.b))
+    other = (not flip[0], not flip[1])
+    fixed = (given[0] != flip[0], given[1] != flip[1])
+    basis = (
+        "median time-aligned pair residual (X by kronecker)"
+        if test.basis == "pairs"
+        else "Eq. (17) rotation residual (batch, unpaired)"
+    )
+    numbers = (
+        f"{basis} {_deg(test.residuals[flip])} against {_deg(test.given)} as given; "
+        f"threshold {orientation.MISTAKE_RATIO:g} x"
+    )
+    alternative = (
+        f"{_fix_text(other, given)} fits alike but solves the dual problem (its X relates "
+        "the streams' other frames: docs/conventions.md)"
+    )
+    section["best"] = {"invert_a": fixed[0], "invert_b": fixed[1]}
+    if options.orient == "auto" and redo is not None:
+        redone = redo(options.replace(invert_a=fixed[0], invert_b=fixed[1]))
+        section["applied"] = True
+        message = (
+            f"orient auto: the inversions as given do not fit the data; applied: "
+            f"{_fix_text(flip, given)} ({numbers}); {alternative}; put the flag in your "
+            "command"
+        )
+        return dataclasses.replace(
+            redone,
+            warnings=[*redone.warnings, message],
+            sections={**redone.sections, SECTION: section},
+        )
+    message = (
+        f"the poses are the wrong way round for AX = XB: {_fix_text(flip, given)} fits far "
+        f"better ({numbers}), so X as given is wrong; {alternative}; --orient auto "
+        "(orient='auto') applies the first"
+    )
+    finding = Finding(check="orientation", level="unusable", reason=message)
+    return dataclasses.replace(
+        streams,
+        warnings=[*streams.warnings, message],
+        findings=[*streams.findings, finding],
+        sections={**streams.sections, SECTION: section},
+    )
+
+
+# --------------------------------------------------------------------------- same source
+
+
+def same_source(a: PoseStream, b: PoseStream) -> bool:
+    """Whether A and B are one stream: the same object, or the same source, topic and
+    frames (and kind)."""
+    if a is b:
+        return True
+    if not a.source or not b.source:
+        return False
+    try:
+        same_file = Path(a.source).resolve() == Path(b.source).resolve()
+    except OSError:
+        same_file = a.source == b.source
+    return same_file and (a.topic, a.frames, a.kind) == (b.topic, b.frames, b.kind)
+
+
+def candidates(source: str) -> str:
+    """The other streams a log offers: its pose topics and TF frames (io inspect)."""
+    from axxb_cli.io.reader import describe_source
+    from axxb_cli.io.tf import list_names
+
+    try:
+        described = describe_source(source)
+    except AxxbError:
+        return ""
+    parts = []
+    topics = [t["name"] for t in described.get("topics", []) if t.get("kind") == "pose"]
+    if topics:
+        parts.append(f"pose topics {list_names(topics)}")
+    tf = described.get("tf")
+    if tf and tf.get("frames"):
+        parts.append(f"TF frames {list_names(list(tf['frames']))}")
+    return "; ".join(parts)
+
+
+def refuse_same_source(a: PoseStream, b: PoseStream) -> None:
+    """UsageError when A and B are the same stream (see the module docstring)."""
+    if not same_source(a, b):
+        return
+    if not a.source:
+        raise UsageError(
+            "A and B are the same stream object: AX = XB needs the hand's and the eye's "
+            "poses; pass two streams"
+        )
+    from axxb_cli.io.reader import detect_format
+
+    what = "AX = XB needs two different streams"
+    try:
+        fmt = detect_format(a.source)
+    except AxxbError:  # an in-memory stream named after a file that is not there
+        fmt = "csv"
+    if fmt == "csv":
+        raise UsageError(f"A and B are both {a.name}: {what}; give the other stream's file")
+    listed = candidates(a.source)
+    offer = f"; the file has {listed}" if listed else ""
+    raise UsageError(
+        f"A and B are both {a.name}: {what} (one topic read for both, e.g. --a-frames "
+        "forgotten on a log with /tf and one pose topic); give A with --a-frames "
+        f"PARENT:CHILD or --a-topic TOPIC (frames= / topic= of read_stream){offer}"
+    )
+
+
+__all__ = ["orientation_step", "refuse_same_source", "same_source"]
+
+
+# --------------------------------------------------------------------------- sync honesty
+
+#: The second correlation peak is a real ambiguity when its pairs' residual is at most
+#: this many times the chosen offset's. Measured on the realistic recordings
+#: (tests/recordings.py, seeds 0-5, both cameras, 45 s): the second peak of a smooth, aperiodic
+#: motion is the main peak's flank and pairs 5.8-10.1 times worse; a periodic motion's
+#: second peak (tests/test_silent_mistakes.py: 4 s period, 1 % aperiodic) pairs 1.19 times as well.
+AMBIGUITY_RESIDUAL_RATIO = 2.0
+#: An applied offset may not remove more than this fraction of the time both streams
+#: cover before the shift.
+MAX_OVERLAP_LOSS = 0.5
+
+
+def overlap_seconds(a: PoseStream, b: PoseStream) -> float:
+    """Seconds both streams cover (0 when they do not overlap)."""
+    if len(a) == 0 or len(b) == 0:
+        return 0.0
+    return max(0.0, float(min(a.t[-1], b.t[-1]) - max(a.t[0], b.t[0])))
+
+
+def refuse_offset(a: PoseStream, b: PoseStream, offset: float, options: Any) -> None:
+    """SyncError when an estimated clock offset must not be applied silently.
+
+    Refused: an offset that leaves less than half of the time both streams cover
+    (:data:`MAX_OVERLAP_LOSS`), streams that never overlap, and an offset larger than
+    ``max_offset`` (default :data:`axxb_cli.options.DEFAULT_MAX_OFFSET`).
+    """
+    from axxb_cli.core.sync import shift_stream
+    from axxb_cli.errors import SyncError, option
+    from axxb_cli.pipeline import format_seconds
+
+    before = overlap_seconds(a, b)
+    after = overlap_seconds(a, shift_stream(b, offset))
+    estimated = f"the estimated clock offset {format_seconds(offset)}"
+    fix = f"pass {option('time_offset')} SECONDS if you know the offset, or {option('sync', 'off')}"
+    if before > 0 and after < (1.0 - MAX_OVERLAP_LOSS) * before:
+        raise SyncError(
+            f"{estimated} would leave {after:.1f} s of the {before:.1f} s both streams cover "
+            "(more than half of the data dropped): more likely a periodic motion's wrong "
+            f"correlation peak than the clocks' offset; {fix}"
+        )
+    bound = options.sync_max_offset
+    if abs(offset) <= bound:
+        return
+    if before <= 0:
+        raise SyncError(
+            f"{a.name} and {b.name} never overlap in time ({a.t[0]:.3f} .. {a.t[-1]:.3f} s and "
+            f"{b.t[0]:.3f} .. {b.t[-1]:.3f} s) and {estimated} exceeds {bound:g} s; two clocks "
+            f"that far apart (epoch vs boot time?) need {option('time_offset')} SECONDS "
+            f"(or {option('max_offset')} SECONDS to accept the estimate)"
+        )
+    raise SyncError(
+        f"{estimated} exceeds the bound of {bound:g} s for an automatic offset: more likely a "
+        f"periodic motion's wrong correlation peak than the clocks' offset; {fix}, or "
+        f"{option('max_offset')} SECONDS to accept offsets that large"
+    )
+
+
+def sort_ambiguity(
+    a: PoseStream, b: PoseStream, estimate: Any, max_dt: float
+) -> tuple[list[str], list[str], dict[str, Any]]:
+    """(warnings, notes, section entries) for the estimate's ambiguity.
+
+    The correlation's second peak is tested on the pairs (kronecker residual, the best of
+    the peak's grid offset and its two neighbours): a warning only when it pairs the
+    streams nearly as well (:data:`AMBIGUITY_RESIDUAL_RATIO`), else a note.
+    """
+    from axxb_cli.core import sync
+    from axxb_cli.pipeline import format_seconds
+
+    ambiguous = [w for w in estimate.warnings if w.startswith(sync.AMBIGUOUS_MESSAGE)]
+    others = [w for w in estimate.warnings if w not in ambiguous]
+    second = float(estimate.second_offset)
+    best = estimate.residual_rad
+    if not ambiguous or not math.isfinite(second) or best is None:
+        return list(estimate.warnings), [], {}
+    step = float(estimate.grid_step)
+    tried = {
+        second + k * step: sync.pair_residual(a, b, second + k * step, max_dt) for k in (-1, 0, 1)
+    }
+    at_offset = min(tried, key=lambda k: tried[k])
+    residual = tried[at_offset] if math.isfinite(tried[at_offset]) else None
+    entries: dict[str, Any] = {
+        "second_offset_s": float(at_offset),
+        "second_residual_rad": None if residual is None else float(residual),
+    }
+    at = (
+        f"another offset, {format_seconds(at_offset)}, correlates almost as well "
+        f"({estimate.second_correlation:.2f} vs {estimate.correlation:.2f})"
+    )
+    pairs = f"pair residual {_deg(residual if residual is not None else math.inf)} vs {_deg(best)}"
+    if residual is not None and residual <= AMBIGUITY_RESIDUAL_RATIO * best:
+        entries["ambiguous"] = True
+        message = (
+            f"{sync.AMBIGUOUS_MESSAGE}: {at} and pairs the streams nearly as well ({pairs}); "
+            "the motion may be periodic: check it or pass --time-offset (time_offset)"
+        )
+        return [*others, message], [], entries
+    entries["ambiguous"] = False
+    note = f"{at} but pairs the streams far worse ({pairs}): the offset is not ambiguous"
+    return others, [note], entries
