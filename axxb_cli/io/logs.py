@@ -319,6 +319,9 @@ def read_log_stream(
     if time_source not in TIME_SOURCES:
         raise AxxbError(f"{p}: unknown time source {time_source!r}; use 'header' or 'log'")
     parent_child = _parse_frames(p, frames) if frames is not None else None
+    fast = _fast_read(p, topic, parent_child, time_source)
+    if fast is not None:
+        return fast
     with _open_log(p, fmt) as reader:
         topics = _topics(reader, p, fmt)
         if parent_child is not None:
@@ -352,6 +355,16 @@ def read_tf_buffer(
     p, fmt = _check_path(Path(path))
     if time_source not in TIME_SOURCES:
         raise AxxbError(f"{p}: unknown time source {time_source!r}; use 'header' or 'log'")
+    fast_topics = _fast_topics(p)
+    if fast_topics is not None:
+        try:
+            wanted = topics if topics is not None else _tf_topics_for(p, fast_topics, None)
+            if all(name in fast_topics for name in wanted):
+                buffer = bulk_tf_buffer(p, fast_topics, wanted, time_source)
+                if buffer is not None:
+                    return buffer
+        except AxxbError:
+            pass
     with _open_log(p, fmt) as reader:
         all_topics = _topics(reader, p, fmt)
         chosen = topics if topics is not None else _tf_topics_for(p, all_topics, None)
@@ -519,11 +532,18 @@ def _read_pose_topic(
         has_child = msgtype in ("geometry_msgs/msg/TransformStamped", "nav_msgs/msg/Odometry")
         for conn, ns, raw in _iter_messages(reader, connections, path, fmt):
             msg = _deserialize(reader, raw, conn.msgtype, path, fmt)
-            stamp = _stamp(msg.header) if time_source == "header" else log_ns_to_seconds(ns)
-            rows.append((stamp, *extract(msg)))
-            frame_ids.add(msg.header.frame_id)
-            if has_child:
-                child_ids.add(msg.child_frame_id)
+            try:
+                stamp = _stamp(msg.header) if time_source == "header" else log_ns_to_seconds(ns)
+                rows.append((stamp, *extract(msg)))
+                frame_ids.add(msg.header.frame_id)
+                if has_child:
+                    child_ids.add(msg.child_frame_id)
+            except (AttributeError, TypeError, ValueError) as err:
+                raise AxxbError(
+                    f"{where}: the log's own definition of {msgtype} lacks the fields a "
+                    f"{msgtype.rsplit('/', 1)[-1]} has ({_one_line(err)}); the topic cannot "
+                    "be read as poses"
+                ) from None
         if len(rows) == 0:
             raise AxxbError(f"{where}: the topic has no messages")
         data = rows.array()
@@ -535,6 +555,24 @@ def _read_pose_topic(
             warnings.append(
                 f"{where}: header.frame_id changes within the topic ({', '.join(frame_ids.seen)})"
             )
+    return _finish_pose_stream(
+        path, topic, msgtype, time_source, t, poses, frame_id, child_frame_id, warnings
+    )
+
+
+def _finish_pose_stream(
+    path: Path,
+    topic: str,
+    msgtype: str,
+    time_source: str,
+    t: np.ndarray,
+    poses: np.ndarray,
+    frame_id: str | None,
+    child_frame_id: str | None,
+    warnings: list[str],
+) -> PoseStream:
+    """Checks on the stamps, then the stream sorted and de-duplicated (both paths)."""
+    where = f"{path} [{topic}]"
     if len(t) == 0:
         raise AxxbError(f"{where}: the topic has no messages")
     if not np.all(np.isfinite(t)):
@@ -574,25 +612,137 @@ def _try_bulk(
         poses = np.asarray(got.poses, dtype=np.float64)
         if t.shape[0] == 0 or poses.shape != (t.shape[0], 4, 4):
             return None
+        # The rotations are scipy's from unit quaternions (the bulk path rejects others),
+        # so they are orthonormal by construction: only finiteness is left to check.
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(poses))):
-            return None
-        if not _are_rigid(poses):
             return None
         return t, poses, [str(f) for f in got.frame_ids], [str(c) for c in got.child_frame_ids]
     except Exception:
         return None
 
 
-def _are_rigid(poses: np.ndarray, tolerance: float = 1e-6) -> bool:
-    """True when every pose has an orthonormal, right-handed rotation and a [0 0 0 1] row."""
-    rot = poses[:, :3, :3]
-    gram = np.einsum("nij,nkj->nik", rot, rot) - np.eye(3)
-    last_row_ok = np.allclose(poses[:, 3, :], [0.0, 0.0, 0.0, 1.0], rtol=0, atol=tolerance)
-    return (
-        bool(np.all(np.abs(gram) <= tolerance))
-        and bool(np.all(np.linalg.det(rot) > 0))
-        and last_row_ok
-    )
+def _fast_topics(path: Path) -> dict[str, str] | None:
+    """topic -> normalised msgtype from the file's own records (no rosbags), or None."""
+    from axxb_cli.io import bulk
+
+    rows = bulk.topic_table(path)
+    if rows is None:
+        return None
+    result: dict[str, str] = {}
+    for topic, msgtype, *_ in rows:
+        result.setdefault(topic, normalize_msgtype(msgtype))
+    return result
+
+
+def _fast_read(
+    path: Path, topic: str | None, parent_child: tuple[str, str] | None, time_source: str
+) -> PoseStream | None:
+    """The stream from the bulk path alone (the file's own records, no AnyReader).
+
+    None whenever anything is not for the bulk path or would be an error: the rosbags
+    path then runs and reports it exactly as before.
+    """
+    topics = _fast_topics(path)
+    if topics is None:
+        return None
+    try:
+        if parent_child is not None:
+            tf_topics = _tf_topics_for(path, topics, topic)
+        else:
+            chosen = topic if topic is not None else _choose_topic(path, topics)
+            if chosen not in topics:
+                return None
+            tf_topics = [chosen]
+    except AxxbError:
+        return None
+    if parent_child is None and topics[tf_topics[0]] not in TF_MSGTYPES:
+        msgtype = topics[tf_topics[0]]
+        if msgtype not in POSE_MSGTYPES:
+            return None
+        fast = _try_bulk(path, tf_topics[0], msgtype, time_source)
+        if fast is None:
+            return None
+        t, poses, frame_ids_seen, child_ids_seen = fast
+        warnings: list[str] = []
+        if len(frame_ids_seen) > 1:
+            warnings.append(
+                f"{path} [{tf_topics[0]}]: header.frame_id changes within the topic "
+                f"({', '.join(frame_ids_seen)})"
+            )
+        return _finish_pose_stream(
+            path,
+            tf_topics[0],
+            msgtype,
+            time_source,
+            t,
+            poses,
+            frame_ids_seen[0] if frame_ids_seen else None,
+            child_ids_seen[0] if child_ids_seen else None,
+            warnings,
+        )
+    buffer = bulk_tf_buffer(path, topics, tf_topics, time_source)
+    if buffer is None:
+        return None
+    if parent_child is not None:
+        return buffer.lookup(*parent_child).replace(topic=topic)
+    return _single_edge_stream(buffer, path, tf_topics[0])
+
+
+def bulk_tf_buffer(
+    path: Path, topics: dict[str, str], tf_topics: list[str], time_source: str
+) -> TfBuffer | None:
+    """The TF tree of ``tf_topics`` decoded by :func:`axxb_cli.io.bulk.read_tf_bulk`,
+    with the samples in the order the per-message path adds them; None to fall back."""
+    from axxb_cli.io import bulk
+
+    decoded = bulk.read_tf_bulk(path, {t: topics[t] for t in tf_topics}, time_source)
+    if decoded is None:
+        return None
+    return _tf_buffer_from_decoded(path, decoded)
+
+
+def _tf_buffer_from_decoded(path: Path, decoded: dict[str, Any]) -> TfBuffer:
+    """Samples grouped by normalised edge, sorted by (log time, topic, file order, slot)."""
+    from axxb_cli.io.tf import normalize_frame
+
+    groups: dict[tuple[str, str], list[tuple[int, str, Any]]] = {}
+    for rank, (topic, decoder) in enumerate(sorted(decoded.items())):
+        for (parent, child), samples in decoder.edges.items():
+            key = (normalize_frame(parent), normalize_frame(child))
+            groups.setdefault(key, []).append((rank, topic, samples))
+    buffer = TfBuffer(str(path))
+    for (parent, child), parts in sorted(groups.items()):
+        order = np.concatenate([o for _, _, s in parts for o in s.order])
+        rank = np.concatenate(
+            [np.full(o.shape[0], r, np.int64) for r, _, s in parts for o in s.order]
+        )
+        t = np.concatenate([x for _, _, s in parts for x in s.t])
+        values = np.concatenate([v for _, _, s in parts for v in s.values])
+        sort = np.lexsort((order[:, 2], order[:, 1], rank, order[:, 0]))
+        topics_of_edge = sorted({topic for _, topic, _ in parts})
+        buffer.add_samples(
+            parent,
+            child,
+            t[sort],
+            values[sort],
+            static=all(_is_static_topic(name) for name in topics_of_edge),
+            topics=topics_of_edge,
+        )
+    if not buffer.frames:
+        raise AxxbError(f"{path}: the TF topics ({', '.join(sorted(decoded))}) hold no transforms")
+    return buffer
+
+
+def _single_edge_stream(buffer: TfBuffer, path: Path, topic: str) -> PoseStream:
+    edges = buffer.edges
+    if len(edges) != 1:
+        listed = list_names([f"{e.parent}->{e.child}" for e in edges])
+        raise AxxbError(
+            f"{path}: topic {topic} carries {len(edges)} TF edges; choose the pose with "
+            f"--frames PARENT:CHILD (edges: {listed})"
+        )
+    edge = edges[0]
+    return buffer.lookup(edge.parent, edge.child).replace(topic=topic)
 
 
 def _add_tf_message(buffer: TfBuffer, msg: Any, ns: int, topic: str, time_source: str) -> None:
@@ -626,12 +776,4 @@ def _read_tf(reader: Any, path: Path, fmt: str, tf_topics: list[str], time_sourc
 def _single_tf_edge(reader: Any, path: Path, fmt: str, topic: str, time_source: str) -> PoseStream:
     """``--topic /tf`` alone: the stream of its only edge, else ask for --frames."""
     buffer = _read_tf(reader, path, fmt, [topic], time_source)
-    edges = buffer.edges
-    if len(edges) != 1:
-        listed = list_names([f"{e.parent}->{e.child}" for e in edges])
-        raise AxxbError(
-            f"{path}: topic {topic} carries {len(edges)} TF edges; choose the pose with "
-            f"--frames PARENT:CHILD (edges: {listed})"
-        )
-    edge = edges[0]
-    return buffer.lookup(edge.parent, edge.child).replace(topic=topic)
+    return _single_edge_stream(buffer, path, topic)

@@ -82,6 +82,19 @@ class RowBuffer:
         """The rows appended so far, (n, width) (a view)."""
         return self._data[: self._n]
 
+    def extend(self, rows: np.ndarray) -> None:
+        """Add (m, width) rows at once."""
+        m = rows.shape[0]
+        if self._n + m > self._data.shape[0]:
+            grown = np.empty(
+                (max(2 * self._data.shape[0], self._n + m), self._data.shape[1]),
+                dtype=np.float64,
+            )
+            grown[: self._n] = self._data[: self._n]
+            self._data = grown
+        self._data[self._n : self._n + m] = rows
+        self._n += m
+
 
 def poses_from_rows(rows: np.ndarray, where: str, warnings: list[str] | None = None) -> np.ndarray:
     """(n, 4, 4) poses from (n, 7) rows ``x y z qx qy qz qw``.
@@ -161,7 +174,7 @@ class TfBuffer:
     def __init__(self, source: str = "") -> None:
         self.source = source
         self._samples: dict[tuple[str, str], _EdgeSamples] = {}
-        self._edges: dict[tuple[str, str], TfEdge] | None = None
+        self._edges: dict[tuple[str, str], TfEdge] | None = {}
 
     # ----------------------------------------------------------------- building
 
@@ -185,36 +198,108 @@ class TfBuffer:
         entry.static = entry.static and static
         entry.topics.add(topic)
         entry.rows.append((t, *translation, *quaternion_xyzw))
-        self._edges = None
+        self._edges = {}
+
+    def add_samples(
+        self,
+        parent: str,
+        child: str,
+        t: np.ndarray,
+        values: np.ndarray,
+        *,
+        static: bool,
+        topics: tuple[str, ...] | list[str] = (),
+    ) -> None:
+        """Record many samples of one edge at once, in message order: ``t`` (m,) and
+        ``values`` (m, 7) ``x y z qx qy qz qw``; the same as m calls of :meth:`add`."""
+        key = (normalize_frame(parent), normalize_frame(child))
+        entry = self._samples.get(key)
+        rows = np.empty((t.shape[0], 8))
+        rows[:, 0] = t
+        rows[:, 1:] = values
+        if entry is None:
+            entry = _EdgeSamples(RowBuffer(8, max(rows.shape[0], 1)), static, set())
+            self._samples[key] = entry
+        entry.static = entry.static and static
+        entry.topics.update(topics)
+        entry.rows.extend(rows)
+        self._edges = {}
+
+    def _edge(self, key: tuple[str, str]) -> TfEdge:
+        """One edge, built (poses from its rows) on first use."""
+        if self._edges is None:
+            self._edges = {}
+        built = self._edges.get(key)
+        if built is not None:
+            return built
+        parent, child = key
+        entry = self._samples[key]
+        rows = entry.rows.array()
+        where = f"{self.source} [TF {parent} -> {child}]"
+        warnings: list[str] = []
+        poses = poses_from_rows(rows[:, 1:], where, warnings)
+        t = rows[:, 0].copy()
+        if entry.static:
+            # tf2 semantics: the latest static transform replaces earlier ones.
+            t, poses = t[-1:], poses[-1:]
+        else:
+            t, poses, more = sort_and_deduplicate(t, poses, where, unit="message")
+            warnings.extend(more)
+        built = TfEdge(
+            parent,
+            child,
+            entry.static,
+            t,
+            poses,
+            int(rows.shape[0]),
+            tuple(sorted(entry.topics)),
+            warnings,
+        )
+        self._edges[key] = built
+        return built
 
     def _build(self) -> dict[tuple[str, str], TfEdge]:
-        if self._edges is not None:
-            return self._edges
-        edges: dict[tuple[str, str], TfEdge] = {}
-        for (parent, child), entry in self._samples.items():
-            rows = entry.rows.array()
-            where = f"{self.source} [TF {parent} -> {child}]"
-            warnings: list[str] = []
-            poses = poses_from_rows(rows[:, 1:], where, warnings)
-            t = rows[:, 0].copy()
-            if entry.static:
-                # tf2 semantics: the latest static transform replaces earlier ones.
-                t, poses = t[-1:], poses[-1:]
+        return {key: self._edge(key) for key in self._samples}
+
+    def tree_warnings(self) -> list[str]:
+        """Notes on a TF graph that is not a tree: a frame with two parents, or a cycle.
+
+        tf2 rejects both (a frame has one parent); here the lookup takes the shortest path,
+        which may not be what the recorder meant, so the frames are named.
+        """
+        notes: list[str] = []
+        parents: dict[str, list[str]] = {}
+        for parent, child in sorted(self._samples):
+            parents.setdefault(child, []).append(parent)
+        for child, names in sorted(parents.items()):
+            if len(names) > 1:
+                notes.append(
+                    f"{self.source}: TF frame {child!r} has {len(names)} parents "
+                    f"({', '.join(names)}); tf2 allows one, lookups take the shortest chain"
+                )
+        # A cycle in the undirected graph: union-find over the edges.
+        root: dict[str, str] = {}
+
+        def find(x: str) -> str:
+            root.setdefault(x, x)
+            while root[x] != x:
+                root[x] = root[root[x]]
+                x = root[x]
+            return x
+
+        for parent, child in sorted(self._samples):
+            if parent == child:
+                notes.append(f"{self.source}: TF edge {parent} -> {child} joins a frame to itself")
+                continue
+            a, b = find(parent), find(child)
+            if a == b:
+                notes.append(
+                    f"{self.source}: TF edges form a cycle through {parent} -> {child}; "
+                    "tf2 needs a tree, lookups take the shortest chain"
+                )
             else:
-                t, poses, more = sort_and_deduplicate(t, poses, where, unit="message")
-                warnings.extend(more)
-            edges[(parent, child)] = TfEdge(
-                parent,
-                child,
-                entry.static,
-                t,
-                poses,
-                int(rows.shape[0]),
-                tuple(sorted(entry.topics)),
-                warnings,
-            )
-        self._edges = edges
-        return edges
+                root[a] = b
+        return notes
 
     # ----------------------------------------------------------------- queries
 
@@ -269,12 +354,11 @@ class TfBuffer:
                 f"{self.source}: TF frames {parent!r} and {child!r} are not connected "
                 f"(no chain of /tf or /tf_static edges joins them); {known}"
             )
-        built = self._build()
         steps: list[tuple[TfEdge, bool]] = []
         node = child
         while node != parent:
             prev, key, forward = previous[node]
-            steps.append((built[key], forward))
+            steps.append((self._edge(key), forward))
             node = prev
         steps.reverse()
         return steps
@@ -285,7 +369,7 @@ class TfBuffer:
         steps = self.chain(parent, child)
         frames = f"{parent}:{child}"
         where = f"{self.source} [--frames {frames}]"
-        warnings = [w for edge, _ in steps for w in edge.warnings]
+        warnings = [w for edge, _ in steps for w in edge.warnings] + self.tree_warnings()
         dynamic = [edge for edge, _ in steps if not edge.static]
         if not dynamic:
             t_out = np.array([max(float(edge.t[-1]) for edge, _ in steps)])

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from axxb_cli.io.bulk.mcap import mcap_plan
+from axxb_cli.io.bulk.mcap import mcap_plan, mcap_topics
 from axxb_cli.io.bulk.payloads import (
     LAYOUTS,
     QUATERNION_NORM_TOLERANCE,
@@ -45,15 +45,19 @@ from axxb_cli.io.bulk.payloads import (
     normalize_msgtype,
     stamp_seconds,
 )
-from axxb_cli.io.bulk.ros1 import ros1_plan
-from axxb_cli.io.bulk.sqlite import sqlite_plan
+from axxb_cli.io.bulk.ros1 import ros1_plan, ros1_topics
+from axxb_cli.io.bulk.sqlite import sqlite_plan, sqlite_topics
+from axxb_cli.io.bulk.tfmsg import TfDecoder, decode_tf_plan
 
 __all__ = [
     "QUATERNION_NORM_TOLERANCE",
     "BulkTopic",
+    "TfDecoder",
+    "read_tf_bulk",
     "read_topic_bulk",
     "read_topic_fast",
     "stamp_seconds",
+    "topic_table",
 ]
 
 # The decoder's tunables, read at every call (tests shrink them on this module).
@@ -106,16 +110,7 @@ def _read_topic(path: Path, topic: str, msgtype: str, time_source: str) -> BulkT
     layout = LAYOUTS.get(msgtype)
     if layout is None or time_source not in ("header", "log"):
         return None
-    if path.is_dir():
-        plan, encoding = _ros2_directory_plan(path, topic, msgtype), "cdr"
-    elif path.suffix == ".bag":
-        plan, encoding = ros1_plan(path, topic, msgtype, _WINDOW_BYTES), "ros1"
-    elif path.suffix == ".db3":
-        plan, encoding = sqlite_plan(path, topic, msgtype, _SQLITE_BATCH), "cdr"
-    elif path.suffix == ".mcap":
-        plan, encoding = mcap_plan(path, topic, msgtype, _WINDOW_BYTES), "cdr"
-    else:
-        return None
+    plan, encoding = _plan(path, topic, msgtype)
     if plan.n == 0:
         return None
     decoder = Decoder(plan, encoding, layout, time_source, _BLOCK)
@@ -125,17 +120,50 @@ def _read_topic(path: Path, topic: str, msgtype: str, time_source: str) -> BulkT
     return decoder.result()
 
 
-def _ros2_directory_plan(path: Path, topic: str, msgtype: str) -> Plan:
-    """Every storage file listed in a ROS 2 bag's ``metadata.yaml``, one after another."""
+def _plan(path: Path, topic: str, msgtype: str) -> tuple[Plan, str]:
+    """The container's plan for one topic and the payloads' encoding (may raise)."""
+    if path.is_dir():
+        return _ros2_directory_plan(path, topic, msgtype), "cdr"
+    if path.suffix == ".bag":
+        return ros1_plan(path, topic, msgtype, _WINDOW_BYTES), "ros1"
+    if path.suffix == ".db3":
+        return sqlite_plan(path, topic, msgtype, _SQLITE_BATCH), "cdr"
+    if path.suffix == ".mcap":
+        return mcap_plan(path, topic, msgtype, _WINDOW_BYTES), "cdr"
+    raise Unsupported("not a log file name")
+
+
+def _ros2_storage(path: Path) -> tuple[str, list[Path], dict | None]:
+    """(storage identifier, storage files, the bag information of metadata.yaml or None).
+
+    Without ``metadata.yaml`` the directory's ``.db3`` files (else its ``.mcap`` files)
+    are the storage, in name order.
+    """
+    meta = path / "metadata.yaml"
+    if not meta.is_file():
+        for suffix, storage in ((".db3", "sqlite3"), (".mcap", "mcap")):
+            files = sorted(path.glob(f"*{suffix}"))
+            if files:
+                return storage, files, None
+        raise Unsupported("no storage files")
     import yaml
 
-    with (path / "metadata.yaml").open("rb") as handle:
+    with meta.open("rb") as handle:
         metadata = yaml.load(handle, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     info = metadata["rosbag2_bagfile_information"]
+    version = info.get("version")
+    if not isinstance(version, int) or isinstance(version, bool) or not 1 <= version <= 9:
+        raise Unsupported("metadata.yaml version (rosbags reads 1 to 9)")
     if info.get("compression_mode") or info.get("compression_format"):
         raise Unsupported("ROS 2 file or message compression")
-    storage = info["storage_identifier"]
-    files = [path / name for name in info["relative_file_paths"]]
+    return info["storage_identifier"], [path / n for n in info["relative_file_paths"]], info
+
+
+def _ros2_directory_plan(path: Path, topic: str, msgtype: str) -> Plan:
+    """Every storage file listed in a ROS 2 bag's ``metadata.yaml``, one after another."""
+    storage, files, info = _ros2_storage(path)
+    if info is None:
+        info = {}
     if storage == "sqlite3" and all(f.suffix == ".db3" for f in files):
         # One file: the count in metadata.yaml saves a full scan (checked when reading).
         counts = [
@@ -164,3 +192,84 @@ def _chained(plans: list[Plan]) -> Iterator[Segment]:
             segment.first += offset
             yield segment
         offset += plan.n
+
+
+# --------------------------------------------------------------------------- topics, TF
+
+#: ``(topic, msgtype, count, first log ns, last log ns)``; -1 where not asked for.
+TopicRow = tuple[str, str, int, int, int]
+
+
+def topic_table(path: Path, with_times: bool = False) -> list[TopicRow] | None:
+    """The log's topics from its own records (no message is decoded), or None.
+
+    One row per connection / channel / topics-table row (a topic may repeat), message
+    types normalised (``pkg/msg/Type``). ``with_times`` adds exact message counts and the
+    first / last log time per row (reading the index entries; for sqlite3 one aggregate
+    query over the messages). None when the file is not one this package reads (the
+    caller falls back to rosbags, which reports damage).
+    """
+    try:
+        return _topic_table(Path(path), with_times)
+    except Exception:
+        return None
+
+
+def _topic_table(path: Path, with_times: bool) -> list[TopicRow]:
+    if path.is_dir():
+        storage, files, _ = _ros2_storage(path)
+        reader = {"sqlite3": sqlite_topics, "mcap": mcap_topics}.get(storage)
+        if reader is None:
+            raise Unsupported(f"storage {storage!r}")
+        rows: list[TopicRow] = []
+        for f in files:
+            rows.extend(reader(f, with_times))
+        return _merge_rows(rows) if len(files) > 1 else rows
+    if path.suffix == ".bag":
+        return ros1_topics(path, with_times)
+    if path.suffix == ".db3":
+        return sqlite_topics(path, with_times)
+    if path.suffix == ".mcap":
+        return mcap_topics(path, with_times)
+    raise Unsupported("not a log file name")
+
+
+def _merge_rows(rows: list[TopicRow]) -> list[TopicRow]:
+    """One row per (topic, msgtype) over several storage files."""
+    merged: dict[tuple[str, str], TopicRow] = {}
+    for topic, msgtype, count, lo, hi in rows:
+        old = merged.get((topic, msgtype))
+        if old is None:
+            merged[(topic, msgtype)] = (topic, msgtype, count, lo, hi)
+            continue
+        firsts = [x for x in (old[3], lo) if x >= 0]
+        lasts = [x for x in (old[4], hi) if x >= 0]
+        merged[(topic, msgtype)] = (
+            topic,
+            msgtype,
+            old[2] + count,
+            min(firsts) if firsts else -1,
+            max(lasts) if lasts else -1,
+        )
+    return list(merged.values())
+
+
+def read_tf_bulk(
+    path: Path, topics: dict[str, str], time_source: str = "header", values: bool = True
+) -> dict[str, TfDecoder] | None:
+    """Every TFMessage of the given TF topics (topic -> msgtype), decoded per edge.
+
+    Returns topic -> :class:`.tfmsg.TfDecoder` (its ``edges``: raw (parent, child) ->
+    samples with their message order), or None to fall back (never raises).
+    """
+    try:
+        out: dict[str, TfDecoder] = {}
+        for topic, msgtype in topics.items():
+            name = normalize_msgtype(msgtype)
+            if name not in ("tf2_msgs/msg/TFMessage", "tf/msg/tfMessage"):
+                return None
+            plan, encoding = _plan(Path(path), topic, name)
+            out[topic] = decode_tf_plan(plan, encoding, time_source, values)
+        return out
+    except Exception:
+        return None

@@ -151,3 +151,40 @@ def _mcap_message_payloads(
     if not np.all(np.isin(record["channel"], list(channels))):
         raise Unsupported("message of another channel")
     return positions + 31, record["length"].astype(np.int64) - 22
+
+
+def mcap_topics(path: Path, with_times: bool = False) -> list[tuple[str, str, int, int, int]]:
+    """``(topic, msgtype, count, first log ns, last log ns)`` per channel of an MCAP file,
+    from its summary (statistics; with ``with_times`` the message indexes for the exact
+    first / last log time of each channel, else -1, -1). Channels in the order of their ids;
+    channels without a schema get the message encoding as their type.
+    """
+    from mcap.reader import make_reader
+
+    mapped = map_file(path)
+    if mapped[:8] != _MCAP_MAGIC or mapped[-8:] != _MCAP_MAGIC:
+        raise Unsupported("not an MCAP file")
+    with path.open("rb") as handle:
+        summary = make_reader(handle).get_summary()
+    if summary is None or summary.statistics is None:
+        raise Unsupported("MCAP without summary or statistics")
+    counts = summary.statistics.channel_message_counts
+    first: dict[int, int] = {}
+    last: dict[int, int] = {}
+    if with_times:
+        for chunk_index in summary.chunk_indexes:
+            for cid, offset in chunk_index.message_index_offsets.items():
+                entries = _mcap_message_index(mapped, offset, cid)
+                if entries.size:
+                    times = entries["log_time"]
+                    lo, hi = int(times.min()), int(times.max())
+                    first[cid] = min(first.get(cid, lo), lo)
+                    last[cid] = max(last.get(cid, hi), hi)
+    rows = []
+    for cid, channel in sorted(summary.channels.items()):
+        schema = summary.schemas.get(channel.schema_id)
+        msgtype = normalize_msgtype(schema.name) if schema is not None else channel.message_encoding
+        rows.append(
+            (channel.topic, msgtype, counts.get(cid, 0), first.get(cid, -1), last.get(cid, -1))
+        )
+    return rows

@@ -221,3 +221,69 @@ def _ros1_message_payloads(
         raise Unsupported("record of another connection")
     lengths = u32_at(buffer, positions + size)
     return positions + size + 4, lengths
+
+
+def ros1_topics(path: Path, with_times: bool = False) -> list[tuple[str, str, int, int, int]]:
+    """``(topic, msgtype, count, first log ns, last log ns)`` per connection of a ROS 1 bag,
+    from its connection and chunk-info records (and, ``with_times``, the index data
+    records after each chunk for the exact first / last log time; else -1, -1).
+
+    Connections come in the order of their ids; a topic may repeat (several connections).
+    """
+    mapped = map_file(path)
+    if mapped[: len(_ROS1_MAGIC)] != _ROS1_MAGIC:
+        raise Unsupported("not a ROS 1 bag 2.0")
+    header, _, _, _ = _ros1_record(mapped, len(_ROS1_MAGIC))
+    if header.get("op") != bytes([_OP_BAGHEADER]) or header.get("encryptor"):
+        raise Unsupported("no plain bag header")
+    index_pos = struct.unpack("<Q", header["index_pos"])[0]
+    conn_count, chunk_count = _u32(header["conn_count"]), _u32(header["chunk_count"])
+    if index_pos == 0:
+        raise Unsupported("bag is not indexed")
+    connections: dict[int, tuple[str, str]] = {}
+    counts: dict[int, int] = {}
+    first: dict[int, int] = {}
+    last: dict[int, int] = {}
+    chunk_positions: list[tuple[int, int]] = []
+    pos = index_pos
+    for _ in range(conn_count + chunk_count):
+        fields, data_pos, _, pos = _ros1_record(mapped, pos)
+        op = fields.get("op")
+        if op == bytes([_OP_CONNECTION]):
+            details, _ = _ros1_header(mapped, data_pos - 4)
+            connections[_u32(fields["conn"])] = (
+                _normalize_topic(fields["topic"].decode()),
+                normalize_msgtype(details["type"].decode()),
+            )
+        elif op == bytes([_OP_CHUNK_INFO]):
+            if _u32(fields["ver"]) != 1:
+                raise Unsupported("chunk info version")
+            n = _u32(fields["count"])
+            pairs = np.frombuffer(mapped, "<u4", 2 * n, data_pos)
+            for conn, count in zip(pairs[0::2].tolist(), pairs[1::2].tolist(), strict=True):
+                counts[conn] = counts.get(conn, 0) + count
+            chunk_positions.append((struct.unpack("<Q", fields["chunk_pos"])[0], n))
+        else:
+            raise Unsupported("unexpected record in the bag index")
+    if with_times:
+        for chunk_pos, n in chunk_positions:
+            fields, _, _, pos = _ros1_record(mapped, chunk_pos)
+            if fields.get("op") != bytes([_OP_CHUNK]):
+                raise Unsupported("chunk info does not point at a chunk")
+            for _ in range(n):
+                index_fields, index_pos, index_len, pos = _ros1_record(mapped, pos)
+                if index_fields.get("op") != bytes([_OP_IDXDATA]):
+                    raise Unsupported("missing index data record")
+                count = _u32(index_fields["count"])
+                if count == 0 or index_len != 12 * count:
+                    continue
+                entries = np.frombuffer(mapped, _INDEX_ENTRY, count, index_pos)
+                ns = entries["sec"].astype(np.int64) * NS_PER_S + entries["nsec"]
+                conn = _u32(index_fields["conn"])
+                lo, hi = int(ns.min()), int(ns.max())
+                first[conn] = min(first.get(conn, lo), lo)
+                last[conn] = max(last.get(conn, hi), hi)
+    return [
+        (topic, msgtype, counts.get(c, 0), first.get(c, -1), last.get(c, -1))
+        for c, (topic, msgtype) in sorted(connections.items())
+    ]

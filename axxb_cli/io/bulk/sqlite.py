@@ -102,3 +102,28 @@ def _sqlite_segments(
             first += count
     finally:
         connection.close()
+
+
+def sqlite_topics(path: Path, with_times: bool = False) -> list[tuple[str, str, int, int, int]]:
+    """``(topic, msgtype, count, first log ns, last log ns)`` per row of the topics table
+    (counts and times from one aggregate query over the messages when ``with_times``,
+    else -1 for all three)."""
+    if not path.is_file():
+        raise Unsupported("missing database")
+    connection = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+    try:
+        topics = connection.execute("SELECT id, name, type FROM topics ORDER BY id").fetchall()
+        stats: dict[int, tuple[int, int, int]] = {}
+        if with_times:
+            for topic_id, count, lo, hi in connection.execute(
+                "SELECT topic_id, count(*), min(timestamp), max(timestamp) FROM messages "
+                "GROUP BY topic_id"
+            ):
+                stats[int(topic_id)] = (int(count), int(lo), int(hi))
+    finally:
+        connection.close()
+    default = (0, -1, -1) if with_times else (-1, -1, -1)
+    return [
+        (str(name), normalize_msgtype(str(msgtype)), *stats.get(int(tid), default))
+        for tid, name, msgtype in topics
+    ]
