@@ -239,7 +239,7 @@ class TfDecoder:
                 stamp = gather(buffer, at + slot.stamp_at, stamp_dtype)
                 sec = stamp[:, 0]
                 if self.encoding != "ros1":
-                    sec = sec.view(np.int32)
+                    sec = sec.astype(np.uint32).view(np.int32)
                 t = stamp_seconds(sec, stamp[:, 1])
             else:
                 t = stamp_seconds(*np.divmod(log_ns, NS_PER_S))
