@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+from axxb_cli.core import se3
+
+#: Queries interpolated per block (bounds the temporaries of the rotation logarithm).
+_BLOCK = 1 << 18
 
 
 def interpolate_poses(t: np.ndarray, poses: np.ndarray, t_query: np.ndarray) -> np.ndarray:
@@ -16,7 +20,11 @@ def interpolate_poses(t: np.ndarray, poses: np.ndarray, t_query: np.ndarray) -> 
 
     Returns:
         (m, 4, 4) poses. Rotation follows the shortest geodesic between the two
-        bracketing samples (true slerp), translation is interpolated linearly.
+        bracketing samples (true slerp, ``R_lo exp(alpha log(R_lo^T R_hi))`` with the
+        closed-form SO(3) logarithm and exponential of :mod:`axxb_cli.core.se3`),
+        translation is interpolated linearly. A query at a sample's own stamp returns
+        that sample's pose exactly (no logarithm is taken), so composing TF edges
+        sampled at the same stamps costs matrix products only.
     """
     t = np.asarray(t, dtype=np.float64)
     t_query = np.asarray(t_query, dtype=np.float64)
@@ -30,10 +38,14 @@ def interpolate_poses(t: np.ndarray, poses: np.ndarray, t_query: np.ndarray) -> 
     hi = np.clip(np.searchsorted(t, tq, side="right"), 1, t.shape[0] - 1)
     lo = hi - 1
     alpha = (tq - t[lo]) / (t[hi] - t[lo])
-    r_lo = Rotation.from_matrix(poses[lo, :3, :3])
-    r_hi = Rotation.from_matrix(poses[hi, :3, :3])
-    delta = (r_lo.inv() * r_hi).as_rotvec()
-    rot = r_lo * Rotation.from_rotvec(alpha[:, None] * delta)
-    out[:, :3, :3] = rot.as_matrix()
     out[:, :3, 3] = (1.0 - alpha)[:, None] * poses[lo, :3, 3] + alpha[:, None] * poses[hi, :3, 3]
+    at_lo, at_hi = alpha == 0.0, alpha == 1.0
+    out[at_lo, :3, :3] = poses[lo[at_lo], :3, :3]
+    out[at_hi, :3, :3] = poses[hi[at_hi], :3, :3]
+    between = np.flatnonzero(~(at_lo | at_hi))
+    for begin in range(0, between.size, _BLOCK):
+        k = between[begin : begin + _BLOCK]
+        r_lo = poses[lo[k], :3, :3]
+        delta = se3.so3_log(np.swapaxes(r_lo, 1, 2) @ poses[hi[k], :3, :3])
+        out[k, :3, :3] = r_lo @ se3.so3_exp(alpha[k, None] * delta)
     return out

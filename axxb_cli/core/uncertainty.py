@@ -133,6 +133,51 @@ def block_weights(
     block: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """(N, n_a), (N, n_b) multiplicities from resampled time blocks shared by both sets."""
+    wa, wb, length = _block_weights(t_a, t_b, n_resamples, rng, block)
+    return wa.dense(), wb.dense(), length
+
+
+@dataclass(frozen=True)
+class BlockWeights:
+    """Replicate weights constant on blocks of motions: ``w[r, i] = counts[r, index[i]]``.
+
+    The (N, n) matrix is never formed where the statistics need only per-block sums (the
+    linearised statistics: a weighted sum over the motions is ``counts @`` the blocks'
+    sums), so the bootstrap of a long recording costs O(n + N x blocks), not O(N x n).
+    """
+
+    counts: np.ndarray  # (N, K) block multiplicities
+    index: np.ndarray  # (n,) block of each motion
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.counts.shape[0], self.index.shape[0])
+
+    def dense(self) -> np.ndarray:
+        """The (N, n) float64 weights."""
+        return self.counts[:, self.index].astype(np.float64)
+
+    def rows(self, keep: np.ndarray) -> BlockWeights:
+        return BlockWeights(self.counts[keep], self.index)
+
+    def nonzero_per_row(self) -> np.ndarray:
+        """Motions with a nonzero weight, per replicate."""
+        sizes = np.bincount(self.index, minlength=self.counts.shape[1])
+        return (self.counts > 0).astype(np.int64) @ sizes
+
+    def totals(self) -> np.ndarray:
+        sizes = np.bincount(self.index, minlength=self.counts.shape[1])
+        return self.counts.astype(np.float64) @ sizes
+
+
+def _block_weights(
+    t_a: np.ndarray,
+    t_b: np.ndarray,
+    n_resamples: int,
+    rng: np.random.Generator,
+    block: float | None = None,
+) -> tuple[BlockWeights, BlockWeights, float]:
+    """:func:`block_weights` in block form (the same draws)."""
     start = min(float(t_a.min()), float(t_b.min()))
     end = max(float(t_a.max()), float(t_b.max()))
     span = max(end - start, 1e-12)
@@ -141,7 +186,7 @@ def block_weights(
     counts = rng.multinomial(n_blocks, np.full(n_blocks, 1.0 / n_blocks), size=n_resamples)
     index_a = np.clip(((t_a - start) / length).astype(np.int64), 0, n_blocks - 1)
     index_b = np.clip(((t_b - start) / length).astype(np.int64), 0, n_blocks - 1)
-    return counts[:, index_a].astype(np.float64), counts[:, index_b].astype(np.float64), length
+    return BlockWeights(counts, index_a), BlockWeights(counts, index_b), length
 
 
 # ------------------------------------------------------------ batched weighted statistics
@@ -196,7 +241,7 @@ def _left_perturbation_jacobians(twists: np.ndarray, step: float = 1e-6) -> np.n
 
 
 def linearized_weighted_statistics(
-    motions: np.ndarray, weights: np.ndarray, method: str, center: np.ndarray
+    motions: np.ndarray, weights: np.ndarray | BlockWeights, method: str, center: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`weighted_statistics` to first order about the full-data mean ``center``.
 
@@ -207,20 +252,24 @@ def linearized_weighted_statistics(
     products with the (N, n) weights: O(N n) flops and no per-replicate logarithms. The
     O(|d|^2) term of the covariance uses the replicate's mean Jacobian. Used for large
     sets, where the exact iteration would take N x n logarithms per step. For ``batch1``
-    d_r comes from the weighted M^1 instead.
+    d_r comes from the weighted M^1 instead. ``weights``: (N, n), or :class:`BlockWeights`
+    (the time-block scheme), whose sums cost O(n + N x blocks) and no (N, n) array.
+    Motions are processed in chunks, so memory does not grow with N x n.
     """
-    xi = se3.log(se3.inverse(center) @ motions)  # (n, 6)
-    J = _left_perturbation_jacobians(xi)  # (n, 6, 6)
-    n = motions.shape[0]
-    total = weights.sum(axis=1)  # (N,)
-    s_xi = weights @ xi / total[:, None]  # (N, 6)
-    s_xixi = (weights @ np.einsum("na,nb->nab", xi, xi).reshape(n, 36)).reshape(-1, 6, 6)
-    s_j = (weights @ J.reshape(n, 36)).reshape(-1, 6, 6) / total[:, None, None]
-    s_xij = (weights @ np.einsum("na,nbc->nabc", xi, J).reshape(n, 216)).reshape(-1, 6, 6, 6)
+    sums = _weighted_motion_sums(motions, weights, center, with_poses=method == "batch1")
+    total = sums[:, -1]  # (N,)
+    s_xi = sums[:, :6] / total[:, None]  # (N, 6)
+    s_xixi = sums[:, 6:42].reshape(-1, 6, 6)
+    s_j = sums[:, 42:78].reshape(-1, 6, 6) / total[:, None, None]
+    s_xij = sums[:, 78:294].reshape(-1, 6, 6, 6)
     s_xixi /= total[:, None, None]
     s_xij /= total[:, None, None, None]
     if method == "batch1":
-        M_r = weighted_first_order_mean(motions[None], weights / weights.sum(axis=1)[:, None])
+        if isinstance(weights, BlockWeights):
+            raw = (sums[:, 294:310] / total[:, None]).reshape(-1, 4, 4)
+            M_r = se3.make_transform(se3.project_to_so3(raw[:, :3, :3]), raw[:, :3, 3])
+        else:
+            M_r = weighted_first_order_mean(motions[None], weights / weights.sum(axis=1)[:, None])
         d = se3.log(se3.inverse(center) @ M_r)
     else:
         d = np.linalg.solve(s_j, s_xi[..., None])[..., 0]
@@ -230,6 +279,56 @@ def linearized_weighted_statistics(
     jd = np.einsum("rab,rb->ra", s_j, d)
     covs = s_xixi - cross - np.swapaxes(cross, 1, 2) + jd[:, :, None] * jd[:, None, :]
     return M_r, covs
+
+
+#: Motions per chunk of the linearised statistics (bounds the (m, 310) temporaries).
+_MOTION_CHUNK = 1 << 14
+
+
+def _weighted_motion_sums(
+    motions: np.ndarray,
+    weights: np.ndarray | BlockWeights,
+    center: np.ndarray,
+    with_poses: bool,
+) -> np.ndarray:
+    """Per replicate: sum_i w_ri [xi_i, xi_i xi_i^T, J_i, xi_i (x) J_i, (A_i), 1] with
+    xi_i = log^v(center^-1 A_i): (N, 294 [+ 16] + 1), over chunks of motions.
+
+    Block weights: the chunk's rows are summed per block (a one-hot product), and the
+    replicates' sums are ``counts @`` the block sums at the end.
+    """
+    n = motions.shape[0]
+    width = 294 + (16 if with_poses else 0) + 1
+    blocks = isinstance(weights, BlockWeights)
+    if isinstance(weights, BlockWeights):
+        n_blocks = weights.counts.shape[1]
+        acc = np.zeros((n_blocks, width))
+    else:
+        acc = np.zeros((weights.shape[0], width))
+    inverse_center = se3.inverse(center)
+    for lo in range(0, n, _MOTION_CHUNK):
+        chunk = motions[lo : lo + _MOTION_CHUNK]
+        m = chunk.shape[0]
+        xi = se3.log(inverse_center @ chunk)  # (m, 6)
+        J = _left_perturbation_jacobians(xi)  # (m, 6, 6)
+        values = np.empty((m, width))
+        values[:, :6] = xi
+        values[:, 6:42] = np.einsum("na,nb->nab", xi, xi).reshape(m, 36)
+        values[:, 42:78] = J.reshape(m, 36)
+        values[:, 78:294] = np.einsum("na,nbc->nabc", xi, J).reshape(m, 216)
+        if with_poses:
+            values[:, 294:310] = chunk.reshape(m, 16)
+        values[:, -1] = 1.0
+        if isinstance(weights, BlockWeights):
+            onehot = np.zeros((acc.shape[0], m))
+            onehot[weights.index[lo : lo + m], np.arange(m)] = 1.0
+            acc += onehot @ values
+        else:
+            acc += weights[:, lo : lo + m] @ values
+    if blocks:
+        assert isinstance(weights, BlockWeights)
+        return weights.counts.astype(np.float64) @ acc
+    return acc
 
 
 # ------------------------------------------------------------------------- bootstrap
@@ -290,6 +389,20 @@ def _replicates_by_solve(
     return out, failed
 
 
+def _dense(weights: np.ndarray | BlockWeights) -> np.ndarray:
+    return weights.dense() if isinstance(weights, BlockWeights) else weights
+
+
+def _rows(weights: np.ndarray | BlockWeights, keep: np.ndarray) -> np.ndarray | BlockWeights:
+    return weights.rows(keep) if isinstance(weights, BlockWeights) else weights[keep]
+
+
+def _nonzero_per_row(weights: np.ndarray | BlockWeights) -> np.ndarray:
+    if isinstance(weights, BlockWeights):
+        return weights.nonzero_per_row()
+    return np.count_nonzero(weights, axis=1)
+
+
 def bootstrap(
     A: np.ndarray,
     B: np.ndarray,
@@ -328,7 +441,7 @@ def bootstrap(
                 "the time-block bootstrap needs the motions' times; build the motions from "
                 "pose streams or use --bootstrap-scheme independent"
             )
-        wa, wb, length = block_weights(np.asarray(t_a), np.asarray(t_b), n_resamples, rng, block)
+        wa, wb, length = _block_weights(np.asarray(t_a), np.asarray(t_b), n_resamples, rng, block)
     elif method == "kronecker":
         wa = independent_weights(A.shape[0], n_resamples, rng)
         wb = wa
@@ -338,17 +451,17 @@ def bootstrap(
     samples: list[np.ndarray] = []
     failed = 0
     # replicates that lost (almost) all motions cannot be solved
-    usable = (np.count_nonzero(wa, axis=1) >= 3) & (np.count_nonzero(wb, axis=1) >= 3)
+    usable = (_nonzero_per_row(wa) >= 3) & (_nonzero_per_row(wb) >= 3)
     failed += int((~usable).sum())
-    wa, wb = wa[usable], wb[usable]
+    wa, wb = _rows(wa, usable), _rows(wb, usable)
     if method in ("batch", "batch1"):
         if max(A.shape[0], B.shape[0]) * wa.shape[0] > LINEARIZE_ABOVE:
             center_a, center_b = batch_mean(A).mean, batch_mean(B).mean
             means_a, covs_a = linearized_weighted_statistics(A, wa, method, center_a)
             means_b, covs_b = linearized_weighted_statistics(B, wb, method, center_b)
         else:  # each replicate's mean as the estimator computes it, from its own M^1
-            means_a, covs_a = weighted_statistics(A, wa, method)
-            means_b, covs_b = weighted_statistics(B, wb, method)
+            means_a, covs_a = weighted_statistics(A, _dense(wa), method)
+            means_b, covs_b = weighted_statistics(B, _dense(wb), method)
         for r in range(wa.shape[0]):
             try:
                 samples.append(
@@ -357,7 +470,7 @@ def bootstrap(
             except AxxbError:
                 failed += 1
     else:
-        got, bad = _replicates_by_solve(A, B, wa, wb, method, fit)
+        got, bad = _replicates_by_solve(A, B, _dense(wa), _dense(wb), method, fit)
         samples.extend(got)
         failed += bad
     if len(samples) < 2:

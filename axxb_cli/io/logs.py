@@ -716,21 +716,41 @@ def _tf_buffer_from_decoded(path: Path, decoded: dict[str, Any]) -> TfBuffer:
         rank = np.concatenate(
             [np.full(o.shape[0], r, np.int64) for r, _, s in parts for o in s.order]
         )
-        t = np.concatenate([x for _, _, s in parts for x in s.t])
-        values = np.concatenate([v for _, _, s in parts for v in s.values])
-        sort = np.lexsort((order[:, 2], order[:, 1], rank, order[:, 0]))
+        rows = np.empty((order.shape[0], 8))
+        at = 0
+        for _, _, samples in parts:
+            for t, values in zip(samples.t, samples.values, strict=True):
+                rows[at : at + t.shape[0], 0] = t
+                rows[at : at + t.shape[0], 1:] = values
+                at += t.shape[0]
+        keys = (order[:, 2], order[:, 1], rank, order[:, 0])
+        if not _is_sorted(keys):
+            rows = rows[np.lexsort(keys)]
         topics_of_edge = sorted({topic for _, topic, _ in parts})
-        buffer.add_samples(
+        buffer.add_rows(
             parent,
             child,
-            t[sort],
-            values[sort],
+            rows,
             static=all(_is_static_topic(name) for name in topics_of_edge),
             topics=topics_of_edge,
         )
     if not buffer.frames:
         raise AxxbError(f"{path}: the TF topics ({', '.join(sorted(decoded))}) hold no transforms")
     return buffer
+
+
+def _is_sorted(keys: tuple[np.ndarray, ...]) -> bool:
+    """True when rows are already in lexicographic order of ``keys`` (last key primary),
+    i.e. ``np.lexsort(keys)`` would be the identity."""
+    if keys[0].shape[0] < 2:
+        return True
+    undecided = np.ones(keys[0].shape[0] - 1, dtype=bool)
+    for key in reversed(keys):
+        step = np.diff(key)
+        if np.any(undecided & (step < 0)):
+            return False
+        undecided &= step == 0
+    return True
 
 
 def _single_edge_stream(buffer: TfBuffer, path: Path, topic: str) -> PoseStream:

@@ -82,6 +82,14 @@ class RowBuffer:
         """The rows appended so far, (n, width) (a view)."""
         return self._data[: self._n]
 
+    @classmethod
+    def wrap(cls, rows: np.ndarray) -> RowBuffer:
+        """A buffer holding ``rows`` (n, width) float64 as its first n rows, uncopied."""
+        buffer = cls(rows.shape[1], 1)
+        buffer._data = np.asarray(rows, dtype=np.float64)
+        buffer._n = rows.shape[0]
+        return buffer
+
     def extend(self, rows: np.ndarray) -> None:
         """Add (m, width) rows at once."""
         m = rows.shape[0]
@@ -200,29 +208,26 @@ class TfBuffer:
         entry.rows.append((t, *translation, *quaternion_xyzw))
         self._edges = {}
 
-    def add_samples(
+    def add_rows(
         self,
         parent: str,
         child: str,
-        t: np.ndarray,
-        values: np.ndarray,
+        rows: np.ndarray,
         *,
         static: bool,
         topics: tuple[str, ...] | list[str] = (),
     ) -> None:
-        """Record many samples of one edge at once, in message order: ``t`` (m,) and
-        ``values`` (m, 7) ``x y z qx qy qz qw``; the same as m calls of :meth:`add`."""
+        """Record many samples of one edge at once, in message order: ``rows`` (m, 8)
+        ``t x y z qx qy qz qw`` (kept, not copied, for a new edge); the same as m calls
+        of :meth:`add`."""
         key = (normalize_frame(parent), normalize_frame(child))
         entry = self._samples.get(key)
-        rows = np.empty((t.shape[0], 8))
-        rows[:, 0] = t
-        rows[:, 1:] = values
         if entry is None:
-            entry = _EdgeSamples(RowBuffer(8, max(rows.shape[0], 1)), static, set())
-            self._samples[key] = entry
-        entry.static = entry.static and static
-        entry.topics.update(topics)
-        entry.rows.extend(rows)
+            self._samples[key] = _EdgeSamples(RowBuffer.wrap(rows), static, set(topics))
+        else:
+            entry.static = entry.static and static
+            entry.topics.update(topics)
+            entry.rows.extend(rows)
         self._edges = {}
 
     def _edge(self, key: tuple[str, str]) -> TfEdge:
@@ -394,15 +399,30 @@ class TfBuffer:
             mask = (driver.t >= lo) & (driver.t <= hi)
             t_out = driver.t[mask]
         n = t_out.shape[0]
-        result = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
+        # Two buffers, ping-pong: the product of the edges' poses in chain order (the
+        # first factor as it is: I @ P == P exactly, as the product used to start).
+        result: np.ndarray | None = None
+        spare: np.ndarray | None = None
         for edge, forward in steps:
+            pose: np.ndarray
             if edge.static:
-                pose = np.broadcast_to(edge.poses[-1], (n, 4, 4))
+                pose = edge.poses[-1]
             elif edge is driver:
-                pose = edge.poses[mask]
+                pose = edge.poses if mask is None or mask.all() else edge.poses[mask]
+            elif edge.t.shape == t_out.shape and np.array_equal(edge.t, t_out):
+                pose = edge.poses  # sampled at the output stamps: nothing to interpolate
             else:
                 pose = interpolate_poses(edge.t, edge.poses, t_out)
-            result = np.matmul(result, pose if forward else se3.inverse(pose))
+            if not forward:
+                pose = se3.inverse(pose)
+            if result is None:
+                result = np.array(np.broadcast_to(pose, (n, 4, 4)))
+                continue
+            if spare is None:
+                spare = np.empty_like(result)
+            np.matmul(result, pose, out=spare)
+            result, spare = spare, result
+        assert result is not None
         return PoseStream(
             t=t_out,
             poses=result,
