@@ -209,3 +209,18 @@ def test_no_transforms_is_an_error(tmp_path: Path) -> None:
     )
     with pytest.raises(AxxbError, match=r"hold no transforms"):
         logs.read_log_stream(path, frames="a:b")
+
+
+@pytest.mark.parametrize(("fmt", "compression", "name"), CASES[::2])
+def test_describe_from_records_equals_rosbags(
+    tmp_path: Path, fmt: str, compression: str | None, name: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """inspect's description from index / summary records and a stamps-only TF decode is
+    the one the per-message path gives (counts, log times, TF edges, rates)."""
+    path = write_tf_log(tmp_path / name, fmt, compression)
+    fast = logs._fast_describe(*logs._check_path(path))
+    assert fast is not None
+    monkeypatch.setattr(logs, "_fast_describe", lambda *args: None)
+    slow = logs.describe_log(path)
+    assert fast == slow
+    assert fast["tf"]["edges"][0]["count"] > 50

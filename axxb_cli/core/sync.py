@@ -35,7 +35,7 @@ from scipy import fft
 from scipy.optimize import minimize_scalar
 
 from axxb_cli.core import se3
-from axxb_cli.core.interpolate import interpolate_poses
+from axxb_cli.core.interpolate import quaternion_angles, rotation_quaternions, slerp_quaternions
 from axxb_cli.core.motions import MotionSets, pair_by_time, paired_motions, spread_pair_indices
 from axxb_cli.core.solvers import Result, solve
 from axxb_cli.core.stream import PoseStream
@@ -142,12 +142,20 @@ def angular_speed(
     valid = covered(stream, t_grid, half_window, max_gap)
     speed = np.zeros(t_grid.shape[0])
     if valid.any():
-        tv = t_grid[valid]
-        before = interpolate_poses(stream.t, stream.poses, tv - half_window)
-        after = interpolate_poses(stream.t, stream.poses, tv + half_window)
-        rel = np.swapaxes(before[:, :3, :3], 1, 2) @ after[:, :3, :3]
-        speed[valid] = se3.rotation_angle(rel) / (2.0 * half_window)
+        # Slerp on the samples' quaternions (converted once), in blocks: the same
+        # angles as slerp-interpolated matrices to round-off, at a fraction of the cost.
+        q = rotation_quaternions(stream.poses)
+        where = np.flatnonzero(valid)
+        for lo in range(0, where.size, _SPEED_BLOCK):
+            k = where[lo : lo + _SPEED_BLOCK]
+            before = slerp_quaternions(stream.t, q, t_grid[k] - half_window)
+            after = slerp_quaternions(stream.t, q, t_grid[k] + half_window)
+            speed[k] = quaternion_angles(before, after) / (2.0 * half_window)
     return speed, valid
+
+
+#: Grid points per block of :func:`angular_speed` (bounds its temporaries).
+_SPEED_BLOCK = 1 << 18
 
 
 def masked_ncc(
@@ -166,14 +174,25 @@ def masked_ncc(
     size = f.shape[0] + g.shape[0] - 1
     n_fft = fft.next_fast_len(size, real=True)
 
-    def xc(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Full cross-correlation sum_n x[n + lag] y[n], lags -(len(y) - 1) .. len(x) - 1."""
-        return fft.irfft(fft.rfft(x, n_fft) * fft.rfft(y[::-1], n_fft), n_fft)[:size]
+    spectra: dict[tuple[int, bool], np.ndarray] = {}
 
+    def spectrum(x: np.ndarray, reverse: bool) -> np.ndarray:
+        key = (id(x), reverse)
+        if key not in spectra:
+            spectra[key] = fft.rfft(x[::-1] if reverse else x, n_fft)
+        return spectra[key]
+
+    def xc(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Full cross-correlation sum_n x[n + lag] y[n], lags -(len(y) - 1) .. len(x) - 1
+        (each input's spectrum computed once)."""
+        return fft.irfft(spectrum(x, False) * spectrum(y, True), n_fft)[:size]
+
+    ff, gg = f * f, g * g
     n = np.rint(xc(mf, mg))
     sf, sg = xc(f, mg), xc(mf, g)
-    sff, sgg = xc(f * f, mg), xc(mf, g * g)
+    sff, sgg = xc(ff, mg), xc(mf, gg)
     sfg = xc(f, g)
+    spectra.clear()
     safe_n = np.maximum(n, 1.0)
     cov = sfg - sf * sg / safe_n
     var_f = np.maximum(sff - sf * sf / safe_n, 0.0)

@@ -320,9 +320,12 @@ def _weighted_motion_sums(
             values[:, 294:310] = chunk.reshape(m, 16)
         values[:, -1] = 1.0
         if isinstance(weights, BlockWeights):
-            onehot = np.zeros((acc.shape[0], m))
-            onehot[weights.index[lo : lo + m], np.arange(m)] = 1.0
-            acc += onehot @ values
+            index = weights.index[lo : lo + m]
+            if np.any(index[1:] < index[:-1]):
+                order = np.argsort(index, kind="stable")
+                index, values = index[order], values[order]
+            starts = np.flatnonzero(np.r_[True, index[1:] != index[:-1]])
+            acc[index[starts]] += np.add.reduceat(values, starts, axis=0)
         else:
             acc += weights[:, lo : lo + m] @ values
     if blocks:

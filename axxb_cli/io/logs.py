@@ -384,6 +384,9 @@ def describe_log(path: str | os.PathLike[str]) -> dict[str, Any]:
         header stamps; ``rate_hz`` is None for static edges.
     """
     p, fmt = _check_path(Path(path))
+    fast = _fast_describe(p, fmt)
+    if fast is not None:
+        return fast
     with _open_log(p, fmt) as reader:
         topics = _topics(reader, p, fmt)
         counts: dict[str, int] = dict.fromkeys(topics, 0)
@@ -443,6 +446,108 @@ def describe_log(path: str | os.PathLike[str]) -> dict[str, Any]:
             "topics": topic_rows,
             "tf": tf,
         }
+
+
+def _fast_describe(p: Path, fmt: str) -> dict[str, Any] | None:
+    """:func:`describe_log` from the file's own records: topics, counts and log times from
+    the index / summary (sqlite3: one aggregate query), TF edges from a stamps-only bulk
+    decode of the TF topics (no poses are built). None to fall back to rosbags."""
+    from axxb_cli.io import bulk
+
+    rows = bulk.topic_table(p, with_times=True)
+    if rows is None:
+        return None
+    topics: dict[str, str] = {}
+    counts: dict[str, int] = {}
+    first: dict[str, int] = {}
+    last: dict[str, int] = {}
+    for name, msgtype, count, lo, hi in rows:
+        topics.setdefault(name, normalize_msgtype(msgtype))
+        counts[name] = counts.get(name, 0) + count
+        if count and lo >= 0:
+            first[name] = min(first.get(name, lo), lo)
+            last[name] = max(last.get(name, hi), hi)
+    tf_names = sorted(name for name, mt in topics.items() if mt in TF_MSGTYPES)
+    tf = None
+    if tf_names:
+        decoded = bulk.read_tf_bulk(p, {t: topics[t] for t in tf_names}, "header", values=False)
+        if decoded is None:
+            return None
+        tf = _describe_tf(decoded)
+    topic_rows = [
+        {
+            "name": name,
+            "msgtype": msgtype,
+            "count": counts.get(name, 0),
+            "t_start": log_ns_to_seconds(first[name]) if name in first else None,
+            "t_end": log_ns_to_seconds(last[name]) if name in last else None,
+            "kind": "pose"
+            if msgtype in POSE_MSGTYPES
+            else "tf"
+            if msgtype in TF_MSGTYPES
+            else None,
+        }
+        for name, msgtype in sorted(topics.items())
+    ]
+    return {
+        "path": str(p),
+        "format": fmt,
+        "format_name": _label(fmt),
+        "message_count": int(sum(counts.values())),
+        "t_start": log_ns_to_seconds(min(first.values())) if first else None,
+        "t_end": log_ns_to_seconds(max(last.values())) if last else None,
+        "topics": topic_rows,
+        "tf": tf,
+    }
+
+
+def _describe_tf(decoded: dict[str, Any]) -> dict[str, Any]:
+    """The ``tf`` entry of :func:`describe_log` from stamps-only decoded TF topics: the
+    same edges, counts, spans and rates as :class:`TfBuffer` gives (sorted unique stamps;
+    a static edge keeps its last sample in message order)."""
+    from axxb_cli.io.tf import normalize_frame
+
+    groups: dict[tuple[str, str], list[tuple[int, str, Any]]] = {}
+    for rank, (topic, decoder) in enumerate(sorted(decoded.items())):
+        for (parent, child), samples in decoder.edges.items():
+            key = (normalize_frame(parent), normalize_frame(child))
+            groups.setdefault(key, []).append((rank, topic, samples))
+    edges = []
+    for (parent, child), parts in sorted(groups.items()):
+        topics_of_edge = sorted({topic for _, topic, _ in parts})
+        static = all(_is_static_topic(name) for name in topics_of_edge)
+        t = np.concatenate([x for _, _, s in parts for x in s.t])
+        count = int(t.shape[0])
+        if static:
+            order = np.concatenate([o for _, _, s in parts for o in s.order])
+            rank = np.concatenate(
+                [np.full(o.shape[0], r, np.int64) for r, _, s in parts for o in s.order]
+            )
+            latest = np.lexsort((order[:, 2], order[:, 1], rank, order[:, 0]))[-1]
+            t_start = t_end = float(t[latest])
+            rate = None
+        else:
+            unique = np.unique(t)
+            t_start, t_end = float(unique[0]), float(unique[-1])
+            rate = (
+                float((unique.shape[0] - 1) / (t_end - t_start))
+                if unique.shape[0] > 1 and t_end > t_start
+                else None
+            )
+        edges.append(
+            {
+                "parent": parent,
+                "child": child,
+                "static": static,
+                "count": count,
+                "rate_hz": rate,
+                "t_start": t_start,
+                "t_end": t_end,
+                "topics": topics_of_edge,
+            }
+        )
+    frames = sorted({f for key in groups for f in key})
+    return {"frames": frames, "edges": edges}
 
 
 # --------------------------------------------------------------------------- helpers

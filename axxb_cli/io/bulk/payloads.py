@@ -143,6 +143,41 @@ def words_at(buffer: np.ndarray, positions: np.ndarray, size: int) -> np.ndarray
     return out
 
 
+def same_bytes(
+    buffer: np.ndarray, positions: np.ndarray, constant: np.ndarray, reference: int
+) -> np.ndarray:
+    """Which records at ``positions`` equal the one at ``reference`` on the bytes where
+    ``constant`` (a bool mask over the record's bytes) holds: (m,) bool.
+
+    Only the 8-byte words that hold constant bytes are read, one column at a time (no
+    (m, words) temporaries); records ending less than 8 bytes before the buffer's end are
+    read from a zero-padded copy of the buffer's tail.
+    """
+    size = constant.shape[0]
+    span = -(-size // 8) * 8
+    mask = np.zeros(span, dtype=np.uint8)
+    mask[:size][constant] = 0xFF
+    word_mask = mask.view("<u8")
+    columns = np.flatnonzero(word_mask)
+    word_mask = word_mask[columns]
+    offsets = 8 * columns
+    if positions.size and (positions.min() < 0 or reference < 0):
+        raise Unsupported("read outside its buffer")
+    if positions.size and int(max(positions.max(), reference)) + span > buffer.size:
+        tail_start = int(min(positions.min(), reference))
+        tail = np.zeros(buffer.size - tail_start + span, dtype=np.uint8)
+        tail[: buffer.size - tail_start] = buffer[tail_start:]
+        buffer, positions, reference = tail, positions - tail_start, reference - tail_start
+    if buffer.size < 8:
+        raise Unsupported("read outside its buffer")
+    view = np.ndarray((buffer.size - 7,), dtype="<u8", buffer=buffer, strides=(1,))
+    expected = view[reference + offsets] & word_mask
+    ok = np.ones(positions.size, dtype=bool)
+    for k in range(columns.size):
+        ok &= (view[positions + offsets[k]] & word_mask[k]) == expected[k]
+    return ok
+
+
 def _align(offsets: np.ndarray, alignment: int) -> np.ndarray:
     return (offsets + (alignment - 1)) & ~(alignment - 1)
 

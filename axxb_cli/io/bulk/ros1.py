@@ -26,8 +26,8 @@ from axxb_cli.io.bulk.payloads import (
     concatenate,
     gather,
     normalize_msgtype,
+    same_bytes,
     u32_at,
-    words_at,
 )
 
 
@@ -206,13 +206,8 @@ def _ros1_message_payloads(
     for name in ("conn", "time"):
         at, width = fields_at[name]
         constant[at : at + width] = False
-    words = words_at(buffer, positions, size)
-    byte_mask = np.zeros(words.shape[1] * 8, dtype=np.uint8)
-    byte_mask[:size][constant] = 0xFF
-    word_mask = byte_mask.view("<u8")
-    if np.any((words ^ words[0]) & word_mask):
+    if not same_bytes(buffer, positions, constant, first).all():
         raise Unsupported("message records differ in header layout")
-    del words
     stamp = gather(buffer, positions + fields_at["time"][0], np.dtype(("<u4", (2,))))
     if np.any(stamp[:, 0].astype(np.int64) * NS_PER_S + stamp[:, 1] != times):
         raise Unsupported("record time differs from the index")

@@ -40,8 +40,8 @@ from axxb_cli.io.bulk.payloads import (
     Segment,
     Unsupported,
     gather,
+    same_bytes,
     stamp_seconds,
-    words_at,
 )
 
 #: Templates tried per segment before the rest of it is parsed message by message.
@@ -140,24 +140,6 @@ def _parse_cdr(data: bytes | memoryview, length: int) -> _Template:
     return _Template(length, byteorder, slots, constant)
 
 
-def _words_padded(buffer: np.ndarray, at: np.ndarray, size: int) -> np.ndarray:
-    """:func:`.payloads.words_at` for payloads that may end less than 8 bytes before the
-    buffer's end (those few are read from a zero-padded copy of the buffer's tail)."""
-    span = -(-size // 8) * 8
-    near_end = at + span > buffer.size
-    if not near_end.any():
-        return words_at(buffer, at, size)
-    out = np.empty((at.size, span // 8), dtype=np.uint64)
-    far = ~near_end
-    if far.any():
-        out[far] = words_at(buffer, at[far], size)
-    tail_start = int(at[near_end].min())
-    tail = np.zeros(buffer.size - tail_start + span, dtype=np.uint8)
-    tail[: buffer.size - tail_start] = buffer[tail_start:]
-    out[near_end] = words_at(tail, at[near_end] - tail_start, size)
-    return out
-
-
 @dataclass
 class TfEdgeSamples:
     """The samples of one (raw parent, raw child) edge on one topic.
@@ -218,13 +200,7 @@ class TfDecoder:
     @staticmethod
     def _matches(buffer: np.ndarray, at: np.ndarray, template: _Template, first: int) -> np.ndarray:
         """Which payloads at ``at`` have the template's constant bytes."""
-        size = template.length
-        words = _words_padded(buffer, at, size)
-        mask = np.zeros(words.shape[1] * 8, dtype=np.uint8)
-        mask[:size][template.constant] = 0xFF
-        word_mask = mask.view("<u8")
-        reference = _words_padded(buffer, np.array([first]), size)[0]
-        return ~np.any((words ^ reference) & word_mask, axis=1)
+        return same_bytes(buffer, at, template.constant, first)
 
     def _emit(
         self, segment: Segment, template: _Template, where: np.ndarray, index: np.ndarray
