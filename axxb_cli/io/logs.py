@@ -346,6 +346,37 @@ def read_log_stream(
         return _read_pose_topic(reader, p, fmt, chosen, msgtype, time_source)
 
 
+def read_log_streams(
+    path: str | os.PathLike[str],
+    requests: list[tuple[str | None, str | None, str]],
+) -> list[PoseStream]:
+    """Several pose streams of one log, ``(topic, frames, time_source)`` each, as
+    :func:`read_log_stream` gives them one by one, reading the file once: the topic table
+    once, each TF tree (by TF topics and time source) once for every ``frames`` request,
+    each pose topic once. A request the bulk path does not handle is read on its own by
+    :func:`read_log_stream` (which also reports its errors).
+    """
+    p, _ = _check_path(Path(path))
+    topics = _fast_topics(p)
+    buffers: dict[tuple[tuple[str, ...], str], TfBuffer | None] = {}
+    done: dict[tuple[str | None, str | None, str], PoseStream] = {}
+    out: list[PoseStream] = []
+    for topic, frames, time_source in requests:
+        key = (topic, frames, time_source)
+        if key in done:
+            out.append(done[key].replace())
+            continue
+        stream = None
+        if topics is not None and time_source in TIME_SOURCES:
+            parent_child = _parse_frames(p, frames) if frames is not None else None
+            stream = _fast_read(p, topic, parent_child, time_source, topics, buffers)
+        if stream is None:
+            stream = read_log_stream(p, topic=topic, frames=frames, time_source=time_source)
+        done[key] = stream
+        out.append(stream)
+    return out
+
+
 def read_tf_buffer(
     path: str | os.PathLike[str],
     time_source: str = "header",
@@ -740,14 +771,22 @@ def _fast_topics(path: Path) -> dict[str, str] | None:
 
 
 def _fast_read(
-    path: Path, topic: str | None, parent_child: tuple[str, str] | None, time_source: str
+    path: Path,
+    topic: str | None,
+    parent_child: tuple[str, str] | None,
+    time_source: str,
+    topics: dict[str, str] | None = None,
+    buffers: dict[tuple[tuple[str, ...], str], TfBuffer | None] | None = None,
 ) -> PoseStream | None:
     """The stream from the bulk path alone (the file's own records, no AnyReader).
 
     None whenever anything is not for the bulk path or would be an error: the rosbags
-    path then runs and reports it exactly as before.
+    path then runs and reports it exactly as before. ``topics`` (the topic table) and
+    ``buffers`` (TF trees already decoded, by TF topics and time source) let several
+    requests share one reading of the file (:func:`read_log_streams`).
     """
-    topics = _fast_topics(path)
+    if topics is None:
+        topics = _fast_topics(path)
     if topics is None:
         return None
     try:
@@ -785,7 +824,13 @@ def _fast_read(
             child_ids_seen[0] if child_ids_seen else None,
             warnings,
         )
-    buffer = bulk_tf_buffer(path, topics, tf_topics, time_source)
+    key = (tuple(tf_topics), time_source)
+    if buffers is not None and key in buffers:
+        buffer = buffers[key]
+    else:
+        buffer = bulk_tf_buffer(path, topics, tf_topics, time_source)
+        if buffers is not None:
+            buffers[key] = buffer
     if buffer is None:
         return None
     if parent_child is not None:

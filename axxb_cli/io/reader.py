@@ -22,7 +22,8 @@ files does not import rosbags.
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -136,6 +137,81 @@ def read_stream(
 
     stream = logs.read_log_stream(path, topic=topic, frames=frames, time_source=time_source)
     return stream.replace(kind=kind) if kind is not None else stream
+
+
+@dataclass(frozen=True)
+class StreamRequest:
+    """One stream to read from a file: :func:`read_stream`'s arguments after ``path``."""
+
+    topic: str | None = None
+    frames: str | None = None
+    time_source: str = "header"
+    columns: str | Sequence[int | str] | None = None
+    quat_order: str | None = None
+    kind: str | None = None
+
+
+def read_streams(
+    path: str | Path, requests: Sequence[StreamRequest | Mapping[str, Any]]
+) -> list[PoseStream]:
+    """Several pose streams from one file, in one pass over it.
+
+    Each request names what :func:`read_stream` would take after ``path``: a
+    :class:`StreamRequest` or a mapping with the same keys (``topic``, ``frames``,
+    ``time_source``, ``columns``, ``quat_order``, ``kind``; missing keys take
+    :func:`read_stream`'s defaults). The result is the list of streams in request
+    order, each equal to ``read_stream(path, **request)``.
+
+    For a log the file's topic table is read once, the TF topics are decoded once for
+    all ``frames`` requests with the same time source (the chains are then composed from
+    the one tree) and each pose topic once; so giving the same file as A and B (``A =
+    --frames base:tool``, ``B = --topic /camera/pose``) costs one scan, not two.
+    Requests the bulk decoder does not handle are read one by one through rosbags. A CSV
+    file is parsed once per distinct request.
+
+    Raises:
+        AxxbError: as :func:`read_stream`, for the first request that fails.
+    """
+    parsed = [r if isinstance(r, StreamRequest) else StreamRequest(**dict(r)) for r in requests]
+    name = str(path)
+    for request in parsed:
+        if request.time_source not in TIME_SOURCES:
+            raise AxxbError(
+                f"{name}: unknown time source {request.time_source!r}; use one of "
+                f"{', '.join(TIME_SOURCES)}"
+            )
+        if request.kind is not None and request.kind not in csvfile.KINDS:
+            raise AxxbError(
+                f"{name}: unknown kind {request.kind!r}; use one of {', '.join(csvfile.KINDS)}"
+            )
+    if detect_format(path) == "csv":
+        done: dict[StreamRequest, PoseStream] = {}
+        out = []
+        for request in parsed:
+            key = request if not isinstance(request.columns, list) else None
+            if key is not None and key in done:
+                out.append(done[key].replace())
+                continue
+            stream = read_stream(
+                path,
+                request.topic,
+                request.frames,
+                time_source=request.time_source,
+                columns=request.columns,
+                quat_order=request.quat_order,
+                kind=request.kind,
+            )
+            if key is not None:
+                done[key] = stream
+            out.append(stream)
+        return out
+    from axxb_cli.io import logs
+
+    streams = logs.read_log_streams(path, [(r.topic, r.frames, r.time_source) for r in parsed])
+    return [
+        s.replace(kind=r.kind) if r.kind is not None else s
+        for s, r in zip(streams, parsed, strict=True)
+    ]
 
 
 def describe_source(
