@@ -78,10 +78,20 @@ def slerp_quaternions(t: np.ndarray, q: np.ndarray, t_query: np.ndarray) -> np.n
     hi = np.clip(np.searchsorted(t, tq, side="right"), 1, t.shape[0] - 1)
     lo = hi - 1
     alpha = (tq - t[lo]) / (t[hi] - t[lo])
-    q_lo, q_hi = q[lo], q[hi]
+    return slerp_pairs(q[lo], q[hi], alpha)
+
+
+def slerp_pairs(q_lo: np.ndarray, q_hi: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """``q_lo exp(alpha log(q_lo^-1 q_hi))`` for (m, 4) unit quaternions ``x y z w`` along
+    the shortest path (q_hi's sign is chosen per pair); ``alpha`` outside [0, 1]
+    extrapolates along the same geodesic."""
     dot = np.einsum("ij,ij->i", q_lo, q_hi)
+    if np.any(dot < 0):
+        sign = np.where(dot < 0, -1.0, 1.0)
+        q_hi = q_hi * sign[:, None]
+        dot = dot * sign
     ortho = np.linalg.norm(q_hi - dot[:, None] * q_lo, axis=1)
-    phi = np.arctan2(ortho, dot)  # half the rotation angle between the samples
+    phi = np.arctan2(ortho, dot)  # half the rotation angle between the two
     small = phi < 1e-6
     sin_phi = np.where(small, 1.0, np.sin(phi))
     w_lo = np.where(small, 1.0 - alpha, np.sin((1.0 - alpha) * phi) / sin_phi)
