@@ -23,9 +23,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from axxb_cli.core import se3
+from axxb_cli.core.interpolate import quaternion_angles, rotation_quaternions, slerp_pairs
 from axxb_cli.core.means import batch_mean
 from axxb_cli.core.motions import MotionSets
 from axxb_cli.core.stream import PoseStream
@@ -76,7 +76,11 @@ PREDICTORS = (
 
 
 def _predictor_deviation(
-    t: np.ndarray, poses: np.ndarray, offsets: tuple[int, int], max_gap: float
+    t: np.ndarray,
+    poses: np.ndarray,
+    offsets: tuple[int, int],
+    max_gap: float,
+    quaternions: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rotation / translation deviation of each pose from the slerp / linear prediction
     through the samples at ``offsets``; valid where the span has no gap."""
@@ -95,10 +99,10 @@ def _predictor_deviation(
     gaps = np.concatenate([[0], np.cumsum(np.diff(t) > max_gap)])
     valid[i] = gaps[span_hi] == gaps[span_lo]
     alpha = (t[i] - t[lo]) / (t[hi] - t[lo])
-    r_lo = Rotation.from_matrix(poses[lo, :3, :3])
-    r_hi = Rotation.from_matrix(poses[hi, :3, :3])
-    predicted = r_lo * Rotation.from_rotvec(alpha[:, None] * (r_lo.inv() * r_hi).as_rotvec())
-    rot[i] = (predicted.inv() * Rotation.from_matrix(poses[i, :3, :3])).magnitude()
+    # Slerp (and its extrapolation) on quaternions converted once per stream: the same
+    # deviations as scipy's Rotation products to round-off, several times faster.
+    q = quaternions if quaternions is not None else rotation_quaternions(poses)
+    rot[i] = quaternion_angles(slerp_pairs(q[lo], q[hi], alpha), q[i])
     t_pred = (1.0 - alpha)[:, None] * poses[lo, :3, 3] + alpha[:, None] * poses[hi, :3, 3]
     trans[i] = np.linalg.norm(poses[i, :3, 3] - t_pred, axis=1)
     return rot, trans, valid
@@ -119,8 +123,9 @@ def neighbour_deviation(
     rot = np.full(n, np.inf)
     trans = np.full(n, np.inf)
     judged = np.zeros(n, dtype=bool)
+    quaternions = rotation_quaternions(poses) if n else None
     for offsets, factor in PREDICTORS:
-        r, tr, valid = _predictor_deviation(t, poses, offsets, max_gap)
+        r, tr, valid = _predictor_deviation(t, poses, offsets, max_gap, quaternions)
         rot = np.where(valid, np.minimum(rot, r / factor), rot)
         trans = np.where(valid, np.minimum(trans, tr / factor), trans)
         judged |= valid
