@@ -16,7 +16,7 @@ Detection, in order:
    :func:`axxb_cli.io.csvfile.read_csv_stream`, which rejects binary content.
 
 Logs are read by :mod:`axxb_cli.io.logs`, imported only when a log is read, so that reading CSV
-files does not import rosbags.
+files does not import rosbags; the CSV reader (pandas) is imported only for text files.
 """
 
 from __future__ import annotations
@@ -29,9 +29,17 @@ from typing import Any
 
 from axxb_cli.core.stream import PoseStream
 from axxb_cli.errors import AxxbError
-from axxb_cli.io import csvfile, signatures
+from axxb_cli.io import signatures
 
 TIME_SOURCES = ("header", "log")
+
+
+def _kinds() -> tuple[str, ...]:
+    """The stream kinds (csvfile's, imported only when a kind is given: reading a log does
+    not import pandas)."""
+    from axxb_cli.io import csvfile
+
+    return tuple(csvfile.KINDS)
 
 
 def detect_format(path: str | Path) -> str:
@@ -55,6 +63,8 @@ def detect_format(path: str | Path) -> str:
                 )
             raise AxxbError(f"{name}: no such file or directory; check the path")
         if not source.is_file():
+            from axxb_cli.io import csvfile
+
             raise AxxbError(f"{name}: {csvfile.NOT_REGULAR_FILE}")
         with source.open("rb") as handle:
             head = handle.read(signatures.HEAD_BYTES)
@@ -124,14 +134,16 @@ def read_stream(
         raise AxxbError(
             f"{name}: unknown time source {time_source!r}; use one of {', '.join(TIME_SOURCES)}"
         )
-    if kind is not None and kind not in csvfile.KINDS:
-        raise AxxbError(f"{name}: unknown kind {kind!r}; use one of {', '.join(csvfile.KINDS)}")
+    if kind is not None and kind not in _kinds():
+        raise AxxbError(f"{name}: unknown kind {kind!r}; use one of {', '.join(_kinds())}")
     if detect_format(path) == "csv":
         if topic is not None or frames is not None:
             given = f"--topic {topic}" if topic is not None else f"--frames {frames}"
             raise AxxbError(
                 f"{name}: is a CSV file, which has no topics or TF frames; drop {given}"
             )
+        from axxb_cli.io import csvfile
+
         return csvfile.read_csv_stream(path, columns=columns, quat_order=quat_order, kind=kind)
     from axxb_cli.io import logs
 
@@ -180,9 +192,9 @@ def read_streams(
                 f"{name}: unknown time source {request.time_source!r}; use one of "
                 f"{', '.join(TIME_SOURCES)}"
             )
-        if request.kind is not None and request.kind not in csvfile.KINDS:
+        if request.kind is not None and request.kind not in _kinds():
             raise AxxbError(
-                f"{name}: unknown kind {request.kind!r}; use one of {', '.join(csvfile.KINDS)}"
+                f"{name}: unknown kind {request.kind!r}; use one of {', '.join(_kinds())}"
             )
     if detect_format(path) == "csv":
         done: dict[StreamRequest, PoseStream] = {}
@@ -232,6 +244,8 @@ def describe_source(
         from axxb_cli.io import logs
 
         return logs.describe_log(path)
+    from axxb_cli.io import csvfile
+
     stream = csvfile.read_csv_stream(path, columns=columns, quat_order=quat_order)
     t_start, t_end = float(stream.t[0]), float(stream.t[-1])
     span = t_end - t_start
