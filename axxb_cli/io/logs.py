@@ -168,6 +168,8 @@ def _open_log(path: Path, fmt: str) -> Iterator[Any]:
     from rosbags.typesys import Stores, get_typestore
 
     with contextlib.ExitStack() as stack:
+        if path.is_dir() and not (path / "metadata.yaml").is_file():
+            path, fmt = _storage_without_metadata(path)
         target = path
         want = _SUFFIX.get(fmt) if path.is_file() else None
         if want is not None and path.suffix.lower() != want:
@@ -180,12 +182,51 @@ def _open_log(path: Path, fmt: str) -> Iterator[Any]:
         except PermissionError:
             raise AxxbError(f"cannot read {path}: permission denied") from None
         except Exception as err:
+            if fmt in ("mcap", "ros2-mcap") and "profile" in str(err).lower():
+                raise _not_ros2_mcap(path) from None
             raise _damaged(path, fmt, err) from None
         try:
             yield reader
         finally:
             with contextlib.suppress(Exception):
                 reader.close()
+
+
+def _storage_without_metadata(path: Path) -> tuple[Path, str]:
+    """A ROS 2 bag directory without ``metadata.yaml``: its one storage file, else an
+    error saying exactly what is missing."""
+    files = sorted(path.glob("*.db3")) + sorted(path.glob("*.mcap"))
+    if len(files) == 1:
+        storage = files[0]
+        return storage, "ros2-sqlite3" if storage.suffix == ".db3" else "mcap"
+    names = ", ".join(f.name for f in files) or "none"
+    raise AxxbError(
+        f"{path}: ROS 2 bag directory without metadata.yaml, holding {len(files)} storage "
+        f"files ({names}); restore metadata.yaml (it gives their order) or give one storage "
+        "file as the input"
+    )
+
+
+def _not_ros2_mcap(path: Path) -> AxxbError:
+    """An MCAP file whose profile is not ``ros2``: say what it is instead of 'damaged'."""
+    profile = "?"
+    encodings: set[str] = set()
+    with contextlib.suppress(Exception):
+        from mcap.reader import make_reader
+
+        with path.open("rb") as handle:
+            reader = make_reader(handle)
+            profile = reader.get_header().profile
+            summary = reader.get_summary()
+            if summary is not None:
+                encodings = {c.message_encoding for c in summary.channels.values()}
+    listed = ", ".join(sorted(encodings)) or "unknown"
+    return AxxbError(
+        f"file {path} is an MCAP file with profile {profile!r}, not 'ros2' (message "
+        f"encodings: {listed}); only ROS 2 messages (CDR with ros2msg schemas) are read, and "
+        "this topic could not be read by the bulk decoder; re-record with the ros2 profile "
+        "or convert the topic"
+    )
 
 
 def _topics(reader: Any, path: Path, fmt: str) -> dict[str, str]:
