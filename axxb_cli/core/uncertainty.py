@@ -438,6 +438,8 @@ def bootstrap(
     B = np.asarray(B, dtype=np.float64)
     rng = np.random.default_rng(seed)
     length = None
+    wa: np.ndarray | BlockWeights
+    wb: np.ndarray | BlockWeights
     if scheme == "blocks":
         if t_a is None or t_b is None:
             raise AxxbError(

@@ -592,10 +592,10 @@ def _describe_tf(decoded: dict[str, Any]) -> dict[str, Any]:
         count = int(t.shape[0])
         if static:
             order = np.concatenate([o for _, _, s in parts for o in s.order])
-            rank = np.concatenate(
+            ranks = np.concatenate(
                 [np.full(o.shape[0], r, np.int64) for r, _, s in parts for o in s.order]
             )
-            latest = np.lexsort((order[:, 2], order[:, 1], rank, order[:, 0]))[-1]
+            latest = np.lexsort((order[:, 2], order[:, 1], ranks, order[:, 0]))[-1]
             t_start = t_end = float(t[latest])
             rate = None
         else:
@@ -904,7 +904,7 @@ def _tf_buffer_from_decoded(path: Path, decoded: dict[str, Any]) -> TfBuffer:
     buffer = TfBuffer(str(path))
     for (parent, child), parts in sorted(groups.items()):
         order = np.concatenate([o for _, _, s in parts for o in s.order])
-        rank = np.concatenate(
+        ranks = np.concatenate(
             [np.full(o.shape[0], r, np.int64) for r, _, s in parts for o in s.order]
         )
         rows = np.empty((order.shape[0], 8))
@@ -914,7 +914,7 @@ def _tf_buffer_from_decoded(path: Path, decoded: dict[str, Any]) -> TfBuffer:
                 rows[at : at + t.shape[0], 0] = t
                 rows[at : at + t.shape[0], 1:] = values
                 at += t.shape[0]
-        keys = (order[:, 2], order[:, 1], rank, order[:, 0])
+        keys = (order[:, 2], order[:, 1], ranks, order[:, 0])
         if not _is_sorted(keys):
             rows = rows[np.lexsort(keys)]
         topics_of_edge = sorted({topic for _, topic, _ in parts})

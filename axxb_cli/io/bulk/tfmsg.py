@@ -186,7 +186,7 @@ class TfDecoder:
             start, length = int(starts[k]), int(lengths[k])
             if start < 0 or start + length > buffer.size:
                 raise Unsupported("payload outside its buffer")
-            template = parse(memoryview(buffer[start : start + length]), length)
+            template = parse(buffer[start : start + length].tobytes(), length)
             templates += 1
             if templates > MAX_TEMPLATES:
                 where = np.array([k])
