@@ -399,10 +399,12 @@ class TfBuffer:
             mask = (driver.t >= lo) & (driver.t <= hi)
             t_out = driver.t[mask]
         n = t_out.shape[0]
-        # Two buffers, ping-pong: the product of the edges' poses in chain order (the
-        # first factor as it is: I @ P == P exactly, as the product used to start).
+        # The product of the edges' poses in chain order, in two buffers used in turn (the
+        # first factor as it is: I @ P == P exactly, as the product used to start; an
+        # edge's own poses are never written to).
         result: np.ndarray | None = None
         spare: np.ndarray | None = None
+        borrowed = False
         for edge, forward in steps:
             pose: np.ndarray
             if edge.static:
@@ -416,13 +418,19 @@ class TfBuffer:
             if not forward:
                 pose = se3.inverse(pose)
             if result is None:
-                result = np.array(np.broadcast_to(pose, (n, 4, 4)))
+                borrowed = pose.shape == (n, 4, 4)
+                result = pose if borrowed else np.array(np.broadcast_to(pose, (n, 4, 4)))
                 continue
             if spare is None:
-                spare = np.empty_like(result)
+                spare = np.empty((n, 4, 4))
             np.matmul(result, pose, out=spare)
-            result, spare = spare, result
+            if borrowed:
+                result, spare, borrowed = spare, None, False
+            else:
+                result, spare = spare, result
         assert result is not None
+        if borrowed:
+            result = result.copy()
         return PoseStream(
             t=t_out,
             poses=result,
