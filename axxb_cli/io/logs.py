@@ -1,10 +1,15 @@
 """Pose streams from ROS 1 bags, ROS 2 bags (sqlite3 / MCAP storage) and ROS 2 .mcap files.
 
-Reading goes through rosbags (:class:`rosbags.highlevel.AnyReader`), which handles every
-one of these containers, uses the message definitions stored in the log and falls back to
-the ROS 2 Humble type store for old sqlite3 bags that carry none. Before decoding message
-by message, :func:`axxb_cli.io.bulk.read_topic_fast` is offered the topic; when it returns
-arrays they are used as they are (it returns None for anything it does not handle).
+Reading first tries the bulk path (:mod:`axxb_cli.io.bulk`), which needs no rosbags at
+all: the topic table from the container's own records (:func:`axxb_cli.io.bulk.topic_table`),
+pose topics decoded in bulk, TF topics decoded per edge (:func:`axxb_cli.io.bulk.read_tf_bulk`)
+into a :class:`axxb_cli.io.tf.TfBuffer` with the samples in exactly the order the
+per-message path adds them. Whenever the bulk path does not handle the input, or the
+request would be an error, everything runs as before through rosbags
+(:class:`rosbags.highlevel.AnyReader`), which handles every one of these containers, uses
+the message definitions stored in the log, falls back to the ROS 2 Humble type store for
+old sqlite3 bags that carry none, and reports errors and damage.
+:func:`read_log_streams` reads several streams of one file in one pass.
 
 Supported message types (ROS 1 names are normalised by rosbags to the ROS 2 spelling):
 ``geometry_msgs/PoseStamped``, ``geometry_msgs/PoseWithCovarianceStamped``,
@@ -19,9 +24,10 @@ Order and duplicates (same rule as the CSV reader): the stream is stably sorted 
 of several messages with exactly the same stamp the first in file order is kept; each such
 step adds a warning to ``PoseStream.warnings``.
 
-Memory: messages are decoded one at a time and only 8 float64 per pose are kept
-(:class:`axxb_cli.io.tf.RowBuffer`), so memory grows with the poses kept, not the file.
-For ``frames`` every TF edge's samples are kept (8 float64 each) until the chain is known.
+Memory: only 8 float64 per pose are kept (:class:`axxb_cli.io.tf.RowBuffer`), so memory
+grows with the poses kept, not the file. For ``frames`` every TF edge's samples are kept
+(8 float64 each) and the (n, 4, 4) poses of the chain's edges are built when the chain is
+known (1 h of a 3-link chain at 200 Hz: about 700 MB at the peak).
 
 Damaged files: anything the libraries raise while opening or reading (truncation,
 flipped bytes, bad indexes, bad compression) becomes an :class:`AxxbError` "file X is

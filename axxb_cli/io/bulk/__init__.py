@@ -18,6 +18,10 @@ decompression one chunk at a time) and :mod:`.payloads` the message layouts and 
 decoding. A ROS 2 bag directory is read through its ``metadata.yaml``, its storage files
 one after another.
 
+The same index access gives :func:`topic_table` (topics, types, counts and log times
+from the container's own records, no message decoded) and :func:`read_tf_bulk`
+(``tf2_msgs/TFMessage`` topics decoded per edge by :mod:`.tfmsg`).
+
 Everything else (other types or encodings, compression it cannot read, files without an
 index, anything that does not look exactly like the expected layout, non-finite values,
 quaternions that are not unit within :data:`QUATERNION_NORM_TOLERANCE`) makes it return
