@@ -900,6 +900,7 @@ def bulk_tf_buffer(
 
 def _tf_buffer_from_decoded(path: Path, decoded: dict[str, Any]) -> TfBuffer:
     """Samples grouped by normalised edge, sorted by (log time, topic, file order, slot)."""
+    from axxb_cli.io.bulk.payloads import _allocate_populated
     from axxb_cli.io.tf import normalize_frame
 
     groups: dict[tuple[str, str], list[tuple[int, str, Any]]] = {}
@@ -913,7 +914,7 @@ def _tf_buffer_from_decoded(path: Path, decoded: dict[str, Any]) -> TfBuffer:
         ranks = np.concatenate(
             [np.full(o.shape[0], r, np.int64) for r, _, s in parts for o in s.order]
         )
-        rows = np.empty((order.shape[0], 8))
+        rows = _allocate_populated((order.shape[0], 8))
         at = 0
         for _, _, samples in parts:
             for t, values in zip(samples.t, samples.values, strict=True):

@@ -130,7 +130,10 @@ def poses_from_rows(rows: np.ndarray, where: str, warnings: list[str] | None = N
             f"{where}: normalised {int(np.count_nonzero(off))} quaternion(s) whose norm was off "
             f"by up to {float(np.max(np.abs(norms - 1.0))):.3g}"
         )
-    poses = np.zeros((rows.shape[0], 4, 4))
+    from axxb_cli.io.bulk.payloads import _allocate_populated
+
+    poses = _allocate_populated((rows.shape[0], 4, 4))  # pages mapped at once, not faulted
+    poses[:, 3, :3] = 0.0
     poses[:, 3, 3] = 1.0
     poses[:, :3, 3] = rows[:, :3]
     if rows.shape[0]:
@@ -422,7 +425,9 @@ class TfBuffer:
                 result = pose if borrowed else np.array(np.broadcast_to(pose, (n, 4, 4)))
                 continue
             if spare is None:
-                spare = np.empty((n, 4, 4))
+                from axxb_cli.io.bulk.payloads import _allocate_populated
+
+                spare = _allocate_populated((n, 4, 4))
             np.matmul(result, pose, out=spare)
             if borrowed:
                 result, spare, borrowed = spare, None, False
