@@ -1,10 +1,15 @@
 """Pose streams from ROS 1 bags, ROS 2 bags (sqlite3 / MCAP storage) and ROS 2 .mcap files.
 
-Reading goes through rosbags (:class:`rosbags.highlevel.AnyReader`), which handles every
-one of these containers, uses the message definitions stored in the log and falls back to
-the ROS 2 Humble type store for old sqlite3 bags that carry none. Before decoding message
-by message, :func:`axxb_cli.io.bulk.read_topic_fast` is offered the topic; when it returns
-arrays they are used as they are (it returns None for anything it does not handle).
+Reading first tries the bulk path (:mod:`axxb_cli.io.bulk`), which needs no rosbags at
+all: the topic table from the container's own records (:func:`axxb_cli.io.bulk.topic_table`),
+pose topics decoded in bulk, TF topics decoded per edge (:func:`axxb_cli.io.bulk.read_tf_bulk`)
+into a :class:`axxb_cli.io.tf.TfBuffer` with the samples in exactly the order the
+per-message path adds them. Whenever the bulk path does not handle the input, or the
+request would be an error, everything runs as before through rosbags
+(:class:`rosbags.highlevel.AnyReader`), which handles every one of these containers, uses
+the message definitions stored in the log, falls back to the ROS 2 Humble type store for
+old sqlite3 bags that carry none, and reports errors and damage.
+:func:`read_log_streams` reads several streams of one file in one pass.
 
 Supported message types (ROS 1 names are normalised by rosbags to the ROS 2 spelling):
 ``geometry_msgs/PoseStamped``, ``geometry_msgs/PoseWithCovarianceStamped``,
@@ -19,9 +24,10 @@ Order and duplicates (same rule as the CSV reader): the stream is stably sorted 
 of several messages with exactly the same stamp the first in file order is kept; each such
 step adds a warning to ``PoseStream.warnings``.
 
-Memory: messages are decoded one at a time and only 8 float64 per pose are kept
-(:class:`axxb_cli.io.tf.RowBuffer`), so memory grows with the poses kept, not the file.
-For ``frames`` every TF edge's samples are kept (8 float64 each) until the chain is known.
+Memory: only 8 float64 per pose are kept (:class:`axxb_cli.io.tf.RowBuffer`), so memory
+grows with the poses kept, not the file. For ``frames`` every TF edge's samples are kept
+(8 float64 each) and the (n, 4, 4) poses of the chain's edges are built when the chain is
+known (1 h of a 3-link chain at 200 Hz: about 700 MB at the peak).
 
 Damaged files: anything the libraries raise while opening or reading (truncation,
 flipped bytes, bad indexes, bad compression) becomes an :class:`AxxbError` "file X is
@@ -168,6 +174,8 @@ def _open_log(path: Path, fmt: str) -> Iterator[Any]:
     from rosbags.typesys import Stores, get_typestore
 
     with contextlib.ExitStack() as stack:
+        if path.is_dir() and not (path / "metadata.yaml").is_file():
+            path, fmt = _storage_without_metadata(path)
         target = path
         want = _SUFFIX.get(fmt) if path.is_file() else None
         if want is not None and path.suffix.lower() != want:
@@ -180,12 +188,51 @@ def _open_log(path: Path, fmt: str) -> Iterator[Any]:
         except PermissionError:
             raise AxxbError(f"cannot read {path}: permission denied") from None
         except Exception as err:
+            if fmt in ("mcap", "ros2-mcap") and "profile" in str(err).lower():
+                raise _not_ros2_mcap(path) from None
             raise _damaged(path, fmt, err) from None
         try:
             yield reader
         finally:
             with contextlib.suppress(Exception):
                 reader.close()
+
+
+def _storage_without_metadata(path: Path) -> tuple[Path, str]:
+    """A ROS 2 bag directory without ``metadata.yaml``: its one storage file, else an
+    error saying exactly what is missing."""
+    files = sorted(path.glob("*.db3")) + sorted(path.glob("*.mcap"))
+    if len(files) == 1:
+        storage = files[0]
+        return storage, "ros2-sqlite3" if storage.suffix == ".db3" else "mcap"
+    names = ", ".join(f.name for f in files) or "none"
+    raise AxxbError(
+        f"{path}: ROS 2 bag directory without metadata.yaml, holding {len(files)} storage "
+        f"files ({names}); restore metadata.yaml (it gives their order) or give one storage "
+        "file as the input"
+    )
+
+
+def _not_ros2_mcap(path: Path) -> AxxbError:
+    """An MCAP file whose profile is not ``ros2``: say what it is instead of 'damaged'."""
+    profile = "?"
+    encodings: set[str] = set()
+    with contextlib.suppress(Exception):
+        from mcap.reader import make_reader
+
+        with path.open("rb") as handle:
+            reader = make_reader(handle)
+            profile = reader.get_header().profile
+            summary = reader.get_summary()
+            if summary is not None:
+                encodings = {c.message_encoding for c in summary.channels.values()}
+    listed = ", ".join(sorted(encodings)) or "unknown"
+    return AxxbError(
+        f"file {path} is an MCAP file with profile {profile!r}, not 'ros2' (message "
+        f"encodings: {listed}); only ROS 2 messages (CDR with ros2msg schemas) are read, and "
+        "this topic could not be read by the bulk decoder; re-record with the ros2 profile "
+        "or convert the topic"
+    )
 
 
 def _topics(reader: Any, path: Path, fmt: str) -> dict[str, str]:
@@ -319,6 +366,9 @@ def read_log_stream(
     if time_source not in TIME_SOURCES:
         raise AxxbError(f"{p}: unknown time source {time_source!r}; use 'header' or 'log'")
     parent_child = _parse_frames(p, frames) if frames is not None else None
+    fast = _fast_read(p, topic, parent_child, time_source)
+    if fast is not None:
+        return fast
     with _open_log(p, fmt) as reader:
         topics = _topics(reader, p, fmt)
         if parent_child is not None:
@@ -343,6 +393,37 @@ def read_log_stream(
         return _read_pose_topic(reader, p, fmt, chosen, msgtype, time_source)
 
 
+def read_log_streams(
+    path: str | os.PathLike[str],
+    requests: list[tuple[str | None, str | None, str]],
+) -> list[PoseStream]:
+    """Several pose streams of one log, ``(topic, frames, time_source)`` each, as
+    :func:`read_log_stream` gives them one by one, reading the file once: the topic table
+    once, each TF tree (by TF topics and time source) once for every ``frames`` request,
+    each pose topic once. A request the bulk path does not handle is read on its own by
+    :func:`read_log_stream` (which also reports its errors).
+    """
+    p, _ = _check_path(Path(path))
+    topics = _fast_topics(p)
+    buffers: dict[tuple[tuple[str, ...], str], TfBuffer | None] = {}
+    done: dict[tuple[str | None, str | None, str], PoseStream] = {}
+    out: list[PoseStream] = []
+    for topic, frames, time_source in requests:
+        key = (topic, frames, time_source)
+        if key in done:
+            out.append(done[key].replace())
+            continue
+        stream = None
+        if topics is not None and time_source in TIME_SOURCES:
+            parent_child = _parse_frames(p, frames) if frames is not None else None
+            stream = _fast_read(p, topic, parent_child, time_source, topics, buffers)
+        if stream is None:
+            stream = read_log_stream(p, topic=topic, frames=frames, time_source=time_source)
+        done[key] = stream
+        out.append(stream)
+    return out
+
+
 def read_tf_buffer(
     path: str | os.PathLike[str],
     time_source: str = "header",
@@ -352,6 +433,16 @@ def read_tf_buffer(
     p, fmt = _check_path(Path(path))
     if time_source not in TIME_SOURCES:
         raise AxxbError(f"{p}: unknown time source {time_source!r}; use 'header' or 'log'")
+    fast_topics = _fast_topics(p)
+    if fast_topics is not None:
+        try:
+            wanted = topics if topics is not None else _tf_topics_for(p, fast_topics, None)
+            if all(name in fast_topics for name in wanted):
+                buffer = bulk_tf_buffer(p, fast_topics, wanted, time_source)
+                if buffer is not None:
+                    return buffer
+        except AxxbError:
+            pass
     with _open_log(p, fmt) as reader:
         all_topics = _topics(reader, p, fmt)
         chosen = topics if topics is not None else _tf_topics_for(p, all_topics, None)
@@ -371,6 +462,9 @@ def describe_log(path: str | os.PathLike[str]) -> dict[str, Any]:
         header stamps; ``rate_hz`` is None for static edges.
     """
     p, fmt = _check_path(Path(path))
+    fast = _fast_describe(p, fmt)
+    if fast is not None:
+        return fast
     with _open_log(p, fmt) as reader:
         topics = _topics(reader, p, fmt)
         counts: dict[str, int] = dict.fromkeys(topics, 0)
@@ -430,6 +524,108 @@ def describe_log(path: str | os.PathLike[str]) -> dict[str, Any]:
             "topics": topic_rows,
             "tf": tf,
         }
+
+
+def _fast_describe(p: Path, fmt: str) -> dict[str, Any] | None:
+    """:func:`describe_log` from the file's own records: topics, counts and log times from
+    the index / summary (sqlite3: one aggregate query), TF edges from a stamps-only bulk
+    decode of the TF topics (no poses are built). None to fall back to rosbags."""
+    from axxb_cli.io import bulk
+
+    rows = bulk.topic_table(p, with_times=True)
+    if rows is None:
+        return None
+    topics: dict[str, str] = {}
+    counts: dict[str, int] = {}
+    first: dict[str, int] = {}
+    last: dict[str, int] = {}
+    for name, msgtype, count, lo, hi in rows:
+        topics.setdefault(name, normalize_msgtype(msgtype))
+        counts[name] = counts.get(name, 0) + count
+        if count and lo >= 0:
+            first[name] = min(first.get(name, lo), lo)
+            last[name] = max(last.get(name, hi), hi)
+    tf_names = sorted(name for name, mt in topics.items() if mt in TF_MSGTYPES)
+    tf = None
+    if tf_names:
+        decoded = bulk.read_tf_bulk(p, {t: topics[t] for t in tf_names}, "header", values=False)
+        if decoded is None:
+            return None
+        tf = _describe_tf(decoded)
+    topic_rows = [
+        {
+            "name": name,
+            "msgtype": msgtype,
+            "count": counts.get(name, 0),
+            "t_start": log_ns_to_seconds(first[name]) if name in first else None,
+            "t_end": log_ns_to_seconds(last[name]) if name in last else None,
+            "kind": "pose"
+            if msgtype in POSE_MSGTYPES
+            else "tf"
+            if msgtype in TF_MSGTYPES
+            else None,
+        }
+        for name, msgtype in sorted(topics.items())
+    ]
+    return {
+        "path": str(p),
+        "format": fmt,
+        "format_name": _label(fmt),
+        "message_count": int(sum(counts.values())),
+        "t_start": log_ns_to_seconds(min(first.values())) if first else None,
+        "t_end": log_ns_to_seconds(max(last.values())) if last else None,
+        "topics": topic_rows,
+        "tf": tf,
+    }
+
+
+def _describe_tf(decoded: dict[str, Any]) -> dict[str, Any]:
+    """The ``tf`` entry of :func:`describe_log` from stamps-only decoded TF topics: the
+    same edges, counts, spans and rates as :class:`TfBuffer` gives (sorted unique stamps;
+    a static edge keeps its last sample in message order)."""
+    from axxb_cli.io.tf import normalize_frame
+
+    groups: dict[tuple[str, str], list[tuple[int, str, Any]]] = {}
+    for rank, (topic, decoder) in enumerate(sorted(decoded.items())):
+        for (parent, child), samples in decoder.edges.items():
+            key = (normalize_frame(parent), normalize_frame(child))
+            groups.setdefault(key, []).append((rank, topic, samples))
+    edges = []
+    for (parent, child), parts in sorted(groups.items()):
+        topics_of_edge = sorted({topic for _, topic, _ in parts})
+        static = all(_is_static_topic(name) for name in topics_of_edge)
+        t = np.concatenate([x for _, _, s in parts for x in s.t])
+        count = int(t.shape[0])
+        if static:
+            order = np.concatenate([o for _, _, s in parts for o in s.order])
+            ranks = np.concatenate(
+                [np.full(o.shape[0], r, np.int64) for r, _, s in parts for o in s.order]
+            )
+            latest = np.lexsort((order[:, 2], order[:, 1], ranks, order[:, 0]))[-1]
+            t_start = t_end = float(t[latest])
+            rate = None
+        else:
+            unique = np.unique(t)
+            t_start, t_end = float(unique[0]), float(unique[-1])
+            rate = (
+                float((unique.shape[0] - 1) / (t_end - t_start))
+                if unique.shape[0] > 1 and t_end > t_start
+                else None
+            )
+        edges.append(
+            {
+                "parent": parent,
+                "child": child,
+                "static": static,
+                "count": count,
+                "rate_hz": rate,
+                "t_start": t_start,
+                "t_end": t_end,
+                "topics": topics_of_edge,
+            }
+        )
+    frames = sorted({f for key in groups for f in key})
+    return {"frames": frames, "edges": edges}
 
 
 # --------------------------------------------------------------------------- helpers
@@ -519,11 +715,18 @@ def _read_pose_topic(
         has_child = msgtype in ("geometry_msgs/msg/TransformStamped", "nav_msgs/msg/Odometry")
         for conn, ns, raw in _iter_messages(reader, connections, path, fmt):
             msg = _deserialize(reader, raw, conn.msgtype, path, fmt)
-            stamp = _stamp(msg.header) if time_source == "header" else log_ns_to_seconds(ns)
-            rows.append((stamp, *extract(msg)))
-            frame_ids.add(msg.header.frame_id)
-            if has_child:
-                child_ids.add(msg.child_frame_id)
+            try:
+                stamp = _stamp(msg.header) if time_source == "header" else log_ns_to_seconds(ns)
+                rows.append((stamp, *extract(msg)))
+                frame_ids.add(msg.header.frame_id)
+                if has_child:
+                    child_ids.add(msg.child_frame_id)
+            except (AttributeError, TypeError, ValueError) as err:
+                raise AxxbError(
+                    f"{where}: the log's own definition of {msgtype} lacks the fields a "
+                    f"{msgtype.rsplit('/', 1)[-1]} has ({_one_line(err)}); the topic cannot "
+                    "be read as poses"
+                ) from None
         if len(rows) == 0:
             raise AxxbError(f"{where}: the topic has no messages")
         data = rows.array()
@@ -535,6 +738,24 @@ def _read_pose_topic(
             warnings.append(
                 f"{where}: header.frame_id changes within the topic ({', '.join(frame_ids.seen)})"
             )
+    return _finish_pose_stream(
+        path, topic, msgtype, time_source, t, poses, frame_id, child_frame_id, warnings
+    )
+
+
+def _finish_pose_stream(
+    path: Path,
+    topic: str,
+    msgtype: str,
+    time_source: str,
+    t: np.ndarray,
+    poses: np.ndarray,
+    frame_id: str | None,
+    child_frame_id: str | None,
+    warnings: list[str],
+) -> PoseStream:
+    """Checks on the stamps, then the stream sorted and de-duplicated (both paths)."""
+    where = f"{path} [{topic}]"
     if len(t) == 0:
         raise AxxbError(f"{where}: the topic has no messages")
     if not np.all(np.isfinite(t)):
@@ -574,25 +795,172 @@ def _try_bulk(
         poses = np.asarray(got.poses, dtype=np.float64)
         if t.shape[0] == 0 or poses.shape != (t.shape[0], 4, 4):
             return None
+        # The rotations are scipy's from unit quaternions (the bulk path rejects others),
+        # so they are orthonormal by construction: only finiteness is left to check.
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(poses))):
-            return None
-        if not _are_rigid(poses):
             return None
         return t, poses, [str(f) for f in got.frame_ids], [str(c) for c in got.child_frame_ids]
     except Exception:
         return None
 
 
-def _are_rigid(poses: np.ndarray, tolerance: float = 1e-6) -> bool:
-    """True when every pose has an orthonormal, right-handed rotation and a [0 0 0 1] row."""
-    rot = poses[:, :3, :3]
-    gram = np.einsum("nij,nkj->nik", rot, rot) - np.eye(3)
-    last_row_ok = np.allclose(poses[:, 3, :], [0.0, 0.0, 0.0, 1.0], rtol=0, atol=tolerance)
-    return (
-        bool(np.all(np.abs(gram) <= tolerance))
-        and bool(np.all(np.linalg.det(rot) > 0))
-        and last_row_ok
-    )
+def _fast_topics(path: Path) -> dict[str, str] | None:
+    """topic -> normalised msgtype from the file's own records (no rosbags), or None."""
+    from axxb_cli.io import bulk
+
+    rows = bulk.topic_table(path)
+    if rows is None:
+        return None
+    result: dict[str, str] = {}
+    for topic, msgtype, *_ in rows:
+        result.setdefault(topic, normalize_msgtype(msgtype))
+    return result
+
+
+def _fast_read(
+    path: Path,
+    topic: str | None,
+    parent_child: tuple[str, str] | None,
+    time_source: str,
+    topics: dict[str, str] | None = None,
+    buffers: dict[tuple[tuple[str, ...], str], TfBuffer | None] | None = None,
+) -> PoseStream | None:
+    """The stream from the bulk path alone (the file's own records, no AnyReader).
+
+    None whenever anything is not for the bulk path or would be an error: the rosbags
+    path then runs and reports it exactly as before. ``topics`` (the topic table) and
+    ``buffers`` (TF trees already decoded, by TF topics and time source) let several
+    requests share one reading of the file (:func:`read_log_streams`).
+    """
+    if topics is None:
+        topics = _fast_topics(path)
+    if topics is None:
+        return None
+    try:
+        if parent_child is not None:
+            tf_topics = _tf_topics_for(path, topics, topic)
+        else:
+            chosen = topic if topic is not None else _choose_topic(path, topics)
+            if chosen not in topics:
+                return None
+            tf_topics = [chosen]
+    except AxxbError:
+        return None
+    if parent_child is None and topics[tf_topics[0]] not in TF_MSGTYPES:
+        msgtype = topics[tf_topics[0]]
+        if msgtype not in POSE_MSGTYPES:
+            return None
+        fast = _try_bulk(path, tf_topics[0], msgtype, time_source)
+        if fast is None:
+            return None
+        t, poses, frame_ids_seen, child_ids_seen = fast
+        warnings: list[str] = []
+        if len(frame_ids_seen) > 1:
+            warnings.append(
+                f"{path} [{tf_topics[0]}]: header.frame_id changes within the topic "
+                f"({', '.join(frame_ids_seen)})"
+            )
+        return _finish_pose_stream(
+            path,
+            tf_topics[0],
+            msgtype,
+            time_source,
+            t,
+            poses,
+            frame_ids_seen[0] if frame_ids_seen else None,
+            child_ids_seen[0] if child_ids_seen else None,
+            warnings,
+        )
+    key = (tuple(tf_topics), time_source)
+    if buffers is not None and key in buffers:
+        buffer = buffers[key]
+    else:
+        buffer = bulk_tf_buffer(path, topics, tf_topics, time_source)
+        if buffers is not None:
+            buffers[key] = buffer
+    if buffer is None:
+        return None
+    if parent_child is not None:
+        return buffer.lookup(*parent_child).replace(topic=topic)
+    return _single_edge_stream(buffer, path, tf_topics[0])
+
+
+def bulk_tf_buffer(
+    path: Path, topics: dict[str, str], tf_topics: list[str], time_source: str
+) -> TfBuffer | None:
+    """The TF tree of ``tf_topics`` decoded by :func:`axxb_cli.io.bulk.read_tf_bulk`,
+    with the samples in the order the per-message path adds them; None to fall back."""
+    from axxb_cli.io import bulk
+
+    decoded = bulk.read_tf_bulk(path, {t: topics[t] for t in tf_topics}, time_source)
+    if decoded is None:
+        return None
+    return _tf_buffer_from_decoded(path, decoded)
+
+
+def _tf_buffer_from_decoded(path: Path, decoded: dict[str, Any]) -> TfBuffer:
+    """Samples grouped by normalised edge, sorted by (log time, topic, file order, slot)."""
+    from axxb_cli.io.bulk.payloads import _allocate_populated
+    from axxb_cli.io.tf import normalize_frame
+
+    groups: dict[tuple[str, str], list[tuple[int, str, Any]]] = {}
+    for rank, (topic, decoder) in enumerate(sorted(decoded.items())):
+        for (parent, child), samples in decoder.edges.items():
+            key = (normalize_frame(parent), normalize_frame(child))
+            groups.setdefault(key, []).append((rank, topic, samples))
+    buffer = TfBuffer(str(path))
+    for (parent, child), parts in sorted(groups.items()):
+        order = np.concatenate([o for _, _, s in parts for o in s.order])
+        ranks = np.concatenate(
+            [np.full(o.shape[0], r, np.int64) for r, _, s in parts for o in s.order]
+        )
+        rows = _allocate_populated((order.shape[0], 8))
+        at = 0
+        for _, _, samples in parts:
+            for t, values in zip(samples.t, samples.values, strict=True):
+                rows[at : at + t.shape[0], 0] = t
+                rows[at : at + t.shape[0], 1:] = values
+                at += t.shape[0]
+        keys = (order[:, 2], order[:, 1], ranks, order[:, 0])
+        if not _is_sorted(keys):
+            rows = rows[np.lexsort(keys)]
+        topics_of_edge = sorted({topic for _, topic, _ in parts})
+        buffer.add_rows(
+            parent,
+            child,
+            rows,
+            static=all(_is_static_topic(name) for name in topics_of_edge),
+            topics=topics_of_edge,
+        )
+    if not buffer.frames:
+        raise AxxbError(f"{path}: the TF topics ({', '.join(sorted(decoded))}) hold no transforms")
+    return buffer
+
+
+def _is_sorted(keys: tuple[np.ndarray, ...]) -> bool:
+    """True when rows are already in lexicographic order of ``keys`` (last key primary),
+    i.e. ``np.lexsort(keys)`` would be the identity."""
+    if keys[0].shape[0] < 2:
+        return True
+    undecided = np.ones(keys[0].shape[0] - 1, dtype=bool)
+    for key in reversed(keys):
+        step = np.diff(key)
+        if np.any(undecided & (step < 0)):
+            return False
+        undecided &= step == 0
+    return True
+
+
+def _single_edge_stream(buffer: TfBuffer, path: Path, topic: str) -> PoseStream:
+    edges = buffer.edges
+    if len(edges) != 1:
+        listed = list_names([f"{e.parent}->{e.child}" for e in edges])
+        raise AxxbError(
+            f"{path}: topic {topic} carries {len(edges)} TF edges; choose the pose with "
+            f"--frames PARENT:CHILD (edges: {listed})"
+        )
+    edge = edges[0]
+    return buffer.lookup(edge.parent, edge.child).replace(topic=topic)
 
 
 def _add_tf_message(buffer: TfBuffer, msg: Any, ns: int, topic: str, time_source: str) -> None:
@@ -626,12 +994,4 @@ def _read_tf(reader: Any, path: Path, fmt: str, tf_topics: list[str], time_sourc
 def _single_tf_edge(reader: Any, path: Path, fmt: str, topic: str, time_source: str) -> PoseStream:
     """``--topic /tf`` alone: the stream of its only edge, else ask for --frames."""
     buffer = _read_tf(reader, path, fmt, [topic], time_source)
-    edges = buffer.edges
-    if len(edges) != 1:
-        listed = list_names([f"{e.parent}->{e.child}" for e in edges])
-        raise AxxbError(
-            f"{path}: topic {topic} carries {len(edges)} TF edges; choose the pose with "
-            f"--frames PARENT:CHILD (edges: {listed})"
-        )
-    edge = edges[0]
-    return buffer.lookup(edge.parent, edge.child).replace(topic=topic)
+    return _single_edge_stream(buffer, path, topic)

@@ -16,23 +16,32 @@ Detection, in order:
    :func:`axxb_cli.io.csvfile.read_csv_stream`, which rejects binary content.
 
 Logs are read by :mod:`axxb_cli.io.logs`, imported only when a log is read, so that reading CSV
-files does not import rosbags.
+files does not import rosbags; the CSV reader (pandas) is imported only for text files.
 """
 
 from __future__ import annotations
 
 import functools
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar, cast
 
 from axxb_cli.core.stream import PoseStream
 from axxb_cli.errors import AxxbError, ReadError
-from axxb_cli.io import csvfile, signatures
+from axxb_cli.io import signatures
 
 TIME_SOURCES = ("header", "log")
 F = TypeVar("F", bound=Callable[..., Any])
+
+
+def _kinds() -> tuple[str, ...]:
+    """The stream kinds (csvfile's, imported only when a kind is given: reading a log does
+    not import pandas)."""
+    from axxb_cli.io import csvfile
+
+    return tuple(csvfile.KINDS)
 
 
 def detect_format(path: str | Path) -> str:
@@ -56,6 +65,8 @@ def detect_format(path: str | Path) -> str:
                 )
             raise AxxbError(f"{name}: no such file or directory; check the path")
         if not source.is_file():
+            from axxb_cli.io import csvfile
+
             raise AxxbError(f"{name}: {csvfile.NOT_REGULAR_FILE}")
         with source.open("rb") as handle:
             head = handle.read(signatures.HEAD_BYTES)
@@ -142,19 +153,97 @@ def read_stream(
         raise AxxbError(
             f"{name}: unknown time source {time_source!r}; use one of {', '.join(TIME_SOURCES)}"
         )
-    if kind is not None and kind not in csvfile.KINDS:
-        raise AxxbError(f"{name}: unknown kind {kind!r}; use one of {', '.join(csvfile.KINDS)}")
+    if kind is not None and kind not in _kinds():
+        raise AxxbError(f"{name}: unknown kind {kind!r}; use one of {', '.join(_kinds())}")
     if detect_format(path) == "csv":
         if topic is not None or frames is not None:
             given = f"--topic {topic}" if topic is not None else f"--frames {frames}"
             raise AxxbError(
                 f"{name}: is a CSV file, which has no topics or TF frames; drop {given}"
             )
+        from axxb_cli.io import csvfile
+
         return csvfile.read_csv_stream(path, columns=columns, quat_order=quat_order, kind=kind)
     from axxb_cli.io import logs
 
     stream = logs.read_log_stream(path, topic=topic, frames=frames, time_source=time_source)
     return stream.replace(kind=kind) if kind is not None else stream
+
+
+@dataclass(frozen=True)
+class StreamRequest:
+    """One stream to read from a file: :func:`read_stream`'s arguments after ``path``."""
+
+    topic: str | None = None
+    frames: str | None = None
+    time_source: str = "header"
+    columns: str | Sequence[int | str] | None = None
+    quat_order: str | None = None
+    kind: str | None = None
+
+
+@_read_errors
+def read_streams(
+    path: str | Path, requests: Sequence[StreamRequest | Mapping[str, Any]]
+) -> list[PoseStream]:
+    """Several pose streams from one file, in one pass over it.
+
+    Each request names what :func:`read_stream` would take after ``path``: a
+    :class:`StreamRequest` or a mapping with the same keys (``topic``, ``frames``,
+    ``time_source``, ``columns``, ``quat_order``, ``kind``; missing keys take
+    :func:`read_stream`'s defaults). The result is the list of streams in request
+    order, each equal to ``read_stream(path, **request)``.
+
+    For a log the file's topic table is read once, the TF topics are decoded once for
+    all ``frames`` requests with the same time source (the chains are then composed from
+    the one tree) and each pose topic once; so giving the same file as A and B (``A =
+    --frames base:tool``, ``B = --topic /camera/pose``) costs one scan, not two.
+    Requests the bulk decoder does not handle are read one by one through rosbags. A CSV
+    file is parsed once per distinct request.
+
+    Raises:
+        AxxbError: as :func:`read_stream`, for the first request that fails.
+    """
+    parsed = [r if isinstance(r, StreamRequest) else StreamRequest(**dict(r)) for r in requests]
+    name = str(path)
+    for request in parsed:
+        if request.time_source not in TIME_SOURCES:
+            raise AxxbError(
+                f"{name}: unknown time source {request.time_source!r}; use one of "
+                f"{', '.join(TIME_SOURCES)}"
+            )
+        if request.kind is not None and request.kind not in _kinds():
+            raise AxxbError(
+                f"{name}: unknown kind {request.kind!r}; use one of {', '.join(_kinds())}"
+            )
+    if detect_format(path) == "csv":
+        done: dict[StreamRequest, PoseStream] = {}
+        out = []
+        for request in parsed:
+            key = request if not isinstance(request.columns, list) else None
+            if key is not None and key in done:
+                out.append(done[key].replace())
+                continue
+            stream = read_stream(
+                path,
+                request.topic,
+                request.frames,
+                time_source=request.time_source,
+                columns=request.columns,
+                quat_order=request.quat_order,
+                kind=request.kind,
+            )
+            if key is not None:
+                done[key] = stream
+            out.append(stream)
+        return out
+    from axxb_cli.io import logs
+
+    streams = logs.read_log_streams(path, [(r.topic, r.frames, r.time_source) for r in parsed])
+    return [
+        s.replace(kind=r.kind) if r.kind is not None else s
+        for s, r in zip(streams, parsed, strict=True)
+    ]
 
 
 def describe_source(
@@ -175,6 +264,8 @@ def describe_source(
         from axxb_cli.io import logs
 
         return logs.describe_log(path)
+    from axxb_cli.io import csvfile
+
     stream = csvfile.read_csv_stream(path, columns=columns, quat_order=quat_order)
     t_start, t_end = float(stream.t[0]), float(stream.t[-1])
     span = t_end - t_start
