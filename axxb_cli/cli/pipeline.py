@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 from typing import Any
 
@@ -15,8 +16,24 @@ from axxb_cli.errors import AxxbError, UsageError
 
 
 def read_streams(a_path: str, b_path: str, options: ReadOptions) -> tuple[Any, Any]:
-    """The A and B :class:`~axxb_cli.core.stream.PoseStream` as the read options say."""
+    """The A and B :class:`~axxb_cli.core.stream.PoseStream` as the read options say.
+
+    When A and B are the same log, both are read in one pass over it
+    (:func:`axxb_cli.io.reader.read_streams`); should that fail, each stream is read on its
+    own, so that the error names the stream's own option (``--a-topic``, ``--b-frames``).
+    """
     from axxb_cli.io.reader import detect_format, read_stream
+
+    for label, topic, frames in (
+        ("a", options.a_topic, options.a_frames),
+        ("b", options.b_topic, options.b_frames),
+    ):
+        if topic and frames:
+            path = a_path if label == "a" else b_path
+            raise UsageError(f"{path}: give either --{label}-topic or --{label}-frames, not both")
+    together = _one_pass(a_path, b_path, options)
+    if together is not None:
+        return _checked(*together)
 
     # --columns / --quat-order describe the CSV input(s); a log given for the other stream
     # does not take them (when neither file is CSV, the reader says they do not apply).
@@ -28,10 +45,6 @@ def read_streams(a_path: str, b_path: str, options: ReadOptions) -> tuple[Any, A
         ("B", b_path, options.b_topic, options.b_frames, is_csv[1]),
     ):
         pass_csv_options = csv_file or not any(is_csv)
-        if topic and frames:
-            raise UsageError(
-                f"{path}: give either --{label.lower()}-topic or --{label.lower()}-frames, not both"
-            )
         try:
             stream = read_stream(
                 path,
@@ -49,7 +62,38 @@ def read_streams(a_path: str, b_path: str, options: ReadOptions) -> tuple[Any, A
             err.args = (err.message,)
             raise
         streams.append(stream)
-    a, b = streams
+    return _checked(*streams)
+
+
+def _one_pass(a_path: str, b_path: str, options: ReadOptions) -> tuple[Any, Any] | None:
+    """Both streams of one log from one scan, or None (not one log, or it failed)."""
+    from axxb_cli.io.reader import detect_format, read_streams
+
+    try:
+        if not os.path.samefile(a_path, b_path) or detect_format(a_path) == "csv":
+            return None
+        a, b = read_streams(
+            a_path,
+            [
+                {
+                    "topic": topic,
+                    "frames": frames,
+                    "time_source": options.time_source,
+                    "kind": options.kind,
+                }
+                for topic, frames in (
+                    (options.a_topic, options.a_frames),
+                    (options.b_topic, options.b_frames),
+                )
+            ],
+        )
+    except (OSError, AxxbError):
+        return None
+    return a, b
+
+
+def _checked(a: Any, b: Any) -> tuple[Any, Any]:
+    """Refuse A and B from the same source, or of different kinds."""
     from axxb_cli.checks import refuse_same_source
 
     refuse_same_source(a, b)
