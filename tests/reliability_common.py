@@ -8,9 +8,12 @@ changed. :class:`OutputGuard` and :func:`assert_clean_error` check exactly that.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
+import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -159,3 +162,33 @@ def environment_without_color() -> dict[str, str]:
     env.pop("FORCE_COLOR", None)
     env["PYTHONUNBUFFERED"] = "1"
     return env
+
+
+def _default_sigint() -> None:
+    """In the child, before exec: SIGINT back to its default.
+
+    A test run started in the background (``pytest &`` in a non-interactive shell) has
+    SIGINT ignored, and an ignored signal stays ignored across exec: the console script
+    would never see the test's Ctrl-C.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@contextlib.contextmanager
+def interruptible(args: Sequence[str], **kwargs: Any) -> Iterator[subprocess.Popen]:
+    """``subprocess.Popen(args)`` with SIGINT reset in the child, killed on the way out.
+
+    However the test ends (a failed assertion, a timeout), the child does not outlive it.
+    """
+    kwargs.setdefault("stdout", subprocess.PIPE)
+    kwargs.setdefault("stderr", subprocess.PIPE)
+    process = subprocess.Popen(list(args), preexec_fn=_default_sigint, **kwargs)
+    try:
+        yield process
+    finally:
+        if process.poll() is None:
+            process.kill()
+        try:
+            process.communicate(timeout=30)
+        except (subprocess.TimeoutExpired, ValueError, OSError):
+            pass

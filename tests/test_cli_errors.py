@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from reliability_common import interruptible
 
 from axxb_cli.cli import pipeline
 from axxb_cli.cli.main import cli
@@ -202,15 +203,12 @@ def test_keyboard_interrupt_exits_130_without_output(
 def test_console_script_ctrl_c_during_compare(tmp_path: Path) -> None:
     """The installed `axxb`: SIGINT during a long compare -> 130, no partial files."""
     out = tmp_path / "raw.csv"
-    process = subprocess.Popen(
-        [str(CONSOLE_SCRIPT), "compare", "--trials", "5000", "--out", str(out)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        cwd=tmp_path,
-    )
-    time.sleep(2.0)
-    process.send_signal(signal.SIGINT)
-    stdout, stderr = process.communicate(timeout=60)
+    with interruptible(
+        [str(CONSOLE_SCRIPT), "compare", "--trials", "5000", "--out", str(out)], cwd=tmp_path
+    ) as process:
+        time.sleep(2.0)
+        process.send_signal(signal.SIGINT)
+        stdout, stderr = process.communicate(timeout=60)
     assert process.returncode == 130, stderr
     assert b"Traceback" not in stderr
     assert stdout == b""

@@ -14,6 +14,7 @@ import pytest
 from reliability_common import (
     CONSOLE_SCRIPT,
     OutputGuard,
+    interruptible,
     pose_rows,
     run_cli,
     stderr_lines,
@@ -48,16 +49,14 @@ def _assert_interrupted(process: subprocess.Popen, guard: OutputGuard) -> None:
 @pytest.mark.parametrize("existing", [True, False])
 def test_ctrl_c_during_a_long_compare(tmp_path: Path, existing: bool) -> None:
     guard = OutputGuard(tmp_path / "results", "out.json", existing=existing)
-    process = subprocess.Popen(
+    with interruptible(
         [str(CONSOLE_SCRIPT), "compare", "--trials", "100000", "-o", str(guard.path)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
         cwd=guard.directory,
-    )
-    time.sleep(1.5)
-    assert process.poll() is None, "compare finished before it could be interrupted"
-    process.send_signal(signal.SIGINT)
-    _assert_interrupted(process, guard)
+    ) as process:
+        time.sleep(1.5)
+        assert process.poll() is None, "compare finished before it could be interrupted"
+        process.send_signal(signal.SIGINT)
+        _assert_interrupted(process, guard)
 
 
 def test_ctrl_c_during_a_long_read(tmp_path: Path) -> None:
@@ -74,22 +73,19 @@ def test_ctrl_c_during_a_long_read(tmp_path: Path) -> None:
     size = big.stat().st_size
     eye = write_rows(tmp_path / "eye.csv", block)
     guard = OutputGuard(tmp_path / "results", "X.yaml")
-    process = subprocess.Popen(
-        [str(CONSOLE_SCRIPT), "solve", str(big), str(eye), "-o", str(guard.path)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-    )
-    # Start-up reads ~20 MB (modules); once rchar passes the file's size the reader has
-    # the file's bytes and is parsing them.
-    deadline = time.monotonic() + 30
-    while _rchar(process.pid) < size and process.poll() is None:
-        if time.monotonic() > deadline:
-            process.kill()
-            pytest.fail("the reader never read the big file")
-        time.sleep(0.002)
-    assert process.poll() is None, "the read finished before it could be interrupted"
-    process.send_signal(signal.SIGINT)
-    _assert_interrupted(process, guard)
+    with interruptible(
+        [str(CONSOLE_SCRIPT), "solve", str(big), str(eye), "-o", str(guard.path)]
+    ) as process:
+        # Start-up reads ~20 MB (modules); once rchar passes the file's size the reader
+        # has the file's bytes and is parsing them.
+        deadline = time.monotonic() + 30
+        while _rchar(process.pid) < size and process.poll() is None:
+            if time.monotonic() > deadline:
+                pytest.fail("the reader never read the big file")
+            time.sleep(0.002)
+        assert process.poll() is None, "the read finished before it could be interrupted"
+        process.send_signal(signal.SIGINT)
+        _assert_interrupted(process, guard)
 
 
 def test_interrupt_while_writing_the_output_keeps_the_old_file(

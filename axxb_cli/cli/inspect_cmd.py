@@ -187,10 +187,11 @@ def export(
     from axxb_cli.cli.console import emit, warn
     from axxb_cli.core.motions import invert_stream
     from axxb_cli.io.reader import read_stream
-    from axxb_cli.io.writers import stream_csv_text
+    from axxb_cli.io.writers import check_output_not_input, stream_csv_text
 
     if topic and frames:
         raise click.UsageError("give either --topic or --frames, not both")
+    check_output_not_input(output, [("the input FILE", file)])
     stream = read_stream(
         file,
         topic=topic,

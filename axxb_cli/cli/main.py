@@ -1,144 +1,81 @@
-"""The ``axxb`` command group and its entry point.
+"""The ``axxb`` console-script entry point (``axxb = axxb_cli.cli.main:main``).
 
 Exit codes: 0 success; 1 a data, solver or output error (one line ``axxb: error: ...`` on
 stderr, no traceback unless ``--debug``); 2 a usage error (reported by click); 130 when
 interrupted (Ctrl-C), with no partial output. An unexpected exception is reported as an
 internal error on one line with a hint to rerun with ``--debug``.
 
-Only click is imported here and in the command modules' top level: numpy, scipy, pandas
-and rosbags are imported inside the commands, so ``axxb --help`` stays fast.
+This module imports nothing but the standard library's ``os``, ``signal`` and ``sys``:
+:func:`main` first installs a SIGINT handler that exits at once with 130 and the line
+``axxb: interrupted`` (Ctrl-C while click and the commands are being imported gave a
+Python traceback), then imports the command group (:mod:`axxb_cli.cli.app`), which hands
+SIGINT back to Python's KeyboardInterrupt while a command runs, so that temporary files
+are cleaned up. A SIGINT that is ignored when axxb starts (a background job of a
+non-interactive shell) stays ignored. ``from axxb_cli.cli.main import cli`` still gives
+the click group (imported on first use).
 """
 
 from __future__ import annotations
 
 import os
+import signal
 import sys
-import traceback
 from collections.abc import Sequence
 from typing import Any
 
-import click
-
-from axxb_cli import __version__
-from axxb_cli.cli.compare_cmd import compare
-from axxb_cli.cli.inspect_cmd import export, inspect
-from axxb_cli.cli.simulate_cmd import simulate
-from axxb_cli.cli.solve_cmd import solve
-from axxb_cli.errors import AxxbError
-
-EXIT_DATA_ERROR = 1
 EXIT_INTERRUPTED = 130
 
 
-def _one_line(text: str) -> str:
-    return " ".join(str(text).split())
-
-
-def _silence_stdout() -> None:
+def interrupted_at_startup(signum: int, frame: Any) -> None:
+    """SIGINT before (and after) a command runs: one line on stderr, exit 130 at once."""
     try:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-    except (OSError, ValueError, AttributeError):
+        os.write(2, b"axxb: interrupted\n")
+    except OSError:
         pass
+    os._exit(EXIT_INTERRUPTED)
 
 
-class AxxbGroup(click.Group):
-    """A click group that maps exceptions to the documented exit codes and messages."""
+def install_interrupt_handler() -> bool:
+    """Install :func:`interrupted_at_startup` unless SIGINT is ignored or taken.
 
-    debug: bool = False
-
-    def main(  # type: ignore[override]
-        self,
-        args: Sequence[str] | None = None,
-        prog_name: str | None = None,
-        complete_var: str | None = None,
-        standalone_mode: bool = True,
-        **extra: Any,
-    ) -> Any:
-        self.debug = False
-        code = 0
-        try:
-            result = super().main(
-                args=args,
-                prog_name=prog_name or "axxb",
-                complete_var=complete_var,
-                standalone_mode=False,
-                **extra,
-            )
-            if isinstance(result, int) and not isinstance(result, bool):
-                code = result  # click.exceptions.Exit (e.g. after --help) returns its code
-        except click.exceptions.Abort:
-            # click turns KeyboardInterrupt / EOF into Abort (and already printed a newline).
-            if self.debug:
-                traceback.print_exc()
-            click.echo("axxb: interrupted", err=True)
-            code = EXIT_INTERRUPTED
-        except KeyboardInterrupt:
-            click.echo("\naxxb: interrupted", err=True)
-            code = EXIT_INTERRUPTED
-        except click.ClickException as err:
-            err.show()
-            code = err.exit_code
-        except AxxbError as err:
-            if self.debug:
-                traceback.print_exc()
-            click.echo(f"axxb: error: {_one_line(str(err))}", err=True)
-            code = EXIT_DATA_ERROR
-        except BrokenPipeError:
-            # stdout closed early (e.g. `| head`): nothing to report; keep the interpreter
-            # from complaining again when it flushes stdout at exit.
-            _silence_stdout()
-            code = EXIT_DATA_ERROR
-        except Exception as err:
-            if self.debug:
-                traceback.print_exc()
-            click.echo(
-                f"axxb: internal error: {type(err).__name__}: {_one_line(str(err))} "
-                "(a bug in axxb; rerun with --debug for the traceback and report it)",
-                err=True,
-            )
-            code = EXIT_DATA_ERROR
-        if standalone_mode:
-            sys.exit(code)
-        return code
-
-
-@click.group(
-    cls=AxxbGroup,
-    context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100},
-)
-@click.version_option(__version__, "--version", prog_name="axxb", message="%(prog)s %(version)s")
-@click.option("--debug", is_flag=True, help="Show Python tracebacks for errors.")
-@click.pass_context
-def cli(ctx: click.Context, debug: bool) -> None:
-    """Hand-eye calibration AX = XB without correspondence (Ma, Li, Chirikjian).
-
-    Solve for X, the pose of the eye (camera, sensor) in the hand (end effector) frame,
-    from two pose streams or motion sets that need not correspond: CSV, ROS 1 bags,
-    ROS 2 bags and MCAP.
-
-    \b
-    Examples:
-      axxb simulate --seed 7 --out sim
-      axxb solve sim/A.csv sim/B.csv --truth sim/truth.yaml
-      axxb solve run.bag run.bag --a-frames base_link:tool0 --b-topic /camera/pose
-      axxb compare --trials 20 --plot errors.png
-      axxb inspect run.bag
-
-    Run `axxb COMMAND --help` for each command's options; docs/usage.md has more.
+    Only replaces Python's own default handler (KeyboardInterrupt): a process started
+    with SIGINT ignored keeps ignoring it, and an embedding program's handler is kept.
+    Returns True when installed.
     """
-    group = ctx.command
-    if isinstance(group, AxxbGroup):
-        group.debug = debug
-
-
-cli.add_command(solve)
-cli.add_command(simulate)
-cli.add_command(compare)
-cli.add_command(inspect)
-cli.add_command(export)
+    try:
+        if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+            return False
+        signal.signal(signal.SIGINT, interrupted_at_startup)
+    except (ValueError, OSError):  # not the main thread
+        return False
+    return True
 
 
 def main(argv: Sequence[str] | None = None) -> None:
     """Console-script entry point (``axxb``)."""
-    cli.main(args=argv, prog_name="axxb")
+    installed = install_interrupt_handler()
+    try:
+        from axxb_cli.cli.app import run
+
+        run(argv)
+    except KeyboardInterrupt:
+        # only reachable without our handler (e.g. a host program's own); never a traceback
+        if installed:
+            signal.signal(signal.SIGINT, interrupted_at_startup)
+        try:
+            os.write(2, b"\naxxb: interrupted\n")
+        except OSError:
+            pass
+        sys.exit(EXIT_INTERRUPTED)
+
+
+def __getattr__(name: str) -> Any:
+    """``cli`` and the other names of :mod:`axxb_cli.cli.app`, imported on first use."""
+    if name.startswith("__"):
+        raise AttributeError(name)
+    from axxb_cli.cli import app
+
+    try:
+        return getattr(app, name)
+    except AttributeError:
+        raise AttributeError(f"module 'axxb_cli.cli.main' has no attribute {name!r}") from None

@@ -7,6 +7,7 @@ for ``axxb --help``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -152,6 +153,129 @@ class FloatListType(click.ParamType):
         return numbers
 
 
+#: The largest clock offset --time-offset accepts (seconds, about 317 years): more than
+#: any two clocks differ (epoch time against time since boot is ~1.8e9 s), and stamps
+#: shifted by it keep a float64 resolution of 4 microseconds (at 1e15 s it is 0.125 s).
+MAX_TIME_OFFSET = 1e10
+#: The largest --sigma / --noise-rot / --noise-trans of the generators: translations of
+#: this size keep every product the solvers form (up to sixth powers) within float64.
+MAX_SPREAD = 1e6
+SPREAD_WHY = "larger spreads overflow float64 in the solvers"
+TIME_OFFSET_WHY = "about 317 years; larger offsets leave the stamps too little precision"
+
+
+class FiniteFloat(click.ParamType):
+    """A finite float (no nan / inf), optionally bounded; anything else is a usage error.
+
+    ``minimum``: lower bound (inclusive, or exclusive with ``min_open``); ``max_abs``: the
+    largest magnitude, with ``why`` explaining it in the message.
+    """
+
+    name = "float"
+
+    def __init__(
+        self,
+        minimum: float | None = None,
+        min_open: bool = False,
+        max_abs: float | None = None,
+        why: str = "",
+    ) -> None:
+        self.minimum = minimum
+        self.min_open = min_open
+        self.max_abs = max_abs
+        self.why = why
+
+    def get_metavar(self, param: click.Parameter, ctx: click.Context | None = None) -> str:
+        return "FLOAT"
+
+    def convert(
+        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
+    ) -> float:
+        if isinstance(value, float) and math.isfinite(value) and self._in_range(value):
+            return value
+        text = str(value).strip()
+        try:
+            number = float(text)
+        except (TypeError, ValueError):
+            self.fail(f"{text!r} is not a number", param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{text} is not a finite number; give a finite value", param, ctx)
+        if self.minimum is not None and (
+            number < self.minimum or (self.min_open and number == self.minimum)
+        ):
+            relation = ">" if self.min_open else ">="
+            self.fail(f"{text} must be {relation} {self.minimum:g}", param, ctx)
+        if self.max_abs is not None and abs(number) > self.max_abs:
+            reason = f" ({self.why})" if self.why else ""
+            self.fail(
+                f"{text} is beyond the largest accepted magnitude {self.max_abs:g}{reason}",
+                param,
+                ctx,
+            )
+        return number
+
+    def _in_range(self, value: float) -> bool:
+        if self.minimum is not None and (
+            value < self.minimum or (self.min_open and value == self.minimum)
+        ):
+            return False
+        return self.max_abs is None or abs(value) <= self.max_abs
+
+
+class MemoryBoundedCount(click.IntRange):
+    """A count whose memory estimate must fit (``axxb_cli.core.limits``): else exit 2.
+
+    ``check(value)`` raises :class:`~axxb_cli.core.limits.LimitError` with the estimate;
+    it is called after the range check, so also for 2**63 (before anything is allocated).
+    """
+
+    def __init__(self, check: Callable[[int], None], minimum: int = 0) -> None:
+        super().__init__(min=minimum)
+        self.check = check
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> int:
+        number = super().convert(value, param, ctx)
+        from axxb_cli.core.limits import LimitError
+
+        try:
+            self.check(int(number))
+        except LimitError as err:
+            message = str(err)
+            prefix = f"{err.option} "
+            self.fail(message[len(prefix) :] if message.startswith(prefix) else message, param, ctx)
+        return int(number)
+
+
+def _check_simulate_n(n: int) -> None:
+    from axxb_cli.core import limits
+
+    limits.check_simulate(n)
+
+
+def _check_experiment_n(n: int) -> None:
+    from axxb_cli.core import limits
+
+    limits.check_experiment(1, n, option="--n")
+
+
+def check_experiment_trials(trials: int) -> None:
+    """``compare --trials`` at the smallest experiment (n = 3, one method, one cell)."""
+    from axxb_cli.core import limits
+
+    limits.check_experiment(trials, 3, option="--trials")
+
+
+def _check_bootstrap(n_resamples: int) -> None:
+    from axxb_cli.core import limits
+
+    limits.check_bootstrap(n_resamples, 3, 3, sizes_known=False)
+
+
+def trials_type() -> click.ParamType:
+    """The type for ``compare --trials``: >= 1, refused (exit 2) when memory cannot hold it."""
+    return MemoryBoundedCount(check_experiment_trials, minimum=1)
+
+
 @dataclass
 class StreamOptions:
     """How to read the two streams, make motion sets from them and solve (solve, compare)."""
@@ -190,10 +314,21 @@ class StreamOptions:
         return cls(**values)
 
 
-def motions_per_set_option(help_text: str) -> Callable[[F], F]:
-    """``--n``: motions per simulated set (simulate, the compare experiment)."""
+def motions_per_set_option(help_text: str, command: str = "compare") -> Callable[[F], F]:
+    """``--n``: motions per simulated set (simulate, the compare experiment).
+
+    At least 3; the upper limit is what memory holds (``axxb_cli.core.limits``: simulate
+    needs about 1.5 kB per motion, the experiment 1.5 kB per trial and motion), refused
+    with the estimate as a usage error.
+    """
+    check = _check_simulate_n if command == "simulate" else _check_experiment_n
     return click.option(
-        "--n", "n", type=click.IntRange(min=3), default=50, show_default=True, help=help_text
+        "--n",
+        "n",
+        type=MemoryBoundedCount(check, minimum=3),
+        default=50,
+        show_default=True,
+        help=help_text + " At least 3; at most what memory holds (about 1.5 kB per motion).",
     )
 
 
@@ -201,7 +336,7 @@ def sigma_option(help_text: str) -> Callable[[F], F]:
     """``--sigma``: the spread of the paper's generators, Eqs. (44)/(45)."""
     return click.option(
         "--sigma",
-        type=click.FloatRange(min=0.0, min_open=True),
+        type=FiniteFloat(minimum=0.0, min_open=True, max_abs=MAX_SPREAD, why=SPREAD_WHY),
         default=0.9,
         show_default=True,
         help=help_text,
@@ -247,16 +382,19 @@ def stream_options(func: F) -> F:
             help="Timestamps of log messages: header.stamp or the log's receive time.",
         ),
         click.option(
-            "--start", type=float, metavar="SECONDS", help="Ignore poses before this time."
+            "--start", type=FiniteFloat(), metavar="SECONDS", help="Ignore poses before this time."
         ),
-        click.option("--end", type=float, metavar="SECONDS", help="Ignore poses after this time."),
+        click.option(
+            "--end", type=FiniteFloat(), metavar="SECONDS", help="Ignore poses after this time."
+        ),
         click.option(
             "--time-offset",
-            type=float,
+            type=FiniteFloat(max_abs=MAX_TIME_OFFSET, why=TIME_OFFSET_WHY),
             default=0.0,
             show_default=True,
             metavar="SECONDS",
-            help="Added to B's timestamps (clock offset between the recorders).",
+            help="Added to B's timestamps (clock offset between the recorders); finite, "
+            f"at most {MAX_TIME_OFFSET:g} s in magnitude.",
         ),
         click.option(
             "--invert-a",
@@ -300,7 +438,7 @@ def stream_options(func: F) -> F:
         ),
         click.option(
             "--max-dt",
-            type=click.FloatRange(min=0.0),
+            type=FiniteFloat(minimum=0.0),
             default=None,
             metavar="SECONDS",
             help="Pairing tolerance: kronecker on pose streams pairs a pose with the other "
@@ -342,12 +480,14 @@ def bootstrap_options(func: F) -> F:
         click.option(
             "--bootstrap",
             "bootstrap",
-            type=click.IntRange(min=0),
+            type=MemoryBoundedCount(_check_bootstrap),
             default=None,
             metavar="N",
             help=f"Bootstrap resamples for the uncertainty of X (0 = off). Default: "
             f"{DEFAULT_BOOTSTRAP} for recordings (pose streams sampled along a trajectory; "
-            "about 1.3 s on a 40 s recording), 0 for motion files and independent draws.",
+            "about 1.3 s on a 40 s recording), 0 for motion files and independent draws. "
+            "At most what memory holds: about 1 kB per resample plus 24 bytes per resample "
+            "and motion (0.5 kB with batch2 / kronecker).",
         ),
         click.option(
             "--bootstrap-scheme",

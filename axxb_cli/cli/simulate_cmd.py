@@ -8,7 +8,14 @@ from typing import Any
 
 import click
 
-from axxb_cli.cli.options import GENERATORS, motions_per_set_option, sigma_option
+from axxb_cli.cli.options import (
+    GENERATORS,
+    MAX_SPREAD,
+    SPREAD_WHY,
+    FiniteFloat,
+    motions_per_set_option,
+    sigma_option,
+)
 from axxb_cli.errors import AxxbError
 
 SIM_FORMATS = ("csv", "bag", "ros2", "ros2-mcap", "mcap")
@@ -66,6 +73,18 @@ def parse_transform(value: str | None, what: str) -> Any:
     return se3.exp(twist)
 
 
+def _check_outputs_not_inputs(out: Path, fmt: str, inputs: dict[str, str | None]) -> None:
+    """Refuse an --out whose files would overwrite a --x / --b0 file of this run."""
+    from axxb_cli.io.writers import check_output_not_input
+
+    given = [(option, value) for option, value in inputs.items() if value and Path(value).exists()]
+    if not given:
+        return
+    names = ["A.csv", "B.csv"] if fmt == "csv" else [LOG_NAMES[fmt]]
+    for name in [*names, "truth.yaml"]:
+        check_output_not_input(out / name, given, option="--out")
+
+
 @click.command(short_help="Simulate motion sets with the paper's generators.")
 @click.option(
     "--generator",
@@ -74,7 +93,7 @@ def parse_transform(value: str | None, what: str) -> Any:
     show_default=True,
     help="eq44: translation then rotation noise (Eq. 44); eq45: Gaussian in se(3) (Eq. 45).",
 )
-@motions_per_set_option("Number of motions per set.")
+@motions_per_set_option("Number of motions per set.", command="simulate")
 @sigma_option("Spread sigma of Eqs. (44)/(45) (a variance in Eq. 45).")
 @click.option(
     "--scramble",
@@ -104,7 +123,7 @@ def parse_transform(value: str | None, what: str) -> Any:
 )
 @click.option(
     "--noise-rot",
-    type=click.FloatRange(min=0.0),
+    type=FiniteFloat(minimum=0.0, max_abs=MAX_SPREAD, why=SPREAD_WHY),
     default=0.0,
     show_default=True,
     metavar="RAD",
@@ -112,7 +131,7 @@ def parse_transform(value: str | None, what: str) -> Any:
 )
 @click.option(
     "--noise-trans",
-    type=click.FloatRange(min=0.0),
+    type=FiniteFloat(minimum=0.0, max_abs=MAX_SPREAD, why=SPREAD_WHY),
     default=0.0,
     show_default=True,
     metavar="LENGTH",
@@ -184,6 +203,7 @@ def simulate(
     B = sim.add_noise(B, noise_rot, noise_trans, rng)
 
     out = Path(out_dir)
+    _check_outputs_not_inputs(out, fmt, {"--x": x_value, "--b0": b0_value})
     if out.exists() and not out.is_dir():
         raise AxxbError(f"{out}: exists and is not a directory; give --out a directory")
     try:

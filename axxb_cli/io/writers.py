@@ -19,8 +19,11 @@ import errno
 import json
 import math
 import os
+import re
+import stat
 import tempfile
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +33,7 @@ from scipy.spatial.transform import Rotation
 
 from axxb_cli.core.stream import PoseStream
 from axxb_cli.errors import AxxbError
+from axxb_cli.io import stdstreams
 
 #: Output formats and the file extensions that select them.
 RESULT_FORMATS: dict[str, tuple[str, ...]] = {"yaml": (".yaml", ".yml"), "json": (".json",)}
@@ -227,6 +231,166 @@ def format_from_path(path: str | os.PathLike[str]) -> str | None:
 
 # --------------------------------------------------------------------------- atomic write
 
+#: Paths that name one of this process's open file descriptors (``/dev/stdout`` is a link
+#: to ``/proc/self/fd/1``): the output is written to that descriptor, never renamed over.
+_FD_PATHS = re.compile(r"^/(?:dev/fd|proc/(?:self|thread-self|\d+)/fd)/(\d+)$")
+_STD_NAMES = {"/dev/stdin": 0, "/dev/stdout": 1, "/dev/stderr": 2}
+#: File-name length when the file system does not say (NAME_MAX on Linux and macOS).
+DEFAULT_NAME_MAX = 255
+_TEMP_SUFFIX = ".tmp"
+_TEMP_RANDOM = 8  # characters of tempfile's random part
+_FD_NAMES = stdstreams.NAMES
+
+
+def _name_max(directory: Path) -> int:
+    try:
+        return int(os.pathconf(directory, "PC_NAME_MAX"))
+    except (OSError, ValueError, AttributeError):
+        return DEFAULT_NAME_MAX
+
+
+def _fd_of(path: str) -> int | None:
+    """The descriptor a ``/dev/stdout``-like path names, else None."""
+    if path in _STD_NAMES:
+        return _STD_NAMES[path]
+    match = _FD_PATHS.match(path)
+    if match is None:
+        return None
+    if match.group(0).startswith("/proc/") and "/self/" not in path and "/thread-self/" not in path:
+        pid = int(path.split("/")[2])
+        if pid != os.getpid():
+            return None
+    return int(match.group(1))
+
+
+@dataclass(frozen=True)
+class OutputTarget:
+    """Where :func:`write_atomic` puts the bytes for a given ``-o`` path.
+
+    ``kind``: ``"file"`` (a regular file or a missing path: written atomically at
+    ``path``, the symbolic links of the given path followed), ``"through"`` (a character
+    device or a FIFO: opened and written, never replaced) or ``"fd"`` (``/dev/stdout``,
+    ``/dev/fd/N``: written to descriptor ``fd``).
+    """
+
+    kind: str
+    path: Path
+    fd: int | None = None
+
+
+def resolve_output(path: str | os.PathLike[str]) -> OutputTarget:
+    """How ``path`` is to be written (see :class:`OutputTarget`); nothing is created.
+
+    Symbolic links are followed to their final target (also a dangling link: the file is
+    created where it points). A directory, a block device or a socket is refused.
+
+    Raises:
+        AxxbError: the path is a directory, a block device or a socket, a link loop, or a
+            file name longer than the file system allows.
+    """
+    given = Path(path)
+    current = os.path.abspath(os.fspath(given))
+    for _ in range(64):
+        fd = _fd_of(current)
+        if fd is not None:
+            return OutputTarget("fd", Path(current), fd)
+        directory, name = os.path.split(current)
+        try:
+            directory = os.path.realpath(directory)
+        except OSError as err:  # pragma: no cover - realpath rarely fails
+            raise AxxbError(_os_error_message(given, err)) from None
+        current = os.path.join(directory, name)
+        if name and len(os.fsencode(name)) > _name_max(Path(directory)):
+            raise AxxbError(
+                f"{given}: the file name is {len(os.fsencode(name))} bytes long; the file "
+                f"system allows at most {_name_max(Path(directory))}: choose a shorter name"
+            )
+        try:
+            info = os.lstat(current)
+        except FileNotFoundError:
+            return OutputTarget("file", Path(current))
+        except NotADirectoryError:
+            raise AxxbError(f"{given}: {Path(directory)} is not a directory") from None
+        except OSError as err:
+            raise AxxbError(_os_error_message(given, err)) from None
+        if stat.S_ISLNK(info.st_mode):
+            try:
+                target = os.readlink(current)
+            except OSError as err:
+                raise AxxbError(_os_error_message(given, err)) from None
+            current = os.path.normpath(os.path.join(directory, target))
+            continue
+        if stat.S_ISREG(info.st_mode):
+            return OutputTarget("file", Path(current))
+        if stat.S_ISDIR(info.st_mode):
+            raise AxxbError(f"{given}: is a directory; give a file name to write to")
+        if stat.S_ISCHR(info.st_mode) or stat.S_ISFIFO(info.st_mode):
+            return OutputTarget("through", Path(current))
+        what = "a block device (a disk)" if stat.S_ISBLK(info.st_mode) else "a socket"
+        raise AxxbError(
+            f"{given}: is {what}; refusing to write the output onto it: give a file name"
+        )
+    raise AxxbError(f"{given}: too many levels of symbolic links; check the path")
+
+
+def _input_identity(path: str | os.PathLike[str]) -> tuple[int, int, bool] | None:
+    try:
+        info = os.stat(path)
+    except (OSError, ValueError):
+        return None
+    return info.st_dev, info.st_ino, stat.S_ISDIR(info.st_mode)
+
+
+def check_output_not_input(
+    output: str | os.PathLike[str] | None,
+    inputs: Iterable[tuple[str, str | os.PathLike[str] | None]],
+    option: str = "-o",
+) -> None:
+    """Refuse an output path that would overwrite an input of the same run.
+
+    ``inputs``: (what, path) pairs, e.g. ``[("A", a_file), ("B", b_file), ("--truth",
+    truth)]``; None paths and missing files are skipped. The output is compared after
+    following symbolic links, by device and inode (so hard links and other spellings of
+    the same file count); a directory input (a ROS 2 bag) protects every file inside it.
+    ``-`` (stdout) and outputs that do not exist yet never clash.
+
+    Raises:
+        AxxbError: ``<option> <output> is the same file as <what> (<input>); the run would
+            overwrite its own input: write the result to another file``.
+    """
+    if output is None or str(output) in ("", "-"):
+        return
+    try:
+        target = resolve_output(output)
+    except AxxbError:
+        return  # write_atomic reports the problem with the path itself
+    if target.kind != "file":
+        return
+    mine = _input_identity(target.path)
+    for what, source in inputs:
+        if source is None or str(source) in ("", "-"):
+            continue
+        theirs = _input_identity(source)
+        if theirs is None:
+            continue
+        clash = mine is not None and mine[:2] == theirs[:2]
+        if not clash and theirs[2]:
+            try:
+                inside = os.path.realpath(source)
+                clash = os.path.commonpath([inside, os.fspath(target.path)]) == inside
+            except (OSError, ValueError):
+                clash = False
+            if clash:
+                raise AxxbError(
+                    f"{option} {output} is inside {what} ({source}), a bag directory read by "
+                    "this run; write the result outside it"
+                )
+        if clash:
+            raise AxxbError(
+                f"{option} {output} is the same file as {what} ({source}); the run would "
+                "overwrite its own input: write the result to another file"
+            )
+
 
 def _target_mode(path: Path) -> int:
     try:
@@ -246,35 +410,106 @@ def _os_error_message(path: Path, err: OSError) -> str:
         return f"{path}: permission denied; choose a writable output path"
     if err.errno == errno.ENOENT:
         return f"{path}: cannot create a file in {path.parent}; choose another output path"
+    if err.errno == errno.ENAMETOOLONG:
+        return f"{path}: the path or a file name in it is too long; choose a shorter one"
+    if err.errno == errno.EPIPE:
+        return f"{path}: the reader closed the pipe before the output was written"
+    if err.errno == errno.EBADF:
+        return f"{path}: the file descriptor is closed; give -o a file name"
     return f"{path}: cannot write: {err.strerror or err}"
 
 
-def write_atomic(path: str | os.PathLike[str], data: str | bytes) -> Path:
-    """Write ``data`` to ``path`` all-or-nothing.
+def _temp_prefix(name: str, directory: Path) -> str:
+    """``.<name>.`` shortened so that the temporary name fits the file system's NAME_MAX."""
+    room = _name_max(directory) - len(".") - len(".") - _TEMP_RANDOM - len(_TEMP_SUFFIX)
+    shortened = name
+    while len(os.fsencode(shortened)) > room:
+        shortened = shortened[:-1]
+    return f".{shortened}."
 
-    The bytes go to a temporary file in the same directory, are flushed and fsynced,
-    and the file is renamed over ``path`` (:func:`os.replace`, atomic on POSIX). On any
-    failure (including KeyboardInterrupt) the temporary file is removed and ``path`` is
-    left as it was. An existing file's permission bits are kept.
+
+def _write_all(fd: int, payload: bytes) -> None:
+    view = memoryview(payload)
+    while view:
+        written = os.write(fd, view)
+        view = view[written:]
+
+
+def _write_through(given: Path, target: OutputTarget, payload: bytes) -> Path:
+    """Write to a character device, a FIFO or an open descriptor, without replacing it."""
+    if target.kind == "fd":
+        fd = target.fd if target.fd is not None else -1
+        label = _FD_NAMES.get(fd, f"file descriptor {fd}")
+        if fd in stdstreams.closed_standard_fds():
+            raise AxxbError(
+                f"{given}: {label} is closed; give -o a file name or do not close {label}"
+            )
+        if fd == 1:
+            import sys
+
+            try:
+                if sys.stdout is not None:
+                    sys.stdout.flush()
+            except (OSError, ValueError):
+                pass
+        try:
+            _write_all(fd, payload)
+        except OSError as err:
+            if err.errno == errno.EBADF:
+                raise AxxbError(f"{given}: {label} is closed; give -o a file name") from None
+            raise AxxbError(_os_error_message(given, err)) from None
+        return given
+    try:
+        fd = os.open(target.path, os.O_WRONLY | getattr(os, "O_NOCTTY", 0))
+    except OSError as err:
+        raise AxxbError(_os_error_message(given, err)) from None
+    try:
+        _write_all(fd, payload)
+    except OSError as err:
+        raise AxxbError(_os_error_message(given, err)) from None
+    finally:
+        os.close(fd)
+    return given
+
+
+def write_atomic(path: str | os.PathLike[str], data: str | bytes) -> Path:
+    """Write ``data`` to ``path`` all-or-nothing, never destroying what ``path`` names.
+
+    A regular file or a missing path: the bytes go to a temporary file in the same
+    directory (its name shortened to fit NAME_MAX), are flushed and fsynced, and the file
+    is renamed over the destination (:func:`os.replace`, atomic on POSIX). On any failure
+    (including KeyboardInterrupt) the temporary file is removed and the destination is
+    left as it was. An existing file's permission bits (and, for root, its owner) are
+    kept. A symbolic link is followed: the file it points to is replaced, the link stays.
+    A character device (``/dev/null``), a FIFO or ``/dev/stdout`` (``/dev/fd/N``) is
+    written through, never replaced. Directories, block devices and sockets are refused.
+
+    Returns the path written (the link's target for a symbolic link).
 
     Raises:
         AxxbError: the directory does not exist, ``path`` is a directory, permission is
-            denied, the disk is full, or any other OS error (one line naming ``path``).
+            denied, the disk is full, the name is too long, or any other OS error (one
+            line naming ``path``).
     """
-    dest = Path(path)
+    given = Path(path)
     payload = data.encode("utf-8") if isinstance(data, str) else bytes(data)
+    target = resolve_output(given)
+    if target.kind != "file":
+        return _write_through(given, target, payload)
+    dest = target.path
     parent = dest.parent
-    if dest.is_dir():
-        raise AxxbError(f"{dest}: is a directory; give a file name to write to")
     if not parent.exists():
-        raise AxxbError(f"{dest}: directory {parent} does not exist; create it first")
+        raise AxxbError(f"{given}: directory {parent} does not exist; create it first")
     if not parent.is_dir():
-        raise AxxbError(f"{dest}: {parent} is not a directory")
+        raise AxxbError(f"{given}: {parent} is not a directory")
     mode = _target_mode(dest)
+    owner = _target_owner(dest)
     try:
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=parent)
+        fd, tmp_name = tempfile.mkstemp(
+            prefix=_temp_prefix(dest.name, parent), suffix=_TEMP_SUFFIX, dir=parent
+        )
     except OSError as err:
-        raise AxxbError(_os_error_message(dest, err)) from None
+        raise AxxbError(_os_error_message(given, err)) from None
     tmp = Path(tmp_name)
     try:
         with os.fdopen(fd, "wb") as handle:
@@ -282,15 +517,31 @@ def write_atomic(path: str | os.PathLike[str], data: str | bytes) -> Path:
             handle.flush()
             os.fsync(handle.fileno())
         os.chmod(tmp, mode)
+        if owner is not None:
+            try:
+                os.chown(tmp, *owner)
+            except OSError:
+                pass
         os.replace(tmp, dest)
     except OSError as err:
         tmp.unlink(missing_ok=True)
-        raise AxxbError(_os_error_message(dest, err)) from None
+        raise AxxbError(_os_error_message(given, err)) from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
     _fsync_directory(parent)
     return dest
+
+
+def _target_owner(path: Path) -> tuple[int, int] | None:
+    """(uid, gid) of an existing file when running as root (to keep it), else None."""
+    if not hasattr(os, "geteuid") or os.geteuid() != 0:
+        return None
+    try:
+        info = path.stat()
+    except OSError:
+        return None
+    return info.st_uid, info.st_gid
 
 
 def _fsync_directory(directory: Path) -> None:
