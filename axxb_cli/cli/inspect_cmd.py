@@ -7,7 +7,7 @@ from typing import Any
 
 import click
 
-from axxb_cli.cli.options import QUAT_ORDERS, TIME_SOURCES
+from axxb_cli.cli.options import QUAT_ORDERS, TIME_SOURCES, FiniteFloat
 from axxb_cli.errors import AxxbError
 
 
@@ -157,8 +157,8 @@ def inspect(file: str, as_json: bool, columns: str | None, quat_order: str | Non
     show_default=True,
     help="header.stamp or the log's receive time.",
 )
-@click.option("--start", type=float, metavar="SECONDS", help="Drop poses before this time.")
-@click.option("--end", type=float, metavar="SECONDS", help="Drop poses after this time.")
+@click.option("--start", type=FiniteFloat(), metavar="SECONDS", help="Drop poses before this time.")
+@click.option("--end", type=FiniteFloat(), metavar="SECONDS", help="Drop poses after this time.")
 @click.option("--invert", is_flag=True, help="Invert every pose before writing.")
 @click.option("--columns", metavar="LIST", help="CSV input: column override, as for solve.")
 @click.option("--quat-order", type=click.Choice(QUAT_ORDERS), help="CSV input: quaternion order.")

@@ -487,7 +487,7 @@ def bootstrap_options(func: F) -> F:
             f"{DEFAULT_BOOTSTRAP} for recordings (pose streams sampled along a trajectory; "
             "about 1.3 s on a 40 s recording), 0 for motion files and independent draws. "
             "At most what memory holds: about 1 kB per resample plus 24 bytes per resample "
-            "and motion (0.5 kB with batch2 / kronecker).",
+            "and motion (0.4 kB with batch2 / kronecker).",
         ),
         click.option(
             "--bootstrap-scheme",

@@ -39,11 +39,13 @@ EXPERIMENT_BYTES_PER_RESULT = 5120
 EXPERIMENT_BYTES_PER_RECORD = 1024
 #: The bootstrap: bytes per replicate whatever the data (means, covariances, the
 #: replicate's X), and per (replicate x motion): the multiplicity weights of both sets
-#: (float64, with the int64 counts and the copy of the usable rows at the peak), and for
-#: the methods solved per replicate (batch2, kronecker) also the resampled motions.
+#: (float64, with the int64 counts and the copy of the usable rows at the peak; measured
+#: 29 kB per resample of 1453 + 437 motions with batch, estimated 46 kB), and for the
+#: methods solved per replicate (batch2, kronecker) also the stacked resampled sets (128
+#: bytes a motion) and the solver's work arrays of that size.
 BOOTSTRAP_BYTES_PER_REPLICATE = 1024
 BOOTSTRAP_BYTES_PER_WEIGHT = 24
-BOOTSTRAP_BYTES_PER_RESAMPLED_MOTION = 24 + 4 * 128
+BOOTSTRAP_BYTES_PER_RESAMPLED_MOTION = 24 + 3 * 128
 #: Methods whose bootstrap replicates are solved from resampled motion sets.
 RESAMPLING_METHODS = ("batch2", "kronecker")
 

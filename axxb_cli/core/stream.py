@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from axxb_cli.errors import AxxbError
+
 
 def sort_and_deduplicate(
     t: np.ndarray,
@@ -121,3 +123,30 @@ class PoseStream:
         }
         values.update(changes)
         return PoseStream(**values)  # type: ignore[arg-type]
+
+
+def require_distinct_stamps(stream: PoseStream, minimum: int = 2) -> None:
+    """Refuse a pose stream with fewer than ``minimum`` poses of distinct stamps.
+
+    The documented message ``<stream>: at least two poses with distinct stamps are
+    needed``, with how many there are and, when the reader dropped rows repeating a
+    stamp (all-equal stamps), that warning too, since a failing run prints no warnings.
+    Streams of motions (``kind == "motions"``) are not checked: the solvers count them.
+
+    Raises:
+        AxxbError: the stream has no pose, or fewer than ``minimum`` distinct stamps.
+    """
+    if stream.kind != "poses" or len(stream) >= minimum:
+        return
+    if len(stream) == 0:
+        raise AxxbError(f"{stream.name}: the stream has no poses")
+    dropped = [w for w in stream.warnings if "repeating an earlier timestamp" in w]
+    detail = f"; {dropped[0]}" if dropped else ""
+    prefix = f"{stream.name}: "
+    if detail.startswith(f"; {prefix}"):
+        detail = "; " + detail[len(prefix) + 2 :]
+    count = "1 pose" if len(stream) == 1 else f"{len(stream)} poses"
+    raise AxxbError(
+        f"{stream.name}: at least two poses with distinct stamps are needed, the stream has "
+        f"{count} (stamp {stream.t[0]:.6f} s){detail}"
+    )

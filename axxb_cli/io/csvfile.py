@@ -56,7 +56,7 @@ from __future__ import annotations
 import csv
 import io
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -73,6 +73,13 @@ QUAT_REJECT_TOL = 1e-2
 ROT_SILENT_TOL = 1e-3
 ROT_REJECT_TOL = 1e-2
 LAST_ROW_TOL = 1e-6
+#: Largest position magnitude accepted (in the file's length unit): no unit used for
+#: hand-eye calibration gets near it, and beyond it the solvers' squared and higher
+#: products of positions approach float64's range (1e300 positions gave overflow).
+MAX_POSITION = 1e12
+#: Largest |time| accepted, in seconds after the unit conversion (year 5138; unlabelled
+#: values >= 1e11 are read as milliseconds anyway).
+MAX_TIME_S = 1e11
 
 QUAT_ORDERS = ("xyzw", "wxyz")
 KINDS = ("poses", "motions")
@@ -155,15 +162,17 @@ def read_csv_stream(
     order = _check_choice(quat_order or "xyzw", QUAT_ORDERS, "quaternion order", name)
     if kind is not None:
         _check_choice(kind, KINDS, "kind", name)
-    raw, text = _read_file(Path(path), name)
+    warnings: list[str] = []
+    raw, text = _read_file(Path(path), name, warnings)
+    raw, text = _normalise_separators(raw, text, name, warnings)
     lines = _split_lines(raw, text, name)
     layout = _choose_layout(lines, columns, order, name)
     _check_counts(lines, layout.n_columns, name)
     table = _parse_table(lines, layout, name)
-    warnings: list[str] = []
     t_raw = table[layout.t_column]
     values = np.column_stack([table[c] for c in layout.value_columns]).astype(np.float64)
     t = _seconds(t_raw, layout.t_scale, layout.t_column, name, warnings)
+    _check_magnitudes(t, values, layout, lines.numbers, name)
     if layout.matrix:
         poses = _poses_from_matrices(values, lines.numbers, name, warnings)
     else:
@@ -189,8 +198,30 @@ def _check_choice(value: str, choices: tuple[str, ...], what: str, name: str) ->
 # --- bytes to lines ------------------------------------------------------------------------
 
 
-def _read_file(path: Path, name: str) -> tuple[bytes, str]:
-    """The file's bytes and text, checked to be non-empty UTF-8 text that is not a log."""
+def _utf16_codec(data: bytes) -> str | None:
+    """ "utf-16" (byte-order mark), "utf-16-le" / "utf-16-be" (ASCII text with every other
+    byte zero, as Windows tools write it), else None."""
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        return "utf-16"
+    head = data[:4096]
+    if len(head) < 4 or len(head) % 2:
+        head = head[: len(head) - len(head) % 2]
+    if len(head) < 4:
+        return None
+    even, odd = head[0::2], head[1::2]
+    if not odd.strip(b"\x00") and b"\x00" not in even:
+        return "utf-16-le"
+    if not even.strip(b"\x00") and b"\x00" not in odd:
+        return "utf-16-be"
+    return None
+
+
+def _read_file(path: Path, name: str, warnings: list[str] | None = None) -> tuple[bytes, str]:
+    """The file's bytes and text, checked to be non-empty text that is not a log.
+
+    UTF-8 (with or without a byte-order mark) and UTF-16 (as Windows tools save "Unicode
+    text") are read; the bytes returned are then the text's UTF-8 encoding.
+    """
     try:
         if path.exists() and not path.is_dir() and not path.is_file():
             raise AxxbError(f"{name}: {NOT_REGULAR_FILE}")
@@ -209,6 +240,21 @@ def _read_file(path: Path, name: str) -> tuple[bytes, str]:
         raise AxxbError(f"{name}: cannot read the file ({exc.strerror or exc})") from None
     if not data:
         raise AxxbError(f"{name}: the file is empty; expected rows of t x y z qx qy qz qw")
+    codec = _utf16_codec(data)
+    if codec is not None:
+        try:
+            text = data.decode(codec)
+        except UnicodeDecodeError as exc:
+            raise AxxbError(
+                f"{name}: looks like UTF-16 text but byte {exc.start} does not decode "
+                f"({exc.reason}); save the file as UTF-8"
+            ) from None
+        text = text.lstrip("\ufeff")
+        if warnings is not None:
+            warnings.append(f"{name}: read as UTF-16 text ({codec.upper()})")
+        data = text.encode("utf-8")
+        if _CONTROL_BYTES.search(data) is None:
+            return data, text
     claimed = signatures.claimed(data)
     if claimed is not None:
         raise AxxbError(
@@ -232,6 +278,79 @@ def _read_file(path: Path, name: str) -> tuple[bytes, str]:
             f"{exc.start}); a binary file, or save it as UTF-8"
         ) from None
     return data, text
+
+
+_DECIMAL_COMMA_NUMBER = re.compile(r"^[-+]?\d+(,\d+)?([eE][-+]?\d+)?$")
+
+
+def _transform_data_lines(text: str, change: Callable[[str], str]) -> str:
+    """``change(line)`` applied to every line that is not a ``#`` comment."""
+    return "\n".join(
+        line if line.lstrip(" \t").startswith("#") else change(line) for line in text.split("\n")
+    )
+
+
+def _normalise_separators(
+    raw: bytes, text: str, name: str, warnings: list[str]
+) -> tuple[bytes, str]:
+    """Quoted cells, semicolon separators and decimal commas turned into plain CSV.
+
+    * ``"1.5","2.0"``: the quotes are removed (spreadsheet exports quote every cell).
+    * ``1.5;2.0;...``: semicolons read as the separator.
+    * ``1,5;2,0;...`` (semicolons and no decimal point in any number) and ``1,5 2,0 ...``
+      (whitespace-separated, every value a decimal-comma number): the commas are read as
+      decimal points, with a warning. Semicolons with decimal points *and* commas in the
+      numbers are ambiguous and refused with a message about the separator.
+    """
+    if "\r" in text:
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
+    body = [
+        line.strip(" \t") for line in text.split("\n") if line.strip(" \t")[:1] not in ("", "#")
+    ]
+    if not body:
+        return raw, text
+    sample = next((line for line in body[:3] if any(c.isdigit() for c in line)), body[0])
+    changed = False
+    if '"' in sample:
+        text = _transform_data_lines(text, lambda line: line.replace('"', ""))
+        sample = sample.replace('"', "")
+        body = [line.replace('"', "") for line in body]
+        changed = True
+    if ";" in sample:
+        if "," in sample:
+            rows = body[1:] if not any(_is_number(c) for c in body[0].split(";")) else body
+            if any("." in row for row in rows):
+                raise AxxbError(
+                    f"{name}: semicolon-separated values with both decimal points and commas "
+                    "in the numbers; the separator is ambiguous: save the file with comma "
+                    "separators and decimal points"
+                )
+            text = _transform_data_lines(
+                text, lambda line: line.replace(",", ".").replace(";", ",")
+            )
+            warnings.append(
+                f"{name}: semicolon-separated values with decimal commas; the commas were "
+                "read as decimal points"
+            )
+        else:
+            text = _transform_data_lines(text, lambda line: line.replace(";", ","))
+        changed = True
+    elif "," in sample:
+        blank_tokens = _BLANKS.split(sample)
+        if (
+            len(blank_tokens) in (8, 13, 17)
+            and sample.count(",") + 1 not in (8, 13, 17)
+            and all(_DECIMAL_COMMA_NUMBER.match(token) for token in blank_tokens)
+        ):
+            text = _transform_data_lines(text, lambda line: line.replace(",", "."))
+            warnings.append(
+                f"{name}: whitespace-separated values with decimal commas; the commas were "
+                "read as decimal points"
+            )
+            changed = True
+    if not changed:
+        return raw, text
+    return text.encode("utf-8"), text
 
 
 def _tokens(line: str, comma: bool) -> list[str]:
@@ -451,6 +570,52 @@ def _choose_layout(
 # --- cells -----------------------------------------------------------------------------------
 
 
+def _column_roles(layout: _Layout) -> dict[int, str]:
+    """What each used file column holds, for messages: time, position x, quaternion w, ..."""
+    roles = {layout.t_column: "time"}
+    if layout.matrix:
+        for k, column in enumerate(layout.value_columns):
+            row, col = divmod(k, 4)
+            roles[column] = (
+                f"translation {'xyz'[row]}" if col == 3 else f"rotation entry ({row + 1},{col + 1})"
+            )
+    else:
+        names = ["position x", "position y", "position z"]
+        names += ["quaternion x", "quaternion y", "quaternion z", "quaternion w"]
+        roles.update(zip(layout.value_columns, names, strict=True))
+    return roles
+
+
+def _check_magnitudes(
+    t: np.ndarray, values: np.ndarray, layout: _Layout, numbers: np.ndarray, name: str
+) -> None:
+    """Times within MAX_TIME_S and positions within MAX_POSITION, else the first bad cell."""
+    late = np.flatnonzero(np.abs(t) > MAX_TIME_S)
+    if late.size:
+        row = int(late[0])
+        raise AxxbError(
+            f"{name}: line {numbers[row]}, column {layout.t_column + 1} (time): {t[row]:.6g} s "
+            f"is beyond {MAX_TIME_S:g} s; check the time column and its unit (name it e.g. "
+            "'t [ns]' for nanoseconds)"
+        )
+    if layout.matrix:
+        position_indices = [3, 7, 11]
+    else:
+        position_indices = [0, 1, 2]
+    positions = values[:, position_indices]
+    far = np.flatnonzero(np.any(np.abs(positions) > MAX_POSITION, axis=1))
+    if far.size:
+        row = int(far[0])
+        axis = int(np.flatnonzero(np.abs(positions[row]) > MAX_POSITION)[0])
+        column = layout.value_columns[position_indices[axis]]
+        role = _column_roles(layout)[column]
+        value = positions[row, axis]
+        raise AxxbError(
+            f"{name}: line {numbers[row]}, column {column + 1} ({role}): {value:.6g} is beyond "
+            f"{MAX_POSITION:g} in magnitude; check the columns (--columns) and the length unit"
+        )
+
+
 def _check_counts(lines: _Lines, expected: int, name: str) -> None:
     """Every data line has ``expected`` values, or an error naming the first line that has not."""
     if lines.comma:
@@ -492,8 +657,11 @@ def _parse_table(lines: _Lines, layout: _Layout, name: str) -> dict[int, np.ndar
     if frame.shape[0] != n:  # pragma: no cover - guarded by the line checks
         raise AxxbError(f"{name}: cannot parse the rows (read {frame.shape[0]} of {n})")
     table: dict[int, np.ndarray] = {}
+    roles = _column_roles(layout)
     for column in used:
-        table[column] = _numeric_column(frame[column], column, lines.numbers, name)
+        table[column] = _numeric_column(
+            frame[column], column, lines.numbers, name, roles.get(column)
+        )
     return table
 
 
@@ -519,8 +687,12 @@ def _read_frame(
         raise AxxbError(f"{name}: cannot parse the rows ({first})") from None
 
 
-def _numeric_column(series: pd.Series, column: int, numbers: np.ndarray, name: str) -> np.ndarray:
-    """A column as int64 or float64, or an error naming the first bad cell's line and column."""
+def _numeric_column(
+    series: pd.Series, column: int, numbers: np.ndarray, name: str, role: str | None = None
+) -> np.ndarray:
+    """A column as int64 or float64, or an error naming the first bad cell's line and column
+    (and what the column holds, ``role``: "position x", "quaternion w", "time")."""
+    where = f"column {column + 1} ({role})" if role else f"column {column + 1}"
     dtype = series.dtype
     if isinstance(dtype, np.dtype) and dtype.kind in "iuf":
         values = series.to_numpy()
@@ -534,7 +706,7 @@ def _numeric_column(series: pd.Series, column: int, numbers: np.ndarray, name: s
             shown = cell if len(cell) <= 24 else cell[:21] + "..."
             what = "NaN (not a number)" if _is_number(cell) else "not a number"
             raise AxxbError(
-                f"{name}: line {numbers[row]}, column {column + 1}: {shown!r} is {what}; "
+                f"{name}: line {numbers[row]}, {where}: {shown!r} is {what}; "
                 "every cell used must be a finite number"
             )
         values = converted.to_numpy()
@@ -545,7 +717,7 @@ def _numeric_column(series: pd.Series, column: int, numbers: np.ndarray, name: s
         if infinite.size:
             row = int(infinite[0])
             raise AxxbError(
-                f"{name}: line {numbers[row]}, column {column + 1}: value {values[row]} is not "
+                f"{name}: line {numbers[row]}, {where}: value {values[row]} is not "
                 "finite (NaN or inf); fix or remove the row"
             )
     return values
