@@ -290,6 +290,20 @@ def _transform_data_lines(text: str, change: Callable[[str], str]) -> str:
     )
 
 
+def _first_data_lines(text: str, count: int) -> list[str]:
+    """The first ``count`` stripped lines that are neither blank nor ``#`` comments."""
+    found: list[str] = []
+    start = 0
+    while len(found) < count and start <= len(text):
+        end = text.find("\n", start)
+        end = len(text) if end < 0 else end
+        line = text[start:end].strip(" \t\r")
+        if line and line[0] != "#":
+            found.append(line)
+        start = end + 1
+    return found
+
+
 def _normalise_separators(
     raw: bytes, text: str, name: str, warnings: list[str]
 ) -> tuple[bytes, str]:
@@ -302,24 +316,25 @@ def _normalise_separators(
       decimal points, with a warning. Semicolons with decimal points *and* commas in the
       numbers are ambiguous and refused with a message about the separator.
     """
+    head = _first_data_lines(text, 3)
+    if not head:
+        return raw, text
+    sample = next((line for line in head if any(c.isdigit() for c in line)), head[0])
+    if '"' not in sample and ";" not in sample and "," not in sample:
+        return raw, text  # whitespace-separated with decimal points: the common case
     if "\r" in text:
         text = text.replace("\r\n", "\n").replace("\r", "\n")
-    body = [
-        line.strip(" \t") for line in text.split("\n") if line.strip(" \t")[:1] not in ("", "#")
-    ]
-    if not body:
-        return raw, text
-    sample = next((line for line in body[:3] if any(c.isdigit() for c in line)), body[0])
     changed = False
     if '"' in sample:
         text = _transform_data_lines(text, lambda line: line.replace('"', ""))
         sample = sample.replace('"', "")
-        body = [line.replace('"', "") for line in body]
         changed = True
     if ";" in sample:
-        if "," in sample:
-            rows = body[1:] if not any(_is_number(c) for c in body[0].split(";")) else body
-            if any("." in row for row in rows):
+        body = [line for line in text.split("\n") if line.strip(" \t")[:1] not in ("", "#")]
+        if not any(_is_number(c.strip()) for c in body[0].split(";")):
+            body = body[1:]  # the header
+        if any("," in row for row in body):
+            if any("." in row for row in body):
                 raise AxxbError(
                     f"{name}: semicolon-separated values with both decimal points and commas "
                     "in the numbers; the separator is ambiguous: save the file with comma "
@@ -576,9 +591,12 @@ def _column_roles(layout: _Layout) -> dict[int, str]:
     if layout.matrix:
         for k, column in enumerate(layout.value_columns):
             row, col = divmod(k, 4)
-            roles[column] = (
-                f"translation {'xyz'[row]}" if col == 3 else f"rotation entry ({row + 1},{col + 1})"
-            )
+            if row == 3:
+                roles[column] = f"last row entry {col + 1}"
+            elif col == 3:
+                roles[column] = f"translation {'xyz'[row]}"
+            else:
+                roles[column] = f"rotation entry ({row + 1},{col + 1})"
     else:
         names = ["position x", "position y", "position z"]
         names += ["quaternion x", "quaternion y", "quaternion z", "quaternion w"]
