@@ -177,3 +177,17 @@ def test_all_equal_stamps_through_solve(tmp_path: Path, rows: np.ndarray) -> Non
     assert_cli_error(
         run_cli("solve", good, same), 1, "at least two poses with distinct stamps", "dropped"
     )
+
+
+def test_check_magnitudes_for_the_log_readers() -> None:
+    """core.stream.check_magnitudes: the bounds of the CSV reader for any stream."""
+    from axxb_cli.core.stream import check_magnitudes
+
+    poses = np.tile(np.eye(4), (3, 1, 1))
+    check_magnitudes(PoseStream(np.arange(3.0), poses, source="run.bag", topic="/p"))
+    far = poses.copy()
+    far[1, 0, 3] = 1e300
+    with pytest.raises(AxxbError, match=r"run.bag \[/p\]: message 2: position \(1e\+300"):
+        check_magnitudes(PoseStream(np.arange(3.0), far, source="run.bag", topic="/p"), "message")
+    with pytest.raises(AxxbError, match="message 3: time nan"):
+        check_magnitudes(PoseStream([0.0, 1.0, np.nan], poses, source="x"), "message")

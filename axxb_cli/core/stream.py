@@ -8,6 +8,14 @@ import numpy as np
 
 from axxb_cli.errors import AxxbError
 
+#: Largest position magnitude a reader accepts (in the input's length unit): no unit used
+#: for hand-eye calibration gets near it, and beyond it the solvers' squared and higher
+#: products of positions approach float64's range (1e300 positions overflowed).
+MAX_POSITION = 1e12
+#: Largest |time| a reader accepts, in seconds (year 5138; the CSV reader takes unlabelled
+#: values >= 1e11 to be milliseconds).
+MAX_TIME_S = 1e11
+
 
 def sort_and_deduplicate(
     t: np.ndarray,
@@ -150,3 +158,33 @@ def require_distinct_stamps(stream: PoseStream, minimum: int = 2) -> None:
         f"{stream.name}: at least two poses with distinct stamps are needed, the stream has "
         f"{count} (stamp {stream.t[0]:.6f} s){detail}"
     )
+
+
+def check_magnitudes(stream: PoseStream, unit: str = "sample") -> None:
+    """Refuse stamps beyond MAX_TIME_S and positions beyond MAX_POSITION (also NaN / inf).
+
+    For readers that cannot name a file line (logs, TF chains): the message names the
+    stream and the 1-based ``unit`` (e.g. ``"message"``). The CSV reader checks the same
+    bounds with line and column.
+
+    Raises:
+        AxxbError: ``<stream>: <unit> <k>: position <v> is beyond 1e+12 ...`` or the time.
+    """
+    t = np.asarray(stream.t, dtype=np.float64)
+    positions = np.asarray(stream.poses, dtype=np.float64)[:, :3, 3]
+    with np.errstate(invalid="ignore"):
+        late = np.flatnonzero(~(np.abs(t) <= MAX_TIME_S))
+        far = np.flatnonzero(~np.all(np.abs(positions) <= MAX_POSITION, axis=1))
+    if late.size:
+        k = int(late[0])
+        raise AxxbError(
+            f"{stream.name}: {unit} {k + 1}: time {t[k]:.6g} s is beyond {MAX_TIME_S:g} s or "
+            "not finite; check the stamps and their unit"
+        )
+    if far.size:
+        k = int(far[0])
+        shown = ", ".join(f"{v:.6g}" for v in positions[k])
+        raise AxxbError(
+            f"{stream.name}: {unit} {k + 1}: position ({shown}) "
+            f"is beyond {MAX_POSITION:g} in magnitude or not finite; check the length unit"
+        )

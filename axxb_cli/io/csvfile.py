@@ -64,6 +64,7 @@ import numpy as np
 import pandas as pd
 from scipy.spatial.transform import Rotation
 
+from axxb_cli.core import stream as stream_bounds
 from axxb_cli.core.stream import PoseStream, sort_and_deduplicate
 from axxb_cli.errors import AxxbError
 from axxb_cli.io import signatures
@@ -73,13 +74,9 @@ QUAT_REJECT_TOL = 1e-2
 ROT_SILENT_TOL = 1e-3
 ROT_REJECT_TOL = 1e-2
 LAST_ROW_TOL = 1e-6
-#: Largest position magnitude accepted (in the file's length unit): no unit used for
-#: hand-eye calibration gets near it, and beyond it the solvers' squared and higher
-#: products of positions approach float64's range (1e300 positions gave overflow).
-MAX_POSITION = 1e12
-#: Largest |time| accepted, in seconds after the unit conversion (year 5138; unlabelled
-#: values >= 1e11 are read as milliseconds anyway).
-MAX_TIME_S = 1e11
+#: Largest position magnitude and |time| (s) accepted: core.stream's bounds for every reader.
+MAX_POSITION = stream_bounds.MAX_POSITION
+MAX_TIME_S = stream_bounds.MAX_TIME_S
 
 QUAT_ORDERS = ("xyzw", "wxyz")
 KINDS = ("poses", "motions")
