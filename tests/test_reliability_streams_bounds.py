@@ -177,7 +177,13 @@ def test_compare_trials_beyond_memory_is_refused_by_its_option_type() -> None:
     strict=True,
     reason="compare_cmd.py (the lead's) must declare --trials with type=options.trials_type()",
 )
-def test_compare_trials_beyond_memory_is_a_usage_error() -> None:
+def test_compare_trials_beyond_memory_is_a_usage_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    from axxb_cli.core import experiment
+
+    def must_not_run(**kwargs: object) -> None:
+        raise AssertionError("the experiment ran: --trials was not refused")
+
+    monkeypatch.setattr(experiment, "run_paper_experiment", must_not_run)
     refused_quickly("compare", "--trials", "1000000000000")
 
 
@@ -305,18 +311,27 @@ def test_non_finite_time_offset_gives_no_numpy_warnings() -> None:
 
 
 def _interpreter_start_seconds() -> float:
-    """How long the interpreter takes to start with this virtualenv's site (no axxb)."""
-    start = time.monotonic()
-    subprocess.run([sys.executable, "-c", "pass"], check=True, timeout=60)
-    return time.monotonic() - start
+    """How long the interpreter takes to start with this virtualenv's site (no axxb).
+
+    A SIGINT before that (while Python imports ``site``) is Python's, not axxb's: it may
+    print a KeyboardInterrupt traceback from site.py, which no program can prevent. The
+    slower of two runs, so that a busy machine does not shorten it.
+    """
+    spans = []
+    for _ in range(2):
+        start = time.monotonic()
+        subprocess.run([sys.executable, "-c", "pass"], check=True, timeout=60)
+        spans.append(time.monotonic() - start)
+    return max(spans)
 
 
 def test_ctrl_c_during_start_up_prints_no_traceback(sim: Path) -> None:
-    """SIGINT at steps through the first 0.3 s after the interpreter is up."""
+    """SIGINT at steps through the first 0.3 s after the interpreter is up (the console
+    script then imports axxb_cli, click and the commands: 0.15 s and more)."""
     ready = _interpreter_start_seconds()
     args = [str(CONSOLE_SCRIPT), "solve", str(HAND), str(EYE), "--bootstrap", "500"]
     outcomes = []
-    for delay in (0.0, 0.02, 0.04, 0.07, 0.1, 0.15, 0.2, 0.3):
+    for delay in (0.02, 0.04, 0.07, 0.1, 0.15, 0.2, 0.3):
         with interruptible(args) as process:
             time.sleep(ready + delay)
             process.send_signal(signal.SIGINT)
