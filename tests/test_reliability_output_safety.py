@@ -117,8 +117,10 @@ def test_an_output_inside_a_bag_directory_input_is_refused(tmp_path: Path) -> No
 )
 def test_solve_onto_an_input_is_refused(sim: Path) -> None:
     before = snapshot(sim)
-    result = run_cli("solve", sim / "A.csv", sim / "B.csv", "-o", sim / "truth.yaml")
-    assert_cli_error(result, 1, "same file as --truth")
+    a, b, truth = sim / "A.csv", sim / "B.csv", sim / "truth.yaml"
+    for target, what in ((truth, "--truth"), (a, "A"), (b, "B")):
+        result = run_cli("solve", a, b, "--truth", truth, "-o", target, "--format", "yaml")
+        assert_cli_error(result, 1, f"same file as {what} ")
     assert snapshot(sim) == before
 
 

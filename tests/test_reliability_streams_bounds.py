@@ -370,3 +370,20 @@ def test_sigint_ignored_at_start_stays_ignored(sim: Path) -> None:
             process.communicate()
     assert process.returncode == 0, stderr
     assert stdout.startswith(b"method: batch")
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="solve (the lead's) must call core.limits.check_bootstrap(n_resamples, n_a, n_b, "
+    "method) once the motion sets (or the pose counts) are known, before bootstrapping",
+)
+def test_bootstrap_beyond_memory_on_a_recording(monkeypatch: pytest.MonkeyPatch) -> None:
+    """10^7 resamples pass the option's check (3 + 3 motions) but not the data's."""
+    from axxb_cli.core import uncertainty
+
+    def must_not_run(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the bootstrap ran: --bootstrap was not refused")
+
+    monkeypatch.setattr(uncertainty, "bootstrap", must_not_run)
+    result = run_cli("solve", HAND, EYE, "--bootstrap", "10000000")
+    assert_cli_error(result, 2, "'--bootstrap'", "A and", "B motions", "give at most")

@@ -111,7 +111,10 @@ class AxxbGroup(click.Group):
             code = err.exit_code
         except LimitError as err:
             # a count beyond what memory holds, found after parsing: a usage error
-            click.BadParameter(str(err), param_hint=f"'{err.option}'").show()
+            message = str(err)
+            if message.startswith(f"{err.option} "):
+                message = message[len(err.option) + 1 :]
+            click.BadParameter(message, param_hint=f"'{err.option}'").show()
             code = click.BadParameter.exit_code
         except console.StdoutError as err:
             # the result could not be written to stdout (closed, /dev/full, I/O error);
