@@ -387,3 +387,22 @@ def test_bootstrap_beyond_memory_on_a_recording(monkeypatch: pytest.MonkeyPatch)
     monkeypatch.setattr(uncertainty, "bootstrap", must_not_run)
     result = run_cli("solve", HAND, EYE, "--bootstrap", "10000000")
     assert_cli_error(result, 2, "'--bootstrap'", "A and", "B motions", "give at most")
+
+
+def test_ctrl_c_inside_an_import_wrapped_by_python_is_an_interrupt(
+    sim: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Python 3.11 wraps a KeyboardInterrupt raised while a class is created (numpy's
+    finfo, on import) into a RuntimeError: still 'interrupted', exit 130."""
+    from axxb_cli.cli import pipeline
+
+    def interrupted_import(*args: object, **kwargs: object) -> None:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as err:
+            raise RuntimeError("Error calling __set_name__ on 'cached_property'") from err
+
+    monkeypatch.setattr(pipeline, "read_streams", interrupted_import)
+    result = run_cli("solve", sim / "A.csv", sim / "B.csv")
+    assert result.exit_code == 130
+    assert stderr_lines(result.stderr) == ["axxb: interrupted"]

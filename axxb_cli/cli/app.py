@@ -56,6 +56,18 @@ def _startup_handler() -> Any:
     return current if current is entry.interrupted_at_startup else None
 
 
+def _caused_by_interrupt(err: BaseException) -> bool:
+    """True when a KeyboardInterrupt is in the exception's cause / context chain."""
+    seen: set[int] = set()
+    current: BaseException | None = err
+    while current is not None and id(current) not in seen:
+        if isinstance(current, KeyboardInterrupt):
+            return True
+        seen.add(id(current))
+        current = current.__cause__ or current.__context__
+    return False
+
+
 def _quiet_interrupts(startup_handler: Any) -> None:
     """A second Ctrl-C while reporting the first: exit at once, without a traceback."""
     if startup_handler is not None:
@@ -135,14 +147,21 @@ class AxxbGroup(click.Group):
             _silence_stdout()
             code = EXIT_DATA_ERROR
         except Exception as err:
-            if self.debug:
-                traceback.print_exc()
-            click.echo(
-                f"axxb: internal error: {type(err).__name__}: {_one_line(str(err))} "
-                "(a bug in axxb; rerun with --debug for the traceback and report it)",
-                err=True,
-            )
-            code = EXIT_DATA_ERROR
+            if _caused_by_interrupt(err):
+                # Ctrl-C inside an import: Python 3.11 wraps a KeyboardInterrupt raised
+                # while a class is created (numpy's finfo) into a RuntimeError
+                _quiet_interrupts(startup_handler)
+                click.echo("\naxxb: interrupted", err=True)
+                code = EXIT_INTERRUPTED
+            else:
+                if self.debug:
+                    traceback.print_exc()
+                click.echo(
+                    f"axxb: internal error: {type(err).__name__}: {_one_line(str(err))} "
+                    "(a bug in axxb; rerun with --debug for the traceback and report it)",
+                    err=True,
+                )
+                code = EXIT_DATA_ERROR
         finally:
             sys.stdout = saved_stdout
             if startup_handler is not None:
