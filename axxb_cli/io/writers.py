@@ -6,7 +6,13 @@
 * :func:`write_atomic` writes bytes or text to a temporary file in the destination's
   directory, fsyncs it and renames it over the destination with :func:`os.replace`: a
   failing or interrupted run never leaves a partial file, and an existing file is either
-  replaced whole or left byte-identical.
+  replaced whole or left byte-identical. Only regular files and missing paths are
+  replaced (:func:`resolve_output`): a character device, a FIFO or ``/dev/stdout`` is
+  written through, a symbolic link is followed to its target, a directory, block device
+  or socket is refused; a 255-byte name works (the temporary name is shortened).
+* :func:`check_output_not_input` refuses an output path that is an input of the same
+  run (same device and inode, or inside an input bag directory); commands call it with
+  their inputs before reading anything.
 * :func:`write_stream_csv` writes a :class:`~axxb_cli.core.stream.PoseStream` as
   ``t,x,y,z,qx,qy,qz,qw`` rows (seconds, Hamilton quaternion scalar last, ``%.17g``), which
   :mod:`axxb_cli.io.csvfile` reads back bit for bit up to the quaternion round trip.
