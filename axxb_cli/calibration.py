@@ -245,7 +245,12 @@ def calibrate(
         DegenerateMotionError (all :class:`~axxb_cli.errors.AxxbError`) when the data
         cannot give X.
     """
+    from axxb_cli.core import limits
+
     opts = resolve_options(options, overrides)
+    if opts.bootstrap:
+        sizes = [len(v) if isinstance(v, PoseStream) else np.shape(v)[0] for v in (a, b)]
+        limits.check_bootstrap(opts.bootstrap, sizes[0], sizes[1], opts.method)
     streams = prepare_streams(a, b, opts)
     n_resamples = pipeline.bootstrap_count(streams)
     result, sets = pipeline.solve_prepared(streams, opts.method)

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from axxb_cli.core.stream import PoseStream
+from axxb_cli.core.stream import PoseStream, require_distinct_stamps
 from axxb_cli.errors import AxxbError, SyncError, UsageError, option
 from axxb_cli.options import DEFAULT_BOOTSTRAP, CalibrationOptions
 
@@ -135,6 +135,8 @@ def condition(a: PoseStream, b: PoseStream, options: CalibrationOptions) -> Prep
                     f"{stream.name}: no poses between {lower} and {upper}; the stream "
                     f"covers {_time_range(original)}"
                 )
+    for stream in (a, b):
+        require_distinct_stamps(stream)
     return Prepared(a, b, options, [*a.warnings, *b.warnings])
 
 

@@ -163,11 +163,6 @@ def test_a_single_pose_gives_the_documented_message(tmp_path: Path, rows: np.nda
         require_distinct_stamps(stream.window(start=1e9))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="pipeline.read_streams (the lead's) must call core.stream.require_distinct_stamps "
-    "on each pose stream after the --start/--end window",
-)
 def test_all_equal_stamps_through_solve(tmp_path: Path, rows: np.ndarray) -> None:
     table = cells(rows)
     for c in table:

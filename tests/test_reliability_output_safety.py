@@ -110,11 +110,6 @@ def test_an_output_inside_a_bag_directory_input_is_refused(tmp_path: Path) -> No
     check_output_not_input(tmp_path / "X.yaml", [("A", bag)])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="solve_cmd.py (the lead's) must call writers.check_output_not_input(output, "
-    "[('A', a_file), ('B', b_file), ('--truth', truth)]) before reading",
-)
 def test_solve_onto_an_input_is_refused(sim: Path) -> None:
     before = snapshot(sim)
     a, b, truth = sim / "A.csv", sim / "B.csv", sim / "truth.yaml"

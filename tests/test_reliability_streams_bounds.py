@@ -173,10 +173,6 @@ def test_compare_trials_beyond_memory_is_refused_by_its_option_type() -> None:
     assert trials_type().convert("70", None, None) == 70
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="compare_cmd.py (the lead's) must declare --trials with type=options.trials_type()",
-)
 def test_compare_trials_beyond_memory_is_a_usage_error(monkeypatch: pytest.MonkeyPatch) -> None:
     from axxb_cli.core import experiment
 
@@ -372,11 +368,6 @@ def test_sigint_ignored_at_start_stays_ignored(sim: Path) -> None:
     assert stdout.startswith(b"method: batch")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="solve (the lead's) must call core.limits.check_bootstrap(n_resamples, n_a, n_b, "
-    "method) once the motion sets (or the pose counts) are known, before bootstrapping",
-)
 def test_bootstrap_beyond_memory_on_a_recording(monkeypatch: pytest.MonkeyPatch) -> None:
     """10^7 resamples pass the option's check (3 + 3 motions) but not the data's."""
     from axxb_cli.core import uncertainty

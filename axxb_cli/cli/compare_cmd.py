@@ -18,6 +18,7 @@ from axxb_cli.cli.options import (
     sigma_option,
     solver_names,
     stream_options,
+    trials_type,
 )
 
 EXPERIMENT_OPTIONS = ("generators", "rates", "trials", "n", "sigma", "seed")
@@ -49,7 +50,7 @@ EXPERIMENT_OPTIONS = ("generators", "rates", "trials", "n", "sigma", "seed")
 )
 @click.option(
     "--trials",
-    type=click.IntRange(min=1),
+    type=trials_type(),
     default=70,
     show_default=True,
     help="Experiment: trials per generator and rate.",
@@ -172,6 +173,7 @@ def _compare_experiment(
         format_experiment_summary,
         summarize_experiment,
     )
+    from axxb_cli.core import limits
     from axxb_cli.core.experiment import run_paper_experiment
     from axxb_cli.io.writers import to_json, write_atomic
 
@@ -200,6 +202,7 @@ def _compare_experiment(
         seed=seed,
         fit=fit,
     )
+    limits.check_experiment(trials, n, len(methods), len(generators) * len(rates))
     if sys.stderr.isatty():
         with click.progressbar(length=total, label="trials", file=sys.stderr) as bar:
             records = run_paper_experiment(**kwargs, progress=bar.update)
@@ -243,7 +246,7 @@ def _compare_files(
     from axxb_cli.cli.pipeline import read_streams
     from axxb_cli.cli.tables import format_aligned, format_method_results, format_stability
     from axxb_cli.comparison import compare_recordings
-    from axxb_cli.io.writers import dump, read_truth
+    from axxb_cli.io.writers import check_output_not_input, dump, read_truth
 
     out_format = result_format(output, None) if output else None
     read_options, options = split_options(stream_kwargs)
@@ -252,6 +255,7 @@ def _compare_files(
         from axxb_cli.figures import plot_format
 
         plot_fmt = plot_format(plot)
+    check_output_not_input(output, [("A", a_file), ("B", b_file), ("--truth", truth)])
     X_true = read_truth(truth) if truth else None
     files = a_file if a_file == b_file else f"{a_file} and {b_file}"
     with progress.status(f"reading {files}", enabled=not quiet):

@@ -115,7 +115,7 @@ def solve(
     from axxb_cli.cli.console import emit, note, result_format, warn
     from axxb_cli.cli.options import b_file_or_a, split_options
     from axxb_cli.cli.pipeline import read_streams
-    from axxb_cli.io.writers import dump, read_truth, write_atomic
+    from axxb_cli.io.writers import check_output_not_input, dump, read_truth, write_atomic
 
     if bootstrap == 1:
         raise click.BadParameter(
@@ -133,6 +133,7 @@ def solve(
     )
     read_options, options = split_options(stream_kwargs)
     b_file = b_file_or_a(a_file, b_file, read_options)
+    check_output_not_input(output, [("A", a_file), ("B", b_file), ("--truth", truth)])
     plot_fmt = None
     if plot:
         from axxb_cli.figures import plot_format
