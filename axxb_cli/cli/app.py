@@ -79,7 +79,7 @@ class AxxbGroup(click.Group):
 
     debug: bool = False
 
-    def main(  # type: ignore[override]
+    def main(
         self,
         args: Sequence[str] | None = None,
         prog_name: str | None = None,

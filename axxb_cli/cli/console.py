@@ -92,7 +92,7 @@ def guard_stdout() -> None:
     if isinstance(sys.stdout, GuardedStdout):
         return
     stream = None if sys.stdout is None or 1 in closed else sys.stdout
-    sys.stdout = GuardedStdout(stream)  # type: ignore[assignment]
+    sys.stdout = GuardedStdout(stream)
 
 
 def flush_stdout() -> None:

@@ -194,7 +194,7 @@ def simulate(
     X_given = parse_transform(x_value, "X")
     B0_given = parse_transform(b0_value, "B0")
     if seed is None:
-        seed = int(np.random.SeedSequence().entropy % (2**32))
+        seed = int(np.random.SeedSequence().entropy) % (2**32)  # type: ignore[arg-type]
     rng = np.random.default_rng(seed)
     X = X_given if X_given is not None else sim.random_transform(rng)
     B0 = B0_given if B0_given is not None else sim.random_transform(rng)

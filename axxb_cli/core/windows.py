@@ -108,6 +108,9 @@ def fit_rotation_to_windows(
 
 def _residuals(result: Result, X: np.ndarray) -> dict[str, float]:
     """The Eq. (17) and Eq. (18) residual metrics of ``X`` (as the key-equation solve)."""
+    assert result.mean_a is not None and result.mean_b is not None
+    assert result.cov_a is not None and result.cov_b is not None
+    cov_b = result.cov_b
     lhs, rhs = result.mean_a @ X, X @ result.mean_b
     rot = float(se3.rotation_angle((lhs[:3, :3] @ rhs[:3, :3].T)[None])[0])
     Ad = se3.adjoint(se3.inverse(X[None]))[0]
@@ -116,7 +119,7 @@ def _residuals(result: Result, X: np.ndarray) -> dict[str, float]:
         "rotation_residual_rad": rot,
         "translation_residual": float(np.linalg.norm(lhs[:3, 3] - rhs[:3, 3])),
         "covariance_residual": float(
-            np.linalg.norm(gap) / max(np.linalg.norm(result.cov_b), 1e-300)
+            float(np.linalg.norm(gap)) / max(float(np.linalg.norm(cov_b)), 1e-300)
         ),
     }
 
@@ -158,6 +161,7 @@ def apply_windows(
     rot_a = window_covariances(A, index_a, count, result.method)[:, :3, :3]
     rot_b = window_covariances(B, index_b, count, result.method)[:, :3, :3]
     R0 = result.X[:3, :3]
+    assert result.cov_a is not None and result.cov_b is not None
     R, _, _ = fit_rotation_to_windows(R0, rot_a, rot_b)
     t = translation_likelihood(R[None], result.cov_a[None], result.cov_b[None])[0]
     X = se3.make_transform(R, t)

@@ -274,7 +274,7 @@ def _iter_messages(
         conn, ns, raw = item
         if not isinstance(ns, int) or not isinstance(raw, bytes | bytearray | memoryview):
             raise _damaged(path, fmt, ValueError("a message has a non-integer time or no payload"))
-        yield conn, ns, raw
+        yield conn, ns, bytes(raw) if not isinstance(raw, bytes) else raw
 
 
 def _deserialize(reader: Any, raw: bytes, msgtype: str, path: Path, fmt: str) -> Any:

@@ -501,14 +501,16 @@ def _build_tf_messages(
         starts = [int(m.log_ns.min()) for m in [*others, *result] if m.log_ns.size]
         stamp_ns = min(starts) if starts else 0
         transforms = []
-        for edge in tf_static:
-            if edge.t is None:
+        for static in tf_static:
+            if static.t is None:
                 sec = np.array([stamp_ns // 1_000_000_000])
                 nsec = np.array([stamp_ns % 1_000_000_000])
             else:
-                sec, nsec = seconds_to_sec_nsec(dest, np.array([edge.t]))
+                sec, nsec = seconds_to_sec_nsec(dest, np.array([static.t]))
             transforms.append(
-                transform_msg(edge.parent, edge.child, sec[0], nsec[0], _pose_fields(edge.pose)[0])
+                transform_msg(
+                    static.parent, static.child, sec[0], nsec[0], _pose_fields(static.pose)[0]
+                )
             )
         payload = serialize(typestore, types[TF_MSGTYPE](transforms=transforms), TF_MSGTYPE, ros1)
         result.append(

@@ -184,7 +184,9 @@ def _ros2_directory_plan(path: Path, topic: str, msgtype: str) -> Plan:
     if len(plans) == 1:
         return plans[0]
     known = all(p.log_ns is not None for p in plans)
-    log_ns = concatenate([p.log_ns for p in plans]) if known and plans else None
+    log_ns = (
+        concatenate([p.log_ns for p in plans if p.log_ns is not None]) if known and plans else None
+    )
     return Plan(sum(p.n for p in plans), log_ns, _chained(plans))
 
 

@@ -320,7 +320,7 @@ class Decoder:
             self.t[where] = fields.t
         self.log_ns[where] = segment.log_ns
         self.frames[where] = fields.frames
-        if self.children is not None:
+        if self.children is not None and fields.children is not None:
             self.children[where] = fields.children
         _write_poses(self.poses, where, fields.values, self.block)
         self.written += m
@@ -494,8 +494,7 @@ def _write_poses(
     for begin in range(0, m, block):
         end = min(begin + block, m)
         # In place when the destination is contiguous, else through a scattered block.
-        contiguous = isinstance(where, slice)
-        if contiguous:
+        if isinstance(where, slice):
             out = poses[where.start + begin : where.start + end]
         else:
             out = np.empty((end - begin, 4, 4))
@@ -503,7 +502,7 @@ def _write_poses(
         out[:, :3, 3] = values[begin:end, :3]
         out[:, 3, :3] = 0.0
         out[:, 3, 3] = 1.0
-        if not contiguous:
+        if not isinstance(where, slice):
             poses[where[begin:end]] = out
 
 

@@ -116,8 +116,8 @@ def ros1_plan(path: Path, topic: str, msgtype: str, window_bytes: int) -> Plan:
             raise Unsupported("unexpected record in the bag index")
 
     chunks: list[Chunk] = []
-    for chunk_pos, counts in sorted(chunk_infos):
-        wanted = sum(counts.get(c, 0) for c in conn_ids)
+    for chunk_pos, per_conn in sorted(chunk_infos):
+        wanted = sum(per_conn.get(c, 0) for c in conn_ids)
         if wanted:
             chunks.append(_ros1_chunk(mapped, chunk_pos, len(counts), wanted, conn_ids))
 
@@ -182,15 +182,15 @@ def _ros1_message_payloads(
     the index gives.
     """
     first = int(positions[0])
-    (header_len,) = struct.unpack_from("<I", buffer, first)
+    (header_len,) = struct.unpack_from("<I", buffer, first)  # type: ignore[arg-type]
     fields_at: dict[str, tuple[int, int]] = {}  # name -> (value offset in record, size)
     pos, end = first + 4, first + 4 + header_len
     while pos < end:
-        (field_size,) = struct.unpack_from("<I", buffer, pos)
-        name = bytes(buffer[pos + 4 : pos + 4 + field_size]).partition(b"=")[0]
-        fields_at[name.decode()] = (
-            pos + 4 + len(name) + 1 - first,
-            field_size - len(name) - 1,
+        (field_size,) = struct.unpack_from("<I", buffer, pos)  # type: ignore[arg-type]
+        raw_name = bytes(buffer[pos + 4 : pos + 4 + field_size]).partition(b"=")[0]
+        fields_at[raw_name.decode()] = (
+            pos + 4 + len(raw_name) + 1 - first,
+            field_size - len(raw_name) - 1,
         )
         pos += 4 + field_size
     if (
