@@ -119,7 +119,7 @@ def ros1_plan(path: Path, topic: str, msgtype: str, window_bytes: int) -> Plan:
     for chunk_pos, per_conn in sorted(chunk_infos):
         wanted = sum(per_conn.get(c, 0) for c in conn_ids)
         if wanted:
-            chunks.append(_ros1_chunk(mapped, chunk_pos, len(counts), wanted, conn_ids))
+            chunks.append(_ros1_chunk(mapped, chunk_pos, len(per_conn), wanted, conn_ids))
 
     def records(buffer: np.ndarray, at: np.ndarray, times: np.ndarray) -> tuple:
         return _ros1_message_payloads(buffer, at, times, conn_ids)
