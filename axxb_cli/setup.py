@@ -42,6 +42,22 @@ def _paren(value: str | None) -> str:
     return f" ({value})" if value else ""
 
 
+def _pose_text(
+    body: str,
+    body_frame: str | None,
+    body_symbol: str,
+    parent: str,
+    parent_frame: str | None,
+    parent_symbol: str,
+) -> str:
+    """``pose of <body> (<frame>) in <parent> (<frame>): T_<parent>_<body>``, each symbol
+    the frame's name when known."""
+    return (
+        f"pose of {body}{_paren(body_frame)} in {parent}{_paren(parent_frame)}: "
+        f"T_{_name(parent_frame, parent_symbol)}_{_name(body_frame, body_symbol)}"
+    )
+
+
 def describe(
     frames: Mapping[str, str | None],
     setup: str | None = None,
@@ -62,27 +78,12 @@ def describe(
     if b_measures is not None:
         out["b_measures"] = b_measures
     if setup == "eye-in-hand":
-        out["X"] = (
-            f"pose of the camera{_paren(eye)} in the hand{_paren(hand)}: "
-            f"T_{_name(hand, 'hand')}_{_name(eye, 'camera')}"
-        )
-        out["Y"] = (
-            f"pose of the target{_paren(b_ref)} in the robot base{_paren(a_ref)}: "
-            f"T_{_name(a_ref, 'base')}_{_name(b_ref, 'target')}"
-        )
+        out["X"] = _pose_text("the camera", eye, "camera", "the hand", hand, "hand")
+        out["Y"] = _pose_text("the target", b_ref, "target", "the robot base", a_ref, "base")
     elif setup == "eye-to-hand":
-        out["X"] = (
-            f"pose of the camera{_paren(eye)} in the robot base{_paren(hand)}: "
-            f"T_{_name(hand, 'base')}_{_name(eye, 'camera')}"
-        )
-        out["Y"] = (
-            f"pose of the target{_paren(b_ref)} in the hand{_paren(a_ref)}: "
-            f"T_{_name(a_ref, 'hand')}_{_name(b_ref, 'target')}"
-        )
+        out["X"] = _pose_text("the camera", eye, "camera", "the robot base", hand, "base")
+        out["Y"] = _pose_text("the target", b_ref, "target", "the hand", a_ref, "hand")
     else:
-        out["X"] = (
-            f"pose of B's body{_paren(eye)} in A's body{_paren(hand)}: "
-            f"T_{_name(hand, 'hand')}_{_name(eye, 'eye')}"
-        )
+        out["X"] = _pose_text("B's body", eye, "eye", "A's body", hand, "hand")
         out["Y"] = f"pose of B's frame{_paren(b_ref)} in A's frame{_paren(a_ref)}: Y = P X Q^-1"
     return out

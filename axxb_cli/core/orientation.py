@@ -91,23 +91,24 @@ class OrientationTest:
     @property
     def mistaken(self) -> bool:
         """True when flipping one stream fits much better than the streams as given."""
-        given, other = self.given, self.best_other
-        if not math.isfinite(other):
-            return False
-        if not math.isfinite(given):
-            return True
-        return given > MISTAKE_RATIO * other and given - other > MISTAKE_MIN_DIFFERENCE
+        return _much_worse(self.given, self.best_other)
 
     @property
     def confirmed(self) -> bool:
         """True when the streams as given fit much better than flipping one (the mirror
         of :attr:`mistaken`): the parity is right and the data say so."""
-        given, other = self.given, self.best_other
-        if not math.isfinite(given):
-            return False
-        if not math.isfinite(other):
-            return True
-        return other > MISTAKE_RATIO * given and other - given > MISTAKE_MIN_DIFFERENCE
+        return _much_worse(self.best_other, self.given)
+
+
+def _much_worse(residual: float, than: float) -> bool:
+    """True when ``residual`` is much worse than ``than`` (by :data:`MISTAKE_RATIO` and
+    :data:`MISTAKE_MIN_DIFFERENCE`); an infinite ``than`` is never beaten, an infinite
+    ``residual`` always loses to a finite one."""
+    if not math.isfinite(than):
+        return False
+    if not math.isfinite(residual):
+        return True
+    return residual > MISTAKE_RATIO * than and residual - than > MISTAKE_MIN_DIFFERENCE
 
 
 def _flipped(stream: PoseStream, flip: bool) -> PoseStream:

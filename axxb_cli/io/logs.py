@@ -481,21 +481,6 @@ def describe_log(path: str | os.PathLike[str]) -> dict[str, Any]:
             if name in tf_names:
                 msg = _deserialize(reader, raw, conn.msgtype, p, fmt)
                 _add_tf_message(buffer, msg, ns, name, "header")
-        topic_rows = [
-            {
-                "name": name,
-                "msgtype": msgtype,
-                "count": counts.get(name, 0),
-                "t_start": log_ns_to_seconds(first[name]) if name in first else None,
-                "t_end": log_ns_to_seconds(last[name]) if name in last else None,
-                "kind": "pose"
-                if msgtype in POSE_MSGTYPES
-                else "tf"
-                if msgtype in TF_MSGTYPES
-                else None,
-            }
-            for name, msgtype in sorted(topics.items())
-        ]
         tf = None
         if tf_names:
             tf = {
@@ -514,16 +499,7 @@ def describe_log(path: str | os.PathLike[str]) -> dict[str, Any]:
                     for e in buffer.edges
                 ],
             }
-        return {
-            "path": str(p),
-            "format": fmt,
-            "format_name": _label(fmt),
-            "message_count": int(sum(counts.values())),
-            "t_start": log_ns_to_seconds(min(first.values())) if first else None,
-            "t_end": log_ns_to_seconds(max(last.values())) if last else None,
-            "topics": topic_rows,
-            "tf": tf,
-        }
+        return _description(p, fmt, topics, counts, first, last, tf)
 
 
 def _fast_describe(p: Path, fmt: str) -> dict[str, Any] | None:
@@ -552,6 +528,20 @@ def _fast_describe(p: Path, fmt: str) -> dict[str, Any] | None:
         if decoded is None:
             return None
         tf = _describe_tf(decoded)
+    return _description(p, fmt, topics, counts, first, last, tf)
+
+
+def _description(
+    p: Path,
+    fmt: str,
+    topics: dict[str, str],
+    counts: dict[str, int],
+    first: dict[str, int],
+    last: dict[str, int],
+    tf: dict[str, Any] | None,
+) -> dict[str, Any]:
+    """The :func:`describe_log` dict from per-topic message counts and first / last log
+    times (ns), whichever way they were gathered."""
     topic_rows = [
         {
             "name": name,

@@ -14,7 +14,7 @@ from __future__ import annotations
 import mmap
 import struct
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -33,6 +33,10 @@ from axxb_cli.io.bulk.payloads import (
     normalize_msgtype,
 )
 
+if TYPE_CHECKING:
+    from mcap.records import Statistics
+    from mcap.summary import Summary
+
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 _MCAP_MESSAGE_HEADER = np.dtype(
     {
@@ -45,9 +49,9 @@ _MCAP_MESSAGE_HEADER = np.dtype(
 _MCAP_INDEX_ENTRY = np.dtype([("log_time", "<u8"), ("offset", "<u8")])
 
 
-def mcap_plan(path: Path, topic: str, msgtype: str, window_bytes: int) -> Plan:
-    """The topic's records from an MCAP file's summary: chunk and message indexes
-    (uncompressed chunks read in memory-mapped windows of about ``window_bytes``)."""
+def _open_summarized(path: Path) -> tuple[mmap.mmap, Summary, Statistics]:
+    """(memory map, summary, statistics) of an MCAP file that has a summary section with
+    statistics (read with the ``mcap`` library)."""
     from mcap.reader import make_reader
 
     mapped = map_file(path)
@@ -57,6 +61,13 @@ def mcap_plan(path: Path, topic: str, msgtype: str, window_bytes: int) -> Plan:
         summary = make_reader(handle).get_summary()
     if summary is None or summary.statistics is None:
         raise Unsupported("MCAP without summary or statistics")
+    return mapped, summary, summary.statistics
+
+
+def mcap_plan(path: Path, topic: str, msgtype: str, window_bytes: int) -> Plan:
+    """The topic's records from an MCAP file's summary: chunk and message indexes
+    (uncompressed chunks read in memory-mapped windows of about ``window_bytes``)."""
+    mapped, summary, statistics = _open_summarized(path)
     channels = {cid: channel for cid, channel in summary.channels.items() if channel.topic == topic}
     for channel in channels.values():
         schema = summary.schemas.get(channel.schema_id)
@@ -66,7 +77,7 @@ def mcap_plan(path: Path, topic: str, msgtype: str, window_bytes: int) -> Plan:
             or normalize_msgtype(schema.name) != msgtype
         ):
             raise Unsupported("channel encoding or schema")
-    expected = sum(summary.statistics.channel_message_counts.get(c, 0) for c in channels)
+    expected = sum(statistics.channel_message_counts.get(c, 0) for c in channels)
 
     chunks: list[Chunk] = []
     for chunk_index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
@@ -159,16 +170,8 @@ def mcap_topics(path: Path, with_times: bool = False) -> list[tuple[str, str, in
     first / last log time of each channel, else -1, -1). Channels in the order of their ids;
     channels without a schema get the message encoding as their type.
     """
-    from mcap.reader import make_reader
-
-    mapped = map_file(path)
-    if mapped[:8] != _MCAP_MAGIC or mapped[-8:] != _MCAP_MAGIC:
-        raise Unsupported("not an MCAP file")
-    with path.open("rb") as handle:
-        summary = make_reader(handle).get_summary()
-    if summary is None or summary.statistics is None:
-        raise Unsupported("MCAP without summary or statistics")
-    counts = summary.statistics.channel_message_counts
+    mapped, summary, statistics = _open_summarized(path)
+    counts = statistics.channel_message_counts
     first: dict[int, int] = {}
     last: dict[int, int] = {}
     if with_times:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import bz2
 import mmap
 import struct
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -75,9 +76,9 @@ def _u32(value: bytes) -> int:
     return struct.unpack("<I", value)[0]
 
 
-def ros1_plan(path: Path, topic: str, msgtype: str, window_bytes: int) -> Plan:
-    """The topic's records from a ROS 1 bag's connection, chunk-info and index records
-    (uncompressed chunks read in memory-mapped windows of about ``window_bytes``)."""
+def _open_indexed_bag(path: Path) -> tuple[mmap.mmap, int, int, int]:
+    """(memory map, index position, connection count, chunk count) of an indexed,
+    unencrypted ROS 1 bag 2.0 from its bag header record."""
     mapped = map_file(path)
     if mapped[: len(_ROS1_MAGIC)] != _ROS1_MAGIC:
         raise Unsupported("not a ROS 1 bag 2.0")
@@ -88,32 +89,56 @@ def ros1_plan(path: Path, topic: str, msgtype: str, window_bytes: int) -> Plan:
     conn_count, chunk_count = _u32(header["conn_count"]), _u32(header["chunk_count"])
     if index_pos == 0:
         raise Unsupported("bag is not indexed")
+    return mapped, index_pos, conn_count, chunk_count
 
-    conn_ids: set[int] = set()
-    chunk_infos: list[tuple[int, dict[int, int]]] = []
+
+def _walk_index(
+    mapped: mmap.mmap,
+    index_pos: int,
+    records: int,
+    connection: Callable[[dict[str, bytes], dict[str, bytes]], None],
+    chunk_info: Callable[[int, np.ndarray], None],
+) -> None:
+    """Hand the ``records`` connection and chunk-info records of the bag index at
+    ``index_pos``, in file order, to ``connection(header fields, connection details)``
+    and ``chunk_info(chunk position, (conn, count) uint32 pairs, flat)``."""
     pos = index_pos
-    for _ in range(conn_count + chunk_count):
+    for _ in range(records):
         fields, data_pos, _, pos = _ros1_record(mapped, pos)
         op = fields.get("op")
         if op == bytes([_OP_CONNECTION]):
             details, _ = _ros1_header(mapped, data_pos - 4)
-            if _normalize_topic(fields["topic"].decode()) != topic:
-                continue
-            if normalize_msgtype(details["type"].decode()) != msgtype:
-                raise Unsupported("topic has another message type")
-            conn_ids.add(_u32(fields["conn"]))
+            connection(fields, details)
         elif op == bytes([_OP_CHUNK_INFO]):
             if _u32(fields["ver"]) != 1:
                 raise Unsupported("chunk info version")
-            counts = np.frombuffer(mapped, "<u4", 2 * _u32(fields["count"]), data_pos)
-            chunk_infos.append(
-                (
-                    struct.unpack("<Q", fields["chunk_pos"])[0],
-                    dict(zip(counts[0::2].tolist(), counts[1::2].tolist(), strict=True)),
-                )
-            )
+            pairs = np.frombuffer(mapped, "<u4", 2 * _u32(fields["count"]), data_pos)
+            chunk_info(struct.unpack("<Q", fields["chunk_pos"])[0], pairs)
         else:
             raise Unsupported("unexpected record in the bag index")
+
+
+def ros1_plan(path: Path, topic: str, msgtype: str, window_bytes: int) -> Plan:
+    """The topic's records from a ROS 1 bag's connection, chunk-info and index records
+    (uncompressed chunks read in memory-mapped windows of about ``window_bytes``)."""
+    mapped, index_pos, conn_count, chunk_count = _open_indexed_bag(path)
+
+    conn_ids: set[int] = set()
+    chunk_infos: list[tuple[int, dict[int, int]]] = []
+
+    def connection(fields: dict[str, bytes], details: dict[str, bytes]) -> None:
+        if _normalize_topic(fields["topic"].decode()) != topic:
+            return
+        if normalize_msgtype(details["type"].decode()) != msgtype:
+            raise Unsupported("topic has another message type")
+        conn_ids.add(_u32(fields["conn"]))
+
+    def chunk_info(chunk_pos: int, counts: np.ndarray) -> None:
+        chunk_infos.append(
+            (chunk_pos, dict(zip(counts[0::2].tolist(), counts[1::2].tolist(), strict=True)))
+        )
+
+    _walk_index(mapped, index_pos, conn_count + chunk_count, connection, chunk_info)
 
     chunks: list[Chunk] = []
     for chunk_pos, per_conn in sorted(chunk_infos):
@@ -225,41 +250,25 @@ def ros1_topics(path: Path, with_times: bool = False) -> list[tuple[str, str, in
 
     Connections come in the order of their ids; a topic may repeat (several connections).
     """
-    mapped = map_file(path)
-    if mapped[: len(_ROS1_MAGIC)] != _ROS1_MAGIC:
-        raise Unsupported("not a ROS 1 bag 2.0")
-    header, _, _, _ = _ros1_record(mapped, len(_ROS1_MAGIC))
-    if header.get("op") != bytes([_OP_BAGHEADER]) or header.get("encryptor"):
-        raise Unsupported("no plain bag header")
-    index_pos = struct.unpack("<Q", header["index_pos"])[0]
-    conn_count, chunk_count = _u32(header["conn_count"]), _u32(header["chunk_count"])
-    if index_pos == 0:
-        raise Unsupported("bag is not indexed")
+    mapped, index_pos, conn_count, chunk_count = _open_indexed_bag(path)
     connections: dict[int, tuple[str, str]] = {}
     counts: dict[int, int] = {}
     first: dict[int, int] = {}
     last: dict[int, int] = {}
     chunk_positions: list[tuple[int, int]] = []
-    pos = index_pos
-    for _ in range(conn_count + chunk_count):
-        fields, data_pos, _, pos = _ros1_record(mapped, pos)
-        op = fields.get("op")
-        if op == bytes([_OP_CONNECTION]):
-            details, _ = _ros1_header(mapped, data_pos - 4)
-            connections[_u32(fields["conn"])] = (
-                _normalize_topic(fields["topic"].decode()),
-                normalize_msgtype(details["type"].decode()),
-            )
-        elif op == bytes([_OP_CHUNK_INFO]):
-            if _u32(fields["ver"]) != 1:
-                raise Unsupported("chunk info version")
-            n = _u32(fields["count"])
-            pairs = np.frombuffer(mapped, "<u4", 2 * n, data_pos)
-            for conn, count in zip(pairs[0::2].tolist(), pairs[1::2].tolist(), strict=True):
-                counts[conn] = counts.get(conn, 0) + count
-            chunk_positions.append((struct.unpack("<Q", fields["chunk_pos"])[0], n))
-        else:
-            raise Unsupported("unexpected record in the bag index")
+
+    def connection(fields: dict[str, bytes], details: dict[str, bytes]) -> None:
+        connections[_u32(fields["conn"])] = (
+            _normalize_topic(fields["topic"].decode()),
+            normalize_msgtype(details["type"].decode()),
+        )
+
+    def chunk_info(chunk_pos: int, pairs: np.ndarray) -> None:
+        for conn, count in zip(pairs[0::2].tolist(), pairs[1::2].tolist(), strict=True):
+            counts[conn] = counts.get(conn, 0) + count
+        chunk_positions.append((chunk_pos, pairs.shape[0] // 2))
+
+    _walk_index(mapped, index_pos, conn_count + chunk_count, connection, chunk_info)
     if with_times:
         for chunk_pos, n in chunk_positions:
             fields, _, _, pos = _ros1_record(mapped, chunk_pos)
