@@ -136,7 +136,10 @@ def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None =
     )
     section["best"] = {"invert_a": fixed[0], "invert_b": fixed[1]}
     if options.orient == "auto" and redo is not None:
-        redone = redo(options.replace(invert_a=fixed[0], invert_b=fixed[1]))
+        # the setup words set the inversions: the fix replaces them by the raw choice
+        redone = redo(
+            options.replace(setup=None, b_measures=None, invert_a=fixed[0], invert_b=fixed[1])
+        )
         section["applied"] = True
         message = (
             f"orient auto: the inversions as given do not fit the data; applied: "

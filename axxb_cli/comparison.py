@@ -19,7 +19,7 @@ import numpy as np
 
 from axxb_cli import pipeline
 from axxb_cli.calibration import prepare_streams, resolve_options
-from axxb_cli.errors import AxxbError, DegenerateMotionError
+from axxb_cli.errors import AxxbError, DegenerateMotionError, both_spellings
 from axxb_cli.options import CalibrationOptions
 
 
@@ -80,6 +80,8 @@ def compare_recordings(
     from axxb_cli.io.report import result_to_dict
 
     opts = resolve_options(options, overrides)
+    if isinstance(methods, str):
+        methods = [m.strip() for m in methods.split(",") if m.strip()]
     names = list(SOLVERS) if methods is None else list(methods)
     for name in names:
         resolve_options(opts, {"method": name})
@@ -90,7 +92,7 @@ def compare_recordings(
         try:
             result, sets = pipeline.solve_prepared(streams, method)
         except AxxbError as err:
-            results[method] = {"error": str(err)}
+            results[method] = {"error": err.render(both_spellings)}
             continue
         sections = {}
         if streams.trim_motions:
@@ -145,7 +147,7 @@ def aligned_section(
         max_dt = pipeline.sync_max_dt(streams)
         solution = sync.time_aligned_solution(streams.a, streams.b, offset=0.0, max_dt=max_dt)
     except AxxbError as err:
-        section["error"] = " ".join(str(err).split())
+        section["error"] = " ".join(err.render(both_spellings).split())
         return section
     info = solution.motions.info
     section.update(
@@ -189,7 +191,7 @@ def stability_section(streams: pipeline.Prepared, methods: list[str]) -> dict[st
     try:
         first, second, middle = motions.split_halves(streams.a, streams.b)
     except AxxbError as err:
-        return {"error": " ".join(str(err).split()), "methods": {}}
+        return {"error": " ".join(err.render(both_spellings).split()), "methods": {}}
     out: dict[str, Any] = {"t_middle": middle, "methods": {}}
     for method in methods:
         halves = []
@@ -210,7 +212,7 @@ def stability_section(streams: pipeline.Prepared, methods: list[str]) -> dict[st
                     result = solve(sets.A, sets.B, method, options.fit, t_a=sets.t_a, t_b=sets.t_b)
                 halves.append(result)
         except AxxbError as err:
-            out["methods"][method] = {"error": " ".join(str(err).split())}
+            out["methods"][method] = {"error": " ".join(err.render(both_spellings).split())}
             continue
         rotation, translation = transform_difference(halves[0].X, halves[1].X)
         out["methods"][method] = {

@@ -35,6 +35,23 @@ def keyword_option(name: str, value: str) -> str:
     return f"{name}={value}"
 
 
+def flag_option(name: str, value: str = "") -> str:
+    """An option as the CLI's flag: ``--time-offset``, ``--sync auto``, ``--invert-b``
+    (boolean flags without their value), ``--no-robust``."""
+    spelled = "--" + name.replace("_", "-")
+    if value == "False":
+        return "--no-" + name.replace("_", "-") if name == "robust" else f"without {spelled}"
+    if value and value != "True":
+        return f"{spelled} {value}"
+    return spelled
+
+
+def both_spellings(name: str, value: str = "") -> str:
+    """An option for text both the CLI and the library show (warnings): the flag, then
+    the keyword: ``--bootstrap-scheme independent (bootstrap_scheme='independent')``."""
+    return f"{flag_option(name, value)} ({keyword_option(name, value)})"
+
+
 def render_options(text: str, spell: Callable[[str, str], str] = keyword_option) -> str:
     """``text`` with every :func:`option` reference spelled by ``spell(name, value)``."""
     if _MARK not in text:

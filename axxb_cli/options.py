@@ -41,6 +41,11 @@ DEFAULT_METHOD = "batch"
 UNITS = ("m", "mm")
 
 
+def format_time(seconds: float) -> str:
+    """Seconds for a message: short when small, to the millisecond when an epoch stamp."""
+    return f"{seconds:.3f}" if abs(seconds) >= 1e5 else f"{seconds:g}"
+
+
 @dataclass(frozen=True)
 class CalibrationOptions:
     """How :func:`axxb_cli.calibrate` turns two streams into X (``axxb solve``'s flags).
@@ -103,6 +108,7 @@ class CalibrationOptions:
     max_offset: float | None = None
 
     def __post_init__(self) -> None:
+        self._check_types()
         self._resolve_setup()
         for name, allowed in (
             ("fit", FITS),
@@ -134,8 +140,25 @@ class CalibrationOptions:
             raise UsageError(f"seed={self.seed}: give a seed >= 0")
         if self.start is not None and self.end is not None and self.end < self.start:
             raise UsageError(
-                f"{option('end', f'{self.end:g}')} is before {option('start', f'{self.start:g}')}"
+                f"{option('end', format_time(self.end))} is before "
+                f"{option('start', format_time(self.start))}"
             )
+
+    def _check_types(self) -> None:
+        """Counts are integers and times numbers (a library caller may pass strings)."""
+        for name in ("bootstrap", "seed"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int)):
+                raise UsageError(f"{name}={value!r}: give an integer")
+        for name in ("time_offset", "max_dt", "start", "end", "max_offset"):
+            value = getattr(self, name)
+            if value is not None and (
+                isinstance(value, bool) or not isinstance(value, int | float)
+            ):
+                raise UsageError(f"{name}={value!r}: give a number of seconds")
+        for name in ("invert_a", "invert_b"):
+            if not isinstance(getattr(self, name), bool):
+                raise UsageError(f"{name}={getattr(self, name)!r}: give True or False")
 
     def _resolve_setup(self) -> None:
         """``setup`` + ``b_measures`` set the inversions (a raw inversion that disagrees

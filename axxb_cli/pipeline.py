@@ -32,8 +32,8 @@ from pathlib import Path
 from typing import Any
 
 from axxb_cli.core.stream import PoseStream, require_distinct_stamps
-from axxb_cli.errors import AxxbError, SyncError, UsageError, option
-from axxb_cli.options import DEFAULT_BOOTSTRAP, CalibrationOptions
+from axxb_cli.errors import AxxbError, SyncError, UsageError, both_spellings, option
+from axxb_cli.options import DEFAULT_BOOTSTRAP, CalibrationOptions, format_time
 
 #: Rejected outliers are a note; more than this fraction of a stream, a warning.
 MANY_OUTLIERS = 0.05
@@ -127,8 +127,10 @@ def condition(a: PoseStream, b: PoseStream, options: CalibrationOptions) -> Prep
     if options.start is not None or options.end is not None:
         a = a.window(options.start, options.end)
         b = b.window(options.start, options.end)
-        lower = "its start" if options.start is None else option("start", f"{options.start:g}")
-        upper = "its end" if options.end is None else option("end", f"{options.end:g}")
+        lower = (
+            "its start" if options.start is None else option("start", format_time(options.start))
+        )
+        upper = "its end" if options.end is None else option("end", format_time(options.end))
         for stream, original in zip((a, b), given, strict=True):
             if len(stream) == 0:
                 raise UsageError(
@@ -239,7 +241,8 @@ def _synchronise(
             max_dt = sync_max_dt(streams)
             auto = sync.auto_offset(a, b, max_dt)
         except AxxbError as err:
-            reason = f"the clock offset could not be estimated: {' '.join(str(err).split())}"
+            why = " ".join(err.render(both_spellings).split())
+            reason = f"the clock offset could not be estimated: {why}"
     if auto is not None:
         estimate, at_zero = auto.estimate, auto.residual_without_rad
         section.update(estimate.as_dict())
@@ -529,7 +532,7 @@ def bootstrap_section(
             progress=progress,
         )
     except AxxbError as err:
-        message = " ".join(str(err).split())
+        message = " ".join(err.render(both_spellings).split())
         section = {"resamples": n_resamples, "seed": seed, "error": message}
         return None, section, [f"no uncertainty: {message}"], []
     section = spread.as_dict()

@@ -14,6 +14,7 @@ from typing import Any, TypeVar
 
 import click
 
+from axxb_cli.errors import flag_option as flag
 from axxb_cli.options import (
     BOOTSTRAP_SCHEMES,
     CONSTRUCTIONS,
@@ -37,6 +38,7 @@ __all__ = [
     "DEFAULT_MAX_DT",
     "FITS",
     "SYNC_MODES",
+    "flag",
 ]
 
 TIME_SOURCES = ("header", "log")
@@ -319,17 +321,6 @@ def b_file_or_a(a_file: str, b_file: str | None, read: ReadOptions) -> str:
         "Missing argument 'B': give B's file, or --b-topic / --b-frames to read B from A's file "
         f"(e.g. axxb solve {a_file} --a-frames base_link:tool0 --b-topic /target_pose)"
     )
-
-
-def flag(name: str, value: str = "") -> str:
-    """An option of a hint (:mod:`axxb_cli.errors`) spelled as this CLI's flag:
-    ``--time-offset``, ``--sync auto``; boolean flags without their value."""
-    spelled = "--" + name.replace("_", "-")
-    if value == "False":
-        return "--no-" + name.replace("_", "-") if name == "robust" else f"without {spelled}"
-    if value and value != "True":
-        return f"{spelled} {value}"
-    return spelled
 
 
 def motions_per_set_option(help_text: str, command: str = "compare") -> Callable[[F], F]:

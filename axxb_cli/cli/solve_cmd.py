@@ -166,7 +166,11 @@ def solve(
     if save_trajectories:
         from axxb_cli.io.tum import save_trajectories as save
 
-        paths = save(save_trajectories, calibration)
+        paths = save(
+            save_trajectories,
+            calibration,
+            [("A", a_file), ("B", b_file), ("--truth", truth), ("-o", output)],
+        )
         if not quiet:
             note(f"wrote {', '.join(str(p) for p in paths)}")
     if quiet and output and output != "-":

@@ -8,6 +8,7 @@ show how well they agree.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -40,12 +41,16 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return rows[:, 0], poses
 
 
-def save_trajectories(directory: str | Path, calibration: Any) -> list[Path]:
+def save_trajectories(
+    directory: str | Path, calibration: Any, inputs: Sequence[tuple[str, Any]] = ()
+) -> list[Path]:
     """Write :data:`TRAJECTORY_FILES` into ``directory`` (created) for a calibration of
-    pose streams; returns the paths. UsageError for motion files (no times)."""
-    from axxb_cli.errors import UsageError
+    pose streams; returns the paths. UsageError for motion files (no times); AxxbError
+    when the directory cannot be made or a file would overwrite one of ``inputs``
+    ((label, path) pairs, as :func:`axxb_cli.io.writers.check_output_not_input`)."""
+    from axxb_cli.errors import AxxbError, UsageError
     from axxb_cli.figures import aligned, eye_as_hand
-    from axxb_cli.io.writers import write_atomic
+    from axxb_cli.io.writers import check_output_not_input, write_atomic
 
     streams = calibration.streams
     if streams is None or streams.kind != "poses":
@@ -54,7 +59,16 @@ def save_trajectories(directory: str | Path, calibration: Any) -> list[Path]:
         )
     pairs = aligned(calibration)
     out = Path(directory)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out}: --save-trajectories needs a directory, and this is a file")
+    for name in ("hand.tum", "eye_as_hand.tum", "eye.tum"):
+        check_output_not_input(out / name, inputs, option="--save-trajectories")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise AxxbError(
+            f"{out}: cannot create the --save-trajectories directory: {err.strerror or err}"
+        ) from err
     a, b = streams.a, streams.b
     contents = {
         "hand.tum": tum_text(a.t, a.poses),
