@@ -363,3 +363,20 @@ def test_orient_and_max_offset_are_checked() -> None:
             CalibrationOptions(max_offset=bad)
     result = run_cli("solve", "a.csv", "b.csv", "--orient", "guess")
     assert result.exit_code == 2 and "guess" in result.stderr
+
+
+def test_orient_auto_with_wrong_setup_words(realistic_logs: dict[str, Any]) -> None:
+    """--orient auto replaces the (wrong) setup words' inversions by the choice that fits
+    (it used to fail with 'leave out --invert-a / --invert-b')."""
+    rec = realistic_logs["bag"]["eye_in_hand"]
+    topic = rec.args()[rec.args().index("--b-topic") + 1]
+    result = run_cli(
+        "solve", rec.path, "--a-frames", "base_link:tool0", "--b-topic", topic,
+        "--setup", "eye-in-hand", "--b-measures", "eye", "--orient", "auto",
+        "--bootstrap", "0", "--format", "json",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["orientation"]["applied"] is True
+    rotation, translation = x_error(np.asarray(data["X"]), rec.X)
+    assert rotation < 0.5 and translation < 0.003
