@@ -216,7 +216,7 @@ def prepare_streams(a: Any, b: Any, options: CalibrationOptions) -> pipeline.Pre
         prepared = pipeline.prepare(streams)
         return dataclasses.replace(prepared, conditioned=(streams.a, streams.b))
 
-    return checks.orientation_step(run(options), redo=run)
+    return checks.swapped_streams(checks.orientation_step(run(options), redo=run))
 
 
 def calibrate(

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from axxb_cli.core.stream import PoseStream
-from axxb_cli.errors import AxxbError, UsageError
+from axxb_cli.errors import AxxbError, UsageError, both_spellings
 from axxb_cli.pipeline import Prepared
 from axxb_cli.verdict import Finding
 
@@ -332,3 +332,34 @@ def sort_ambiguity(
     entries["ambiguous"] = False
     note = f"{at} but pairs the streams far worse ({pairs}): the offset is not ambiguous"
     return others, [note], entries
+
+
+def swapped_streams(streams: Prepared) -> Prepared:
+    """A warning and a ``doubtful`` finding when A and B look exchanged.
+
+    A is the hand (the robot's TF chain, base to tool), B the eye (a camera's detections).
+    When A is a pose topic given in a camera frame and B a TF chain, the two were most
+    likely given the wrong way round: X is then the inverse of the camera's pose in the
+    hand (the data cannot tell: AX = XB holds for the swapped pair with X^-1).
+    """
+    from axxb_cli.core import orientation
+    from axxb_cli.verdict import Finding
+
+    a, b = streams.a, streams.b
+    if not (a.topic and not a.frames and b.frames):
+        return streams
+    if not orientation.looks_like_camera(a.frame_id or ""):
+        return streams
+    message = (
+        f"A ({a.name}) is a pose topic in a camera frame ({a.frame_id}) and B ({b.name}) a TF "
+        "chain: A should be the hand (the robot's chain from the base to the tool) and B the "
+        "camera's stream; with them exchanged X is the inverse of the camera's pose in the "
+        f"hand; give {both_spellings('a_frames', b.frames or '')} and "
+        f"{both_spellings('b_topic', a.topic)}"
+    )
+    finding = Finding("streams", "doubtful", message)
+    return dataclasses.replace(
+        streams,
+        warnings=[*streams.warnings, message],
+        findings=[*streams.findings, finding],
+    )

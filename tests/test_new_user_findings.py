@@ -114,3 +114,25 @@ def test_compare_recordings_takes_a_comma_list() -> None:
     A, B = simulate.generate("eq44", 30, 0.9, X, simulate.random_transform(rng), rng)
     comparison = axxb_cli.compare_recordings(A, B, methods="batch,kronecker")
     assert list(comparison.methods) == ["batch", "kronecker"]
+
+
+def test_exchanged_streams_are_doubtful(realistic_logs: dict) -> None:
+    """A = the camera's detections, B = the arm's TF chain: warned, verdict doubtful."""
+    from reliability_common import run_cli
+
+    rec = realistic_logs["bag"]["eye_in_hand"]
+    args = rec.args()
+    topic = args[args.index("--b-topic") + 1]
+    frames = args[args.index("--a-frames") + 1]
+    result = run_cli(
+        "solve", rec.path, "--a-topic", topic, "--b-frames", frames, "--invert-a",
+        "--bootstrap", "0", "--format", "json",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.stderr
+    import json
+
+    data = json.loads(result.stdout)
+    assert data["verdict"] == "doubtful"
+    assert any(f"--a-frames {frames}" in w for w in data["warnings"])
+    correct = run_cli("solve", rec.path, *args, "--bootstrap", "0", "--format", "json")
+    assert not any("TF chain" in w for w in json.loads(correct.stdout)["warnings"])
