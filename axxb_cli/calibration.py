@@ -22,10 +22,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from axxb_cli import pipeline
+from axxb_cli import pairs, pipeline
 from axxb_cli.core.stream import PoseStream
-from axxb_cli.errors import UsageError
-from axxb_cli.options import CalibrationOptions
+from axxb_cli.errors import AxxbError, UsageError
+from axxb_cli.options import DEFAULT_BOOTSTRAP, CalibrationOptions
 from axxb_cli.verdict import Finding, verdict, verdict_entries
 
 if TYPE_CHECKING:
@@ -59,6 +59,11 @@ class Calibration:
             ``uncertainty``), as :meth:`to_dict` writes them.
         findings: the checks' reasons to distrust X (:mod:`axxb_cli.verdict`); the
             :attr:`verdict` is the worst of them.
+        Y: (4, 4) the pose of B's reference frame in A's reference frame (the target or
+            world in the robot base for eye-in-hand; ``sections["Y"]`` names the frames),
+            when the streams pair in time; else None.
+        choice: the automatic choice (``method``, ``reason``, ``criterion``,
+            ``candidates``), or None when the method was given.
     """
 
     X: np.ndarray
@@ -74,6 +79,13 @@ class Calibration:
     rejected: dict[str, list[float]] = field(default_factory=dict)
     sections: dict[str, Any] = field(default_factory=dict)
     findings: list[Finding] = field(default_factory=list)
+    Y: np.ndarray | None = None
+    choice: dict[str, Any] | None = None
+
+    @property
+    def residuals(self) -> dict[str, Any] | None:
+        """Per-sample residual summary of ``P_i X`` against ``Y Q_i`` (pose pairs)."""
+        return self.sections.get("residuals")
 
     @property
     def verdict(self) -> str:
@@ -105,7 +117,8 @@ class Calibration:
         )
         document["warnings"] = list(self.warnings)
         method = {"method": document.pop("method")}
-        return {**method, **verdict_entries(self.findings), **document}
+        choice = {"choice": self.choice} if self.choice is not None else {}
+        return {**method, **verdict_entries(self.findings), **choice, **document}
 
     def __repr__(self) -> str:
         from axxb_cli.io.report import quaternion_xyzw
@@ -156,8 +169,10 @@ def resolve_options(options: CalibrationOptions | None, overrides: dict[str, Any
                 + ", ".join(CalibrationOptions.names())
             )
         base = base.replace(**overrides)
-    if base.method not in SOLVERS:
-        raise UsageError(f"unknown method {base.method!r}; choose one of {', '.join(SOLVERS)}")
+    if base.method not in SOLVERS and base.method != "auto":
+        raise UsageError(
+            f"unknown method {base.method!r}; choose auto or one of {', '.join(SOLVERS)}"
+        )
     return base
 
 
@@ -191,23 +206,58 @@ def calibrate(
         DegenerateMotionError (all :class:`~axxb_cli.errors.AxxbError`) when the data
         cannot give X.
     """
+    from axxb_cli.answer import findings, solve_streams
+
     opts = resolve_options(options, overrides)
     streams = prepare_streams(a, b, opts)
     n_resamples = pipeline.bootstrap_count(streams)
-    result, sets = pipeline.solve_prepared(streams, opts.method)
+    answer = solve_streams(streams, opts.method)
+    result, sets = answer.result, answer.sets
     sections = dict(streams.sections)
     if streams.trim_motions:
         sections["robust"] = pipeline.motion_robust_section(sets)
-    notes = list(streams.notes)
-    warnings = [*streams.warnings, *sets.warnings]
+    notes = [*streams.notes, *answer.notes]
+    warnings = [*streams.warnings, *sets.warnings, *answer.warnings]
+    frames = pipeline.frame_names(streams)
+    if answer.choice is not None:
+        notes.append(f"method auto: {answer.choice.method}, because {answer.choice.reason}")
     spread = None
-    if n_resamples:
+    if answer.paired is not None:
+        # a paired answer on pose pairs: resample the pairs (stations get it by default)
+        count = opts.bootstrap if opts.bootstrap is not None else DEFAULT_BOOTSTRAP
+        if count:
+            try:
+                spread = pairs.pair_bootstrap(
+                    answer.paired.pairs.subset(answer.paired.inliers),
+                    result.X,
+                    result.method,
+                    count,
+                    opts.seed,
+                )
+            except AxxbError as err:
+                message = " ".join(str(err).split())
+                sections["uncertainty"] = {"resamples": count, "seed": opts.seed, "error": message}
+                warnings.append(f"no uncertainty: {message}")
+            else:
+                sections["uncertainty"] = spread.as_dict()
+                notes.append(
+                    f"uncertainty ({spread.n_resamples} resamples of the pose pairs, closed "
+                    f"form): rotation {spread.rotation_std_deg:.3g} deg std, translation "
+                    f"{pipeline.format_length(spread.translation_std)} std"
+                )
+    elif n_resamples:
         spread, section, more_warnings, summary = pipeline.bootstrap_section(
             sets, result, n_resamples, opts.seed, pipeline.bootstrap_scheme(streams)
         )
         sections["uncertainty"] = section
         warnings += more_warnings
         notes += summary
+    sections.update(answer.sections)
+    if answer.Y is not None:
+        sections["Y"] = pairs.y_section(answer.Y, frames)
+    found, difference = findings(answer, spread)
+    if difference is not None:
+        sections["disagreement"] = difference
     return Calibration(
         X=result.X,
         method=result.method,
@@ -217,8 +267,11 @@ def calibrate(
         uncertainty=spread,
         motions=sets,
         options=opts,
-        frames=pipeline.frame_names(streams),
+        frames=frames,
         inputs=pipeline.input_summary(streams),
         rejected=dict(streams.rejected),
         sections=sections,
+        findings=found,
+        Y=answer.Y,
+        choice=None if answer.choice is None else answer.choice.as_dict(),
     )

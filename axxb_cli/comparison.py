@@ -12,12 +12,14 @@ does), solves with each method, and on pose streams adds
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from axxb_cli import pipeline
+from axxb_cli.answer import solve_streams
 from axxb_cli.calibration import prepare_streams, resolve_options
 from axxb_cli.errors import AxxbError, DegenerateMotionError
 from axxb_cli.options import CalibrationOptions
@@ -36,6 +38,7 @@ class Comparison:
         warnings: the streams' warnings (reading, outliers, sync).
         notes: what the steps did.
         sections: the ``sync`` / ``robust`` sections of the prepared streams.
+        choice: the automatic choice (:mod:`axxb_cli.choice`) on these streams, or None.
     """
 
     methods: dict[str, dict[str, Any]]
@@ -45,6 +48,8 @@ class Comparison:
     warnings: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     sections: dict[str, Any] = field(default_factory=dict)
+    #: The automatic choice on these streams (``method``, ``reason``, ``candidates``).
+    choice: dict[str, Any] | None = None
 
     def differences(self) -> list[dict[str, Any]]:
         """Rotation (deg) and translation differences between every two methods' X."""
@@ -55,6 +60,8 @@ class Comparison:
     def to_dict(self) -> dict[str, Any]:
         """The document of ``axxb compare A B -o all.json``."""
         document: dict[str, Any] = {"methods": self.methods, "differences": self.differences()}
+        if self.choice is not None:
+            document["choice"] = self.choice
         document.update(self.sections)
         if self.aligned is not None:
             document["aligned"] = self.aligned
@@ -73,11 +80,15 @@ def compare_recordings(
     """Solve with every method in ``methods`` (default: all registered) and compare.
 
     ``a``, ``b``, ``options`` and ``overrides`` as for :func:`axxb_cli.calibrate` (the
-    bootstrap is not run); ``truth`` adds each method's errors (Eqs. 47-48).
+    bootstrap is not run); ``truth`` adds each method's errors (Eqs. 47-48). Each
+    method's document adds ``family`` (correspondence-free or paired), ``time_s`` and,
+    on pose streams that pair in time, ``Y`` and ``residuals``; :attr:`Comparison.choice`
+    is what ``method="auto"`` picks.
     Raises AxxbError when every method fails.
     """
     from axxb_cli.core.solvers import SOLVERS
     from axxb_cli.io.report import result_to_dict
+    from axxb_cli.pairs import y_section
 
     opts = resolve_options(options, overrides)
     names = list(SOLVERS) if methods is None else list(methods)
@@ -87,22 +98,37 @@ def compare_recordings(
     frames = pipeline.frame_names(streams)
     results: dict[str, dict[str, Any]] = {}
     for method in names:
+        started = time.perf_counter()
         try:
-            result, sets = pipeline.solve_prepared(streams, method)
+            answer = solve_streams(streams, method)
         except AxxbError as err:
             results[method] = {"error": str(err)}
             continue
+        result, sets = answer.result, answer.sets
+        elapsed = time.perf_counter() - started
         sections = {}
         if streams.trim_motions:
             sections["robust"] = pipeline.motion_robust_section(sets)
+        sections.update(answer.sections)
+        if answer.Y is not None:
+            sections["Y"] = y_section(answer.Y, frames)
         results[method] = result_to_dict(
             result,
             truth=truth,
             frames=frames,
             motions=sets.info,
-            warnings=sets.warnings,
+            warnings=[*sets.warnings, *answer.warnings],
             sections=sections,
         )
+        results[method]["family"] = (
+            "paired" if SOLVERS[method].needs_correspondence else "correspondence-free"
+        )
+        results[method]["time_s"] = elapsed
+    choice = None
+    try:
+        choice = solve_streams(streams, "auto").choice
+    except AxxbError:
+        pass
     if all("error" in r for r in results.values()):
         first = next(iter(results.values()))["error"]
         raise DegenerateMotionError(f"every method failed; {names[0]}: {first}")
@@ -112,6 +138,7 @@ def compare_recordings(
         aligned = aligned_section(streams, transforms, truth)
         stability = stability_section(streams, names)
     return Comparison(
+        choice=None if choice is None else choice.as_dict(),
         methods=results,
         transforms=transforms,
         aligned=aligned,

@@ -27,8 +27,9 @@ BOOTSTRAP_SCHEMES = ("blocks", "independent")
 DEFAULT_BOOTSTRAP = 200
 #: kronecker's pairing tolerance on pose streams when ``max_dt`` is None (seconds).
 DEFAULT_MAX_DT = 0.05
-#: The default solver (``core.solvers.DEFAULT_METHOD``).
-DEFAULT_METHOD = "batch"
+#: The default method (``core.solvers.DEFAULT_METHOD``): the automatic choice
+#: (:mod:`axxb_cli.choice`); any registered solver name forces that solver.
+DEFAULT_METHOD = "auto"
 
 
 @dataclass(frozen=True)
@@ -39,7 +40,8 @@ class CalibrationOptions:
     the same default.
 
     Attributes:
-        method: a solver of the registry (``axxb_cli.SOLVERS``).
+        method: ``auto`` (the method the data support, chosen by a held-out residual:
+            docs/math.md) or a solver of the registry (``axxb_cli.SOLVERS``), forced.
         fit: how the batch methods fit Eq. (18): ``likelihood`` or ``paper``.
         motions: motion construction from pose streams: ``uniform``, ``reference`` or
             ``consecutive`` (docs/real-data.md).
@@ -56,6 +58,9 @@ class CalibrationOptions:
         invert_a, invert_b: invert every pose of A / B.
         start, end: keep only poses with start <= t <= end (seconds).
         hand_frame, eye_frame: names of X's parent and child frames in the output.
+        refine: refine the paired methods' answers by robust least squares (X, Y and,
+            for sampled trajectories, the clock offset); kronecker and the batch methods
+            are not refined.
     """
 
     method: str = DEFAULT_METHOD
@@ -74,6 +79,7 @@ class CalibrationOptions:
     end: float | None = None
     hand_frame: str | None = None
     eye_frame: str | None = None
+    refine: bool = True
 
     def __post_init__(self) -> None:
         for name, allowed in (

@@ -12,7 +12,6 @@ from axxb_cli.cli.options import (
     GENERATORS,
     ChoiceListType,
     FloatListType,
-    LazyDefaultOption,
     MethodListType,
     motions_per_set_option,
     sigma_option,
@@ -20,6 +19,8 @@ from axxb_cli.cli.options import (
     stream_options,
 )
 
+#: The methods of the paper's Sec. IV experiment (the default there).
+PAPER_METHODS = ("batch", "batch1", "batch2", "kronecker")
 EXPERIMENT_OPTIONS = ("generators", "rates", "trials", "n", "sigma", "seed", "plot")
 
 
@@ -27,11 +28,10 @@ EXPERIMENT_OPTIONS = ("generators", "rates", "trials", "n", "sigma", "seed", "pl
 @click.argument("files", nargs=-1, metavar="[A B]")
 @click.option(
     "--methods",
-    cls=LazyDefaultOption,
     type=MethodListType(),
-    default=lambda: ",".join(solver_names()),
-    show_default=True,
-    help="Comma-separated solvers to compare.",
+    default=None,
+    help="Comma-separated solvers to compare. Default: the paper's batch, batch1, batch2, "
+    "kronecker for the experiment; every registered method for files A B.",
 )
 @click.option(
     "--generators",
@@ -128,7 +128,7 @@ def compare(
             raise click.UsageError(
                 f"--{given[0]} applies to the simulated experiment, not to files A B"
             )
-        _compare_files(files[0], files[1], methods, output, truth, stream_kwargs)
+        _compare_files(files[0], files[1], methods or solver_names(), output, truth, stream_kwargs)
         return
     fit = stream_kwargs.pop("fit")  # applies to both
     given = [
@@ -140,7 +140,9 @@ def compare(
         raise click.UsageError(
             f"--{given[0].replace('_', '-')} applies to files A B, not to the experiment"
         )
-    _compare_experiment(methods, generators, rates, trials, n, sigma, seed, output, plot, fit)
+    _compare_experiment(
+        methods or list(PAPER_METHODS), generators, rates, trials, n, sigma, seed, output, plot, fit
+    )
 
 
 def _compare_experiment(
@@ -227,7 +229,12 @@ def _compare_files(
     from axxb_cli.cli.console import emit, note, result_format, warn
     from axxb_cli.cli.options import split_options
     from axxb_cli.cli.pipeline import read_streams
-    from axxb_cli.cli.tables import format_aligned, format_method_results, format_stability
+    from axxb_cli.cli.tables import (
+        format_aligned,
+        format_method_results,
+        format_side_by_side,
+        format_stability,
+    )
     from axxb_cli.comparison import compare_recordings
     from axxb_cli.io.writers import dump, read_truth
 
@@ -247,6 +254,7 @@ def _compare_files(
     if output and out_format:
         emit(dump(comparison.to_dict(), out_format), output)
     text = format_method_results(comparison.methods)
+    text += "\n" + format_side_by_side(comparison.methods, comparison.choice)
     if aligned is not None and comparison.stability is not None:
         text += "\n" + format_aligned(aligned, comparison.sections.get("sync"))
         text += "\n" + format_stability(comparison.stability)

@@ -78,10 +78,10 @@ class MethodType(click.ParamType):
     name = "method"
 
     def get_metavar(self, param: click.Parameter, ctx: click.Context | None = None) -> str:
-        return "[" + "|".join(solver_names()) + "]"
+        return "[" + "|".join(["auto", *solver_names()]) + "]"
 
     def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> str:
-        names = solver_names()
+        names = ["auto", *solver_names()]
         text = str(value).strip().lower()
         if text not in names:
             self.fail(f"unknown method {value!r}; choose one of {', '.join(names)}", param, ctx)
@@ -321,6 +321,14 @@ def stream_options(func: F) -> F:
             type=click.Choice(QUAT_ORDERS),
             default=None,
             help="CSV: quaternion component order (default xyzw; EuRoC files are detected).",
+        ),
+        click.option(
+            "--refine/--no-refine",
+            default=CalibrationOptions.default("refine"),
+            show_default=True,
+            help="Refine the paired methods' answers (tsai, park, horaud, andreff, "
+            "daniilidis, shah, li) by robust least squares on the pose pairs: X, Y and, for "
+            "sampled trajectories, the clock offset.",
         ),
         click.option(
             "--fit",

@@ -25,8 +25,11 @@ from axxb_cli.cli.options import (
     type=MethodType(),
     default=default_method,
     show_default=True,
-    help="Solver: batch (Eq. 14a mean), batch1 (Eqs. 31-34), batch2 (Eqs. 39-43) or "
-    "kronecker (needs corresponding pairs).",
+    help="auto: the method the data support (batch for motion files and unpaired streams; "
+    "the refined paired answer when the streams pair in time and it fits held-out pairs "
+    "better; the output's choice section says why). Or force one: batch (Eq. 14a mean), "
+    "batch1 (Eqs. 31-34), batch2 (Eqs. 39-43), kronecker, tsai, park, horaud, andreff, "
+    "daniilidis (paired motions), shah, li (paired poses, give Y too).",
 )
 @click.option(
     "--format",

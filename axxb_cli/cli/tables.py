@@ -291,3 +291,54 @@ def format_stability(stability: Mapping[str, Any]) -> str:
         if "error" in entry:
             text += f"{method}: failed: {entry['error']}\n"
     return text
+
+
+def format_side_by_side(
+    results: Mapping[str, Mapping[str, Any]], choice: Mapping[str, Any] | None
+) -> str:
+    """``axxb compare A B``: every method's X, pose residuals and time, the automatic
+    choice marked (``*``), correspondence-free and paired methods next to each other."""
+    chosen = (choice or {}).get("method")
+    rows = []
+    for method, result in results.items():
+        mark = "*" if method == chosen else ""
+        if "error" in result:
+            rows.append([f"{method}{mark}", "-", "-", "-", "-", "-", "-", "failed"])
+            continue
+        residuals = result.get("residuals") or {}
+        rot = (residuals.get("rotation_deg") or {}).get("median")
+        trans = (residuals.get("translation") or {}).get("median")
+        refined = (result.get("refinement") or {}).get("applied")
+        rotvec = np.degrees(np.linalg.norm(result["rotation_vector"]))
+        t = result["translation"]
+        rows.append(
+            [
+                f"{method}{mark}",
+                str(result.get("family", "-")),
+                "yes" if refined else "no",
+                f"{rotvec:.4f}",
+                " ".join(f"{v:.4f}" for v in t),
+                "-" if rot is None else f"{rot:.3g}",
+                "-" if trans is None else f"{trans:.3g}",
+                f"{1e3 * float(result.get('time_s', float('nan'))):.1f}",
+            ]
+        )
+    text = format_table(
+        [
+            "method",
+            "family",
+            "refined",
+            "angle of X (deg)",
+            "t of X",
+            "resid. rot (deg)",
+            "resid. trans",
+            "time (ms)",
+        ],
+        rows,
+        "every method side by side (residuals: median per-sample P_i X vs Y Q_i; "
+        "* = the automatic choice)",
+        align="lllrrrrr",
+    )
+    if choice:
+        text += f"auto: {choice.get('method')}, because {choice.get('reason')}\n"
+    return text

@@ -31,7 +31,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from axxb_cli.core import se3
 from axxb_cli.core.handeye import all_pairs, park
@@ -68,7 +68,7 @@ MAX_ROUNDS = 5
 #: :func:`consensus_poses` keeps a pose when at least this fraction of its motions are inliers.
 POSE_INLIER_FRACTION = 0.5
 #: Median of the norm of a 3-vector of independent N(0, 1) components.
-_CHI3_MEDIAN = float(np.sqrt(chi2.ppf(0.5, 3)))
+_CHI3_MEDIAN = float(np.sqrt(2.0 * gammaincinv(1.5, 0.5)))  # chi2.ppf(0.5, 3)
 
 Solver = Callable[[np.ndarray, np.ndarray], np.ndarray]
 

@@ -29,6 +29,8 @@ class Result:
         fit: how X was fitted to Eq. (18) (batch methods, :mod:`axxb_cli.core.likelihood`):
             ``likelihood``, or ``paper`` when asked for or when the likelihood is undefined
             (a singular covariance); None for kronecker.
+        Y: (4, 4) the robot-world transform (B's reference frame in A's) of the methods
+            that estimate it (shah, li), else None.
     """
 
     X: np.ndarray
@@ -43,3 +45,4 @@ class Result:
     convergence: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     fit: str | None = None
+    Y: np.ndarray | None = None

@@ -34,6 +34,7 @@ from axxb_cli.core.batch import (
 from axxb_cli.core.keyequations import check_fit, solve_key_equations
 from axxb_cli.core.kronecker import many_kronecker, solve_kronecker
 from axxb_cli.core.likelihood import DEFAULT_FIT
+from axxb_cli.core.paired import check_spread, solve_handeye, solve_robotworld
 from axxb_cli.core.result import Result
 from axxb_cli.core.validation import check_count, validate_motions, validate_stack
 from axxb_cli.errors import AxxbError, UsageError
@@ -66,6 +67,9 @@ class SolverSpec:
     needs_correspondence: bool
     summary: str
     many: Callable[[np.ndarray, np.ndarray, str], list[Result]] | None = None
+    #: Takes paired absolute poses (P_i, Q_i) instead of motions and returns Y too
+    #: (robot-world methods: shah, li).
+    needs_poses: bool = False
 
 
 SOLVERS: dict[str, SolverSpec] = {
@@ -81,13 +85,36 @@ SOLVERS: dict[str, SolverSpec] = {
         SolverSpec(
             "kronecker", solve_kronecker, 2, True, "Kronecker product, needs pairs", many_kronecker
         ),
+        *(
+            SolverSpec(name, solve_handeye(name), 2, True, summary)
+            for name, summary in (
+                ("tsai", "Tsai & Lenz 1989, paired motions"),
+                ("park", "Park & Martin 1994, paired motions"),
+                ("horaud", "Horaud & Dornaika 1995, paired motions"),
+                ("andreff", "Andreff et al. 1999, paired motions"),
+                ("daniilidis", "Daniilidis 1999 (dual quaternions), paired motions"),
+            )
+        ),
+        *(
+            SolverSpec(name, solve_robotworld(name), 3, True, summary, needs_poses=True)
+            for name, summary in (
+                ("shah", "Shah 2013, paired poses, gives X and Y"),
+                ("li", "Li et al. 2010, paired poses, gives X and Y"),
+            )
+        ),
     )
 }
 
-DEFAULT_METHOD = "batch"
+#: The default method: the automatic choice, which on motion stacks (no time, no pairs)
+#: is ``batch`` (:mod:`axxb_cli.choice`); ``options.DEFAULT_METHOD`` is the same.
+DEFAULT_METHOD = "auto"
+#: What ``auto`` is on motion stacks.
+AUTO_ON_MOTIONS = "batch"
 
 
 def _spec(method: str) -> SolverSpec:
+    if method == "auto":
+        method = AUTO_ON_MOTIONS
     spec = SOLVERS.get(method)
     if spec is None:
         raise UsageError(f"unknown method {method!r}; choose one of {', '.join(SOLVERS)}")
@@ -102,8 +129,13 @@ def solve(
 ) -> Result:
     """Solve AX = XB for X from motion sets A (n_a, 4, 4) and B (n_b, 4, 4).
 
-    ``method`` is a key of :data:`SOLVERS`. The batch methods accept n_a != n_b and any
-    order of the motions; kronecker needs A[i] and B[i] to correspond. ``fit`` is how the
+    ``method`` is a key of :data:`SOLVERS`, or ``auto`` (``batch``: motion stacks carry no
+    time to pair them by). The batch methods accept n_a != n_b and any
+    order of the motions; kronecker, tsai, park, horaud, andreff and daniilidis need A[i]
+    and B[i] to correspond (their rotation-axis spread is checked: a single axis is
+    refused, nearly parallel axes are a warning); shah and li take paired absolute
+    poses A[i] = P_i (hand in A's frame), B[i] = Q_i (eye in B's frame) instead of
+    motions and return Y as well (``Result.Y``). ``fit`` is how the
     batch methods fit Eq. (18) (:data:`FITS`).
     Raises AxxbError for unknown methods and unusable input.
     """
@@ -127,7 +159,13 @@ def solve(
         validate_motions(B_arr, "B")
     check_count(A_arr, "A", spec.name, spec.min_motions)
     check_count(B_arr, "B", spec.name, spec.min_motions)
-    return spec.function(A_arr, B_arr, fit=fit)
+    if not spec.needs_correspondence or spec.needs_poses or A_arr.shape != B_arr.shape:
+        return spec.function(A_arr, B_arr, fit=fit)
+    spread, warnings = check_spread(A_arr, B_arr, spec.name)
+    result = spec.function(A_arr, B_arr, fit=fit)
+    result.metrics.update(spread)
+    result.warnings[:0] = warnings
+    return result
 
 
 def solve_many(

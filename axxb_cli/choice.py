@@ -1,0 +1,250 @@
+"""``method="auto"``: choose the method the data supports, by a held-out residual.
+
+The rule (docs/math.md, "The automatic choice"):
+
+1. Motion files (rows are motions, without time), and pose streams that cannot be paired
+   in time (fewer than :data:`axxb_cli.pairs.MIN_PAIRS` stamps with a partner within
+   ``max_dt``): ``batch``, the correspondence-free method. Nothing else applies.
+2. Pose streams that can be paired (synchronous stamps, or the time-aligned pairs of the
+   sync step): two candidates, the correspondence-free ``batch`` and the refined paired
+   answer (:data:`PAIRED_CANDIDATE`'s closed form, consensus on stations, then the
+   least-squares refinement of X and Y). Both are scored by **K-fold cross-validation
+   on the pose pairs** (:data:`FOLDS` folds; contiguous blocks of time for trajectories,
+   interleaved samples for stations): each candidate is fitted without the held-out fold
+   (batch: X from the streams, which do not use the pairs; Y from the training pairs),
+   and its residuals of ``P_i X`` against ``Y Q_i`` are taken on the held-out pairs. The
+   criterion is the median over all held-out pairs of
+   ``(r_i / s_r)^2 + (d_i / s_t)^2`` (rotation angle r_i, translation distance d_i), with
+   ``s_r``, ``s_t`` the medians of the pooled held-out residuals of all candidates, so it
+   does not depend on the length unit. The paired answer is chosen unless batch's
+   criterion is lower.
+
+An explicit ``method`` forces that method; the choice is then not made.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from axxb_cli.errors import AxxbError
+
+#: The method name of the automatic choice.
+AUTO = "auto"
+#: The paired candidate: its closed form starts the refinement (any of the paired
+#: closed forms converges to the same refined answer; Park & Martin is the consensus'
+#: own minimal solver and does not depend on the length unit).
+PAIRED_CANDIDATE = "park"
+#: Correspondence-free candidate.
+FREE_CANDIDATE = "batch"
+#: Cross-validation folds (fewer when there are fewer than 2 pairs per fold).
+FOLDS = 5
+#: At most this many training pairs per fold (evenly thinned; long recordings).
+CV_MAX_TRAIN = 200
+
+
+@dataclass
+class Choice:
+    """The automatic choice.
+
+    Attributes:
+        method: the chosen method.
+        reason: one sentence.
+        criterion: what was compared.
+        candidates: per candidate: ``method``, ``criterion`` (lower is better, None when
+            not computed), held-out residual medians, or ``error``.
+        paired: whether the streams could be paired in time.
+    """
+
+    method: str
+    reason: str
+    criterion: str
+    candidates: list[dict[str, Any]] = field(default_factory=list)
+    paired: bool = False
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "method": self.method,
+            "reason": self.reason,
+            "criterion": self.criterion,
+            "candidates": self.candidates,
+        }
+
+
+def _folds(n: int, trajectories: bool) -> list[np.ndarray]:
+    k = max(2, min(FOLDS, n // 2))
+    if trajectories:
+        edges = np.linspace(0, n, k + 1).round().astype(np.int64)
+        return [np.arange(edges[f], edges[f + 1]) for f in range(k)]
+    return [np.arange(f, n, k) for f in range(k)]
+
+
+def fit_paired(
+    P: np.ndarray, Q: np.ndarray, trajectories: bool, robust: bool, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """The refined paired answer (X, Y) on pose pairs (consensus on stations)."""
+    from axxb_cli.core.refine import refine_poses
+    from axxb_cli.pairs import closed_form
+
+    keep = np.ones(P.shape[0], dtype=bool)
+    if robust and not trajectories:
+        keep = consensus_keep(P, Q, seed)
+    result = closed_form(PAIRED_CANDIDATE, P[keep], Q[keep])
+    X, Y = result.X, result.Y
+    if P[keep].shape[0] >= 3:
+        refined = refine_poses(P[keep], Q[keep], X, Y)
+        if refined.success and np.isfinite(refined.X).all():
+            X, Y = refined.X, refined.Y
+    return X, Y
+
+
+def consensus_keep(P: np.ndarray, Q: np.ndarray, seed: int = 0) -> np.ndarray:
+    """The consensus inliers of station pose pairs (all kept when it cannot run)."""
+    from axxb_cli.core import consensus, handeye
+    from axxb_cli.pairs import CONSENSUS_MAX_POSES, MIN_PAIRS
+
+    keep = np.ones(P.shape[0], dtype=bool)
+    if MIN_PAIRS <= P.shape[0] <= CONSENSUS_MAX_POSES:
+        try:
+            found = consensus.consensus_poses(P, Q, handeye.park, seed=seed)
+        except ValueError:
+            return keep
+        keep = np.asarray(found.inliers, dtype=bool)
+    return keep
+
+
+def choose(
+    streams: Any,
+    pairs: Any,
+    pair_error: str | None,
+    batch_X: np.ndarray | None,
+    keep: np.ndarray | None = None,
+) -> Choice:
+    """The automatic choice on prepared streams (see the module docstring).
+
+    ``pairs``: :class:`axxb_cli.pairs.PosePairs` or None with ``pair_error`` saying why;
+    ``batch_X``: the correspondence-free answer on all the data (None when it failed);
+    ``keep``: the consensus inliers of the pairs, when already known.
+    """
+    from axxb_cli.core.robotworld import pose_residuals, y_from_x
+
+    criterion = "median normalised held-out pose residual, K-fold cross-validation on pose pairs"
+    if streams.kind == "motions":
+        return Choice(
+            FREE_CANDIDATE,
+            "the inputs are motion files, whose rows carry no time to pair them by: the "
+            "correspondence-free batch method applies",
+            "none (no pairs)",
+            [{"method": FREE_CANDIDATE, "criterion": None}],
+        )
+    if pairs is None:
+        return Choice(
+            FREE_CANDIDATE,
+            f"the streams cannot be paired in time ({pair_error}): the correspondence-free "
+            "batch method applies",
+            "none (no pairs)",
+            [{"method": FREE_CANDIDATE, "criterion": None}],
+        )
+    robust = streams.options.robust is not False
+    rejected = 0
+    if robust and not pairs.trajectories:
+        # gross outliers out once (consensus on all pairs); both candidates are judged on
+        # the same inliers
+        if keep is None:
+            keep = consensus_keep(pairs.P, pairs.Q, streams.options.seed)
+        rejected = int(np.count_nonzero(~keep))
+        pairs = pairs.subset(keep)
+    n = len(pairs)
+    folds = _folds(n, pairs.trajectories)
+    held: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {
+        FREE_CANDIDATE: [],
+        PAIRED_CANDIDATE: [],
+    }
+    errors: dict[str, str] = {}
+    if batch_X is None:
+        errors[FREE_CANDIDATE] = "the batch method failed on these streams"
+    for test in folds:
+        train = np.setdiff1d(np.arange(n), test)
+        if train.shape[0] > CV_MAX_TRAIN:  # long recordings: thin the training pairs evenly
+            train = train[np.linspace(0, train.shape[0] - 1, CV_MAX_TRAIN).round().astype(int)]
+        P_tr, Q_tr = pairs.P[train], pairs.Q[train]
+        P_te, Q_te = pairs.P[test], pairs.Q[test]
+        if PAIRED_CANDIDATE not in errors:
+            try:
+                X, Y = fit_paired(P_tr, Q_tr, pairs.trajectories, False, streams.options.seed)
+                held[PAIRED_CANDIDATE].append(pose_residuals(P_te, Q_te, X, Y))
+            except (AxxbError, ValueError, np.linalg.LinAlgError) as err:
+                errors[PAIRED_CANDIDATE] = " ".join(str(err).split())
+        if batch_X is not None:
+            Y = y_from_x(P_tr, Q_tr, batch_X)
+            held[FREE_CANDIDATE].append(pose_residuals(P_te, Q_te, batch_X, Y))
+    rows: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for name, parts in held.items():
+        if name not in errors and parts:
+            rows[name] = (
+                np.concatenate([p[0] for p in parts]),
+                np.concatenate([p[1] for p in parts]),
+            )
+    candidates: list[dict[str, Any]] = []
+    if not rows:
+        return Choice(
+            FREE_CANDIDATE,
+            "no candidate could be scored on the pairs: the correspondence-free batch method "
+            "is the default",
+            criterion,
+            [{"method": m, "error": e} for m, e in errors.items()],
+            paired=True,
+        )
+    tiny = np.finfo(np.float64).tiny
+    s_r = max(float(np.median(np.concatenate([r[0] for r in rows.values()]))), tiny)
+    s_t = max(float(np.median(np.concatenate([r[1] for r in rows.values()]))), tiny)
+    scores: dict[str, float] = {}
+    for name in (PAIRED_CANDIDATE, FREE_CANDIDATE):
+        if name in errors:
+            candidates.append({"method": name, "criterion": None, "error": errors[name]})
+            continue
+        rot, trans = rows[name]
+        scores[name] = float(np.median((rot / s_r) ** 2 + (trans / s_t) ** 2))
+        candidates.append(
+            {
+                "method": name,
+                "refined": name == PAIRED_CANDIDATE,
+                "criterion": scores[name],
+                "held_out_rotation_deg_median": float(np.median(rot)),
+                "held_out_translation_median": float(np.median(trans)),
+            }
+        )
+    fold_kind = "time blocks" if pairs.trajectories else "interleaved samples"
+    if rejected:
+        fold_kind += f", {rejected} consensus outliers left out"
+    if FREE_CANDIDATE in scores and (
+        PAIRED_CANDIDATE not in scores or scores[FREE_CANDIDATE] < scores[PAIRED_CANDIDATE]
+    ):
+        chosen = FREE_CANDIDATE
+        why = (
+            f"the correspondence-free batch answer fits the held-out pose pairs better "
+            f"({_crit(scores, FREE_CANDIDATE)} vs {_crit(scores, PAIRED_CANDIDATE)}, "
+            f"{len(folds)}-fold cross-validation over {fold_kind}, {n} pairs)"
+        )
+    else:
+        chosen = PAIRED_CANDIDATE
+        why = (
+            f"the streams pair in time and the refined paired answer fits the held-out pose "
+            f"pairs better ({_crit(scores, PAIRED_CANDIDATE)} vs "
+            f"{_crit(scores, FREE_CANDIDATE)}, {len(folds)}-fold cross-validation over "
+            f"{fold_kind}, {n} pairs)"
+        )
+    return Choice(chosen, why, criterion, candidates, paired=True)
+
+
+def _crit(scores: dict[str, float], name: str) -> str:
+    value = scores.get(name)
+    if value is None or not math.isfinite(value):
+        return f"{name}: failed"
+    return f"{name} {value:.3g}"
+
+
+__all__ = ["AUTO", "FOLDS", "FREE_CANDIDATE", "PAIRED_CANDIDATE", "Choice", "choose", "fit_paired"]

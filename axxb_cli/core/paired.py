@@ -1,0 +1,160 @@
+"""Registry adapters of the classical paired methods: closed forms -> :class:`Result`.
+
+Hand-eye methods on paired motions (``A_i X = X B_i``, rows corresponding):
+``tsai``, ``park``, ``horaud``, ``andreff``, ``daniilidis`` (:mod:`axxb_cli.core.handeye`:
+Tsai & Lenz 1989, Park & Martin 1994, Horaud & Dornaika 1995, Andreff et al. 1999,
+Daniilidis 1999). Robot-world methods on paired *absolute poses* (``P_i X = Y Q_i``):
+``shah`` and ``li`` (:mod:`axxb_cli.core.robotworld`: Shah 2013, Li et al. 2010); they
+return X and Y.
+
+The rotation-axis spread (:func:`axxb_cli.core.handeye.axis_spread`) is checked by
+:func:`check_spread`, which :func:`axxb_cli.core.solvers.solve` runs for every paired
+method (kronecker too) and the robot-world adapters on their all-pairs motions: an
+unusable spread (no rotation, a single axis) raises
+:class:`~axxb_cli.errors.DegenerateMotionError`, a doubtful one (nearly parallel axes,
+rotations below 1 deg) is a warning of the Result. The metrics are kronecker's residual
+pair (``rotation_residual_rad``, ``translation_residual``: RMS over the pairs of the angle
+between ``A_i X`` and ``X B_i`` and of the translation difference) plus ``axis_spread`` and
+``rms_angle_rad``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from axxb_cli.core import handeye, robotworld, se3
+from axxb_cli.core.kronecker import KRONECKER_RESIDUAL_WARN_RAD
+from axxb_cli.core.likelihood import DEFAULT_FIT
+from axxb_cli.core.result import Result
+from axxb_cli.errors import DegenerateMotionError
+
+__all__ = [
+    "HANDEYE_METHODS",
+    "ROBOTWORLD_METHODS",
+    "check_spread",
+    "motion_fit",
+    "poses_to_motions",
+    "solve_handeye",
+    "solve_robotworld",
+]
+
+HANDEYE_METHODS = tuple(handeye.METHODS)
+ROBOTWORLD_METHODS = tuple(robotworld.METHODS)
+#: At most this many poses enter the all-pairs motion set (n (n - 1) / 2 motions); more
+#: are paired by :func:`axxb_cli.core.motions.spread_pair_indices`.
+ALL_PAIRS_MAX = 60
+
+
+def poses_to_motions(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Paired motions from paired poses: all pairs (OpenCV's set) up to
+    :data:`ALL_PAIRS_MAX` poses, else each pose with the poses n/2 and n/3 later."""
+    if P.shape[0] <= ALL_PAIRS_MAX:
+        return handeye.all_pairs(P, Q)
+    from axxb_cli.core.motions import spread_pair_indices
+
+    i, j = spread_pair_indices(P.shape[0])
+    return se3.inverse(P[i]) @ P[j], se3.inverse(Q[i]) @ Q[j]
+
+
+def motion_fit(A: np.ndarray, B: np.ndarray, X: np.ndarray) -> dict[str, float]:
+    """RMS rotation (rad) and translation residual of ``A_i X`` against ``X B_i``."""
+    AX = A @ X
+    XB = X @ B
+    angle = se3.rotation_angle(np.swapaxes(XB[:, :3, :3], 1, 2) @ AX[:, :3, :3])
+    trans = np.linalg.norm(AX[:, :3, 3] - XB[:, :3, 3], axis=1)
+    return {
+        "rotation_residual_rad": float(np.sqrt(np.mean(angle**2))),
+        "translation_residual": float(np.sqrt(np.mean(trans**2))),
+    }
+
+
+def check_spread(A: np.ndarray, B: np.ndarray, method: str) -> tuple[dict[str, float], list[str]]:
+    """Axis-spread metrics and warnings; raises DegenerateMotionError when unusable."""
+    spread = handeye.axis_spread(A, B)
+    metrics = {"axis_spread": float(spread.spread), "rms_angle_rad": float(spread.rms_angle_rad)}
+    if spread.level == "unusable":
+        raise DegenerateMotionError(
+            f"{method}: the motions cannot determine X: {'; '.join(spread.reasons)}",
+            hint="record motions about at least two non-parallel axes",
+        )
+    warnings = [f"{method}: {reason}" for reason in spread.reasons]
+    return metrics, warnings
+
+
+def _fit_warnings(metrics: dict[str, float], method: str) -> list[str]:
+    rms = metrics["rotation_residual_rad"]
+    if rms > KRONECKER_RESIDUAL_WARN_RAD:
+        return [
+            f"{method}: the pairs do not fit A_i X = X B_i: RMS rotation residual "
+            f"{np.degrees(rms):.1f} deg (threshold {np.degrees(KRONECKER_RESIDUAL_WARN_RAD):.1f}"
+            " deg); the pairs do not correspond: check --max-dt and the clock offset, or use "
+            "a batch method"
+        ]
+    return []
+
+
+def solve_handeye(method: str) -> Callable[..., Result]:
+    """The registry function of a paired hand-eye method: ``(A, B, fit) -> Result``."""
+    closed_form = handeye.METHODS[method]
+
+    def function(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> Result:
+        if A.shape[0] != B.shape[0]:
+            raise DegenerateMotionError(
+                f"{method} needs corresponding pairs, but there are {A.shape[0]} A and "
+                f"{B.shape[0]} B motions; pair the streams by time or use a batch method"
+            )
+        X = closed_form(A, B)
+        metrics = motion_fit(A, B, X)
+        return Result(
+            X=X,
+            method=method,
+            n_a=int(A.shape[0]),
+            n_b=int(B.shape[0]),
+            metrics=metrics,
+            warnings=_fit_warnings(metrics, method),
+        )
+
+    function.__doc__ = f"{method} on paired motions (A_i, B_i): {closed_form.__doc__}"
+    function.__name__ = f"solve_{method}"
+    return function
+
+
+def solve_robotworld(method: str) -> Callable[..., Result]:
+    """The registry function of a robot-world method: ``(P, Q, fit) -> Result`` with Y.
+
+    ``P`` (n, 4, 4) are the hand poses in A's reference frame and ``Q`` the eye poses in
+    B's, paired by row (absolute poses, not motions).
+    """
+    closed_form = robotworld.METHODS[method]
+
+    def function(P: np.ndarray, Q: np.ndarray, fit: str = DEFAULT_FIT) -> Result:
+        if P.shape[0] != Q.shape[0]:
+            raise DegenerateMotionError(
+                f"{method} needs paired absolute poses, but there are {P.shape[0]} A and "
+                f"{Q.shape[0]} B poses; pair the streams by time"
+            )
+        A, B = poses_to_motions(P, Q)
+        metrics, warnings = check_spread(A, B, method)
+        X, Y = closed_form(P, Q)
+        rot_deg, trans = robotworld.pose_residuals(P, Q, X, Y)
+        metrics = {
+            **motion_fit(A, B, X),
+            "pose_rotation_residual_rad": float(np.sqrt(np.mean(np.deg2rad(rot_deg) ** 2))),
+            "pose_translation_residual": float(np.sqrt(np.mean(trans**2))),
+            **metrics,
+        }
+        return Result(
+            X=X,
+            method=method,
+            n_a=int(P.shape[0]),
+            n_b=int(Q.shape[0]),
+            metrics=metrics,
+            warnings=[*warnings, *_fit_warnings(metrics, method)],
+            Y=Y,
+        )
+
+    function.__doc__ = f"{method} on paired poses (P_i, Q_i): {closed_form.__doc__}"
+    function.__name__ = f"solve_{method}"
+    return function

@@ -1,0 +1,439 @@
+"""The paired step of the pipeline: time-aligned pose pairs, consensus, refinement, Y.
+
+For pose streams the classical methods (tsai, park, horaud, andreff, daniilidis on paired
+motions; shah, li on paired poses) run on *pose pairs* ``(P_i, Q_i)`` taken at the same
+instant (:func:`pose_pairs`: the sparser stream's stamps, the denser stream interpolated,
+as :func:`axxb_cli.core.motions.pair_by_time`). :func:`solve_pairs` then
+
+1. rejects gross outliers by consensus (:func:`axxb_cli.core.consensus.consensus_poses`,
+   LMedS over all-pairs motions) when the poses are stations (not a sampled trajectory)
+   and ``robust`` is not off; the rejected samples' stamps are listed;
+2. solves in closed form with the method (through the registry,
+   :func:`axxb_cli.core.solvers.solve`, which checks the rotation-axis spread);
+3. refines (``refine``, default on): sampled trajectories by
+   :func:`axxb_cli.core.refine.refine_streams` (X, Y and the clock offset, which is added
+   to the sync step's), stations by :func:`axxb_cli.core.refine.refine_poses` (X and Y);
+4. reports Y and the per-sample residuals of ``P_i X`` against ``Y Q_i``
+   (:func:`residual_section`).
+
+:func:`pair_bootstrap` gives the uncertainty of a paired answer by resampling the pose
+pairs (time blocks for trajectories, independent draws for stations) and solving each
+replicate in closed form.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from axxb_cli.errors import AxxbError, DegenerateMotionError, SyncError, UsageError, option
+
+#: Fewer time-aligned pose pairs than this cannot give a paired answer.
+MIN_PAIRS = 4
+#: Stamps of the two streams coincide for at least this fraction of the sparser one's:
+#: the streams are synchronous (station data).
+SYNCHRONOUS_FRACTION = 0.9
+#: Consensus runs on at most this many poses (it scores all n (n - 1) / 2 motions).
+CONSENSUS_MAX_POSES = 120
+#: At most this many samples enter the refinement of a recording (evenly thinned).
+REFINE_MAX_SAMPLES = 1000
+#: Worst samples listed in the residual summary.
+WORST_SAMPLES = 5
+
+
+@dataclass
+class PosePairs:
+    """Time-aligned pose pairs of the prepared streams.
+
+    Attributes:
+        t: (n,) stamps on A's clock.
+        P, Q: (n, 4, 4) the A pose and the B pose at each stamp.
+        synchronous: the streams' stamps coincide (station data).
+        trajectories: both streams are sampled trajectories.
+        dropped: stamps of the sparser stream without a partner within ``max_dt``.
+        max_dt: the pairing tolerance used (seconds).
+    """
+
+    t: np.ndarray
+    P: np.ndarray
+    Q: np.ndarray
+    synchronous: bool
+    trajectories: bool
+    dropped: int
+    max_dt: float
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    def subset(self, keep: np.ndarray) -> PosePairs:
+        return PosePairs(
+            self.t[keep],
+            self.P[keep],
+            self.Q[keep],
+            self.synchronous,
+            self.trajectories,
+            self.dropped,
+            self.max_dt,
+        )
+
+    def info(self) -> dict[str, Any]:
+        return {
+            "construction": "pose pairs",
+            "pairs": len(self),
+            "pairs_dropped": self.dropped,
+            "max_dt": self.max_dt,
+            "synchronous": self.synchronous,
+            "window": [float(self.t[0]), float(self.t[-1])] if len(self) else None,
+        }
+
+
+def pose_pairs(streams: Any) -> PosePairs:
+    """The time-aligned pose pairs of prepared pose streams (:class:`pipeline.Prepared`).
+
+    Raises SyncError when fewer than :data:`MIN_PAIRS` stamps find a partner within the
+    pairing tolerance (``max_dt``, default 0.05 s).
+    """
+    from axxb_cli.core.motions import pair_by_time
+
+    a, b, options = streams.a, streams.b, streams.options
+    max_dt = options.pairing_max_dt
+    try:
+        t, P, Q, dropped = pair_by_time(a, b, max_dt)
+    except AxxbError as err:
+        raise SyncError(f"the streams cannot be paired in time: {err.message}") from err
+    if t.shape[0] < MIN_PAIRS:
+        raise SyncError(
+            f"only {t.shape[0]} time-aligned pairs between {a.name} and {b.name} within "
+            f"{option('max_dt', f'{max_dt:g}')} s; the paired methods need at least {MIN_PAIRS}",
+            hint=f"raise {option('max_dt')}, give {option('time_offset')}, or use a batch method",
+        )
+    sparse, dense = (a, b) if len(a) <= len(b) else (b, a)
+    in_dense = np.isin(sparse.t, dense.t)
+    synchronous = bool(np.mean(in_dense) >= SYNCHRONOUS_FRACTION)
+    return PosePairs(t, P, Q, synchronous, bool(streams.trajectories), dropped, max_dt)
+
+
+# --------------------------------------------------------------------------- solving
+
+
+@dataclass
+class PairedAnswer:
+    """A paired method's answer on pose pairs, with what the steps did."""
+
+    result: Any
+    X: np.ndarray
+    Y: np.ndarray
+    pairs: PosePairs
+    inliers: np.ndarray
+    offset: float = 0.0
+    sections: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    motions: Any = None
+
+
+def closed_form(method: str, P: np.ndarray, Q: np.ndarray, fit: str = "likelihood") -> Any:
+    """The registry's closed form of ``method`` on pose pairs: a Result with X and Y."""
+    from axxb_cli.core.paired import poses_to_motions
+    from axxb_cli.core.robotworld import y_from_x
+    from axxb_cli.core.solvers import SOLVERS, solve
+
+    spec = SOLVERS[method]
+    if spec.needs_poses:
+        return solve(P, Q, method, fit)
+    A, B = poses_to_motions(P, Q)
+    result = solve(A, B, method, fit)
+    result.Y = y_from_x(P, Q, result.X)
+    return result
+
+
+def _consensus_solver(method: str) -> Any:
+    from axxb_cli.core import handeye
+
+    return handeye.METHODS.get(method, handeye.park)
+
+
+def solve_pairs(
+    streams: Any,
+    pairs: PosePairs,
+    method: str,
+    *,
+    refine: bool = True,
+    robust: bool = True,
+    seed: int = 0,
+    keep: np.ndarray | None = None,
+) -> PairedAnswer:
+    """A paired method on the pose pairs: consensus, closed form, refinement (module doc).
+
+    ``keep``: the consensus inliers when already computed (then it is not run again).
+    """
+    from axxb_cli.core import consensus as consensus_mod
+    from axxb_cli.core import refine as refine_mod
+    from axxb_cli.core.motions import MotionSets
+    from axxb_cli.core.paired import poses_to_motions
+    from axxb_cli.core.sync import shift_stream
+
+    warnings: list[str] = []
+    notes: list[str] = []
+    sections: dict[str, Any] = {}
+    n = len(pairs)
+    stations = not pairs.trajectories
+    given = keep
+    keep = np.ones(n, dtype=bool)
+    if robust and stations and MIN_PAIRS <= n <= CONSENSUS_MAX_POSES:
+        try:
+            if given is None:
+                given = consensus_mod.consensus_poses(
+                    pairs.P, pairs.Q, _consensus_solver(method), seed=seed
+                ).inliers
+        except ValueError as err:
+            sections["consensus"] = {"mode": "lmeds", "skipped": str(err)}
+        else:
+            keep = np.asarray(given, dtype=bool)
+            rejected = pairs.t[~keep].tolist()
+            sections["consensus"] = {
+                "mode": "lmeds",
+                "poses": n,
+                "rejected": len(rejected),
+                "rejected_stamps": rejected,
+                "rejected_indices": np.flatnonzero(~keep).tolist(),
+            }
+            if rejected:
+                stamps = ", ".join(f"{s:.6g}" for s in rejected[:8])
+                more = " ..." if len(rejected) > 8 else ""
+                message = (
+                    f"consensus: {len(rejected)} of {n} pose pairs rejected as gross outliers "
+                    f"(stamps {stamps}{more}); --no-robust keeps them"
+                )
+                if len(rejected) > 0.25 * n:
+                    warnings.append(f"{message}; that many suggests a bad detector")
+                else:
+                    notes.append(message)
+    used = pairs.subset(keep)
+    if len(used) < MIN_PAIRS:
+        raise DegenerateMotionError(
+            f"{method}: only {len(used)} pose pairs left after the consensus",
+            hint="record more poses",
+        )
+    result = closed_form(method, used.P, used.Q, streams.options.fit)
+    X, Y = result.X, result.Y
+    offset = 0.0
+    if refine:
+        try:
+            if pairs.trajectories:
+                refined = refine_mod.refine_streams(
+                    streams.a.t,
+                    streams.a.poses,
+                    streams.b.t,
+                    streams.b.poses,
+                    X,
+                    Y,
+                    0.0,
+                    max_samples=REFINE_MAX_SAMPLES,
+                )
+            else:
+                refined = refine_mod.refine_poses(used.P, used.Q, X, Y)
+        except ValueError as err:
+            warnings.append(f"{method}: refinement skipped: {err}")
+            sections["refinement"] = {"applied": False, "error": str(err)}
+        else:
+            if refined.success and np.isfinite(refined.X).all():
+                X, Y, offset = refined.X, refined.Y, float(refined.offset)
+                sections["refinement"] = {
+                    "applied": True,
+                    "problem": "streams" if pairs.trajectories else "poses",
+                    "loss": "huber",
+                    "offset_s": offset if pairs.trajectories else None,
+                    "samples": int(refined.n),
+                    "sigma_rotation_deg": math.degrees(refined.sigma_rotation_rad),
+                    "sigma_translation": float(refined.sigma_translation),
+                    "passes": int(refined.passes),
+                    "cost": float(refined.cost),
+                    "initial_cost": float(refined.initial_cost),
+                }
+                if refined.offset_at_bound:
+                    warnings.append(
+                        f"{method}: the refined clock offset ended on its bound "
+                        f"({offset * 1e3:+.1f} ms from the sync step's): the clocks may differ "
+                        f"more; pass {option('time_offset')}"
+                    )
+            else:
+                warnings.append(f"{method}: refinement did not converge ({refined.message})")
+                sections["refinement"] = {"applied": False, "error": refined.message}
+    if offset and pairs.trajectories:
+        # re-pair at the refined offset for the residuals
+        shifted = dataclasses.replace(streams, b=shift_stream(streams.b, offset))
+        try:
+            pairs = pose_pairs(shifted)
+            keep = np.ones(len(pairs), dtype=bool)
+        except AxxbError:
+            pass
+    result.X = X
+    result.Y = Y
+    A, B = poses_to_motions(pairs.P[keep], pairs.Q[keep])
+    sets = MotionSets(A, B, pairs.info(), t_a=None, t_b=None)
+    return PairedAnswer(
+        result=result,
+        X=X,
+        Y=Y,
+        pairs=pairs,
+        inliers=keep,
+        offset=offset,
+        sections=sections,
+        warnings=warnings,
+        notes=notes,
+        motions=sets,
+    )
+
+
+def refine_motion_pairs(result: Any, A: np.ndarray, B: np.ndarray) -> dict[str, Any]:
+    """Refine a paired answer on given motion pairs (motion files); updates ``result.X``."""
+    from axxb_cli.core.refine import refine_motions
+
+    refined = refine_motions(A, B, result.X)
+    if not (refined.success and np.isfinite(refined.X).all()):
+        return {"applied": False, "error": refined.message}
+    result.X = refined.X
+    return {
+        "applied": True,
+        "problem": "motions",
+        "loss": "huber",
+        "samples": int(refined.n),
+        "sigma_rotation_deg": math.degrees(refined.sigma_rotation_rad),
+        "sigma_translation": float(refined.sigma_translation),
+        "passes": int(refined.passes),
+    }
+
+
+# --------------------------------------------------------------------------- Y, residuals
+
+
+def y_section(Y: np.ndarray, frames: dict[str, str | None]) -> dict[str, Any]:
+    """The output's ``Y``: the pose of B's reference frame in A's reference frame."""
+    from axxb_cli.io.report import transform_summary
+
+    out: dict[str, Any] = {
+        "parent": frames.get("a_reference"),
+        "child": frames.get("b_reference"),
+    }
+    out = {k: v for k, v in out.items() if v}
+    out.update(transform_summary(Y))
+    return out
+
+
+def residual_section(pairs: PosePairs, X: np.ndarray, Y: np.ndarray) -> dict[str, Any]:
+    """Per-sample residuals of ``P_i X`` against ``Y Q_i``: median, p95, max, worst stamps."""
+    from axxb_cli.core.robotworld import pose_residuals, summarize_residuals
+
+    rot_deg, trans = pose_residuals(pairs.P, pairs.Q, X, Y)
+    summary = summarize_residuals(rot_deg, trans, pairs.t, worst=WORST_SAMPLES)
+    summary.pop("worst_indices", None)
+    return summary
+
+
+def best_y(pairs: PosePairs, X: np.ndarray) -> np.ndarray:
+    """Y for a given X on the pairs (:func:`axxb_cli.core.robotworld.y_from_x`)."""
+    from axxb_cli.core.robotworld import y_from_x
+
+    return y_from_x(pairs.P, pairs.Q, X)
+
+
+# --------------------------------------------------------------------------- uncertainty
+
+
+def _quick_closed_form(method: str, P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """X of a method's closed form without the registry's checks (bootstrap replicates)."""
+    from axxb_cli.core import handeye, robotworld
+    from axxb_cli.core.paired import poses_to_motions
+
+    if method in robotworld.METHODS:
+        return robotworld.METHODS[method](P, Q)[0]
+    X = handeye.METHODS.get(method, handeye.park)(*poses_to_motions(P, Q))
+    if not np.isfinite(X).all():
+        raise ValueError("not finite")
+    return X
+
+
+def pair_bootstrap(
+    pairs: PosePairs,
+    X: np.ndarray,
+    method: str,
+    n_resamples: int,
+    seed: int,
+) -> Any:
+    """Uncertainty of a paired answer: resample the pose pairs, closed form per replicate.
+
+    Trajectories: blocks of about sqrt(n) consecutive pairs (:func:`block_weights`);
+    stations: independent draws. A replicate the solver refuses is counted as failed.
+    """
+    from axxb_cli.core import uncertainty
+
+    n = len(pairs)
+    rng = np.random.default_rng(seed)
+    scheme = "blocks" if pairs.trajectories else "independent"
+    samples = []
+    failed = 0
+    block = max(1, round(math.sqrt(n))) if pairs.trajectories else 1
+    for _ in range(n_resamples):
+        if block > 1:
+            starts = rng.integers(0, n, size=math.ceil(n / block))
+            index = (starts[:, None] + np.arange(block)[None, :]).ravel() % n
+            index = np.sort(index[:n])
+        else:
+            index = np.sort(rng.integers(0, n, size=n))
+        index = np.unique(index)  # repeated poses add only identity motions
+        if index.shape[0] < MIN_PAIRS:
+            failed += 1
+            continue
+        try:
+            samples.append(_quick_closed_form(method, pairs.P[index], pairs.Q[index]))
+        except (AxxbError, ValueError, np.linalg.LinAlgError):
+            failed += 1
+    if len(samples) < 2:
+        raise DegenerateMotionError(
+            f"only {len(samples)} of {n_resamples} bootstrap resamples could be solved"
+        )
+    stack = np.stack(samples)
+    rot, rot_axis, trans, trans_axis, rot_p, trans_p = uncertainty._summary(X, stack)
+    return uncertainty.Uncertainty(
+        method=method,
+        scheme=f"pairs-{scheme}",
+        n_resamples=n_resamples,
+        seed=seed,
+        rotation_std_deg=rot,
+        rotation_axis_std_deg=rot_axis,
+        translation_std=trans,
+        translation_axis_std=trans_axis,
+        rotation_percentiles_deg=rot_p,
+        translation_percentiles=trans_p,
+        failed=failed,
+        samples=stack,
+    )
+
+
+def needs_poses_error(method: str) -> UsageError:
+    """shah / li on motion files: they take absolute poses."""
+    return UsageError(
+        f"{method} estimates X and Y from paired absolute poses, but the inputs hold motions",
+        hint="give pose streams (--kind poses), or use a method on paired motions "
+        "(tsai, park, horaud, andreff, daniilidis, kronecker)",
+    )
+
+
+__all__ = [
+    "MIN_PAIRS",
+    "PairedAnswer",
+    "PosePairs",
+    "best_y",
+    "closed_form",
+    "pair_bootstrap",
+    "pose_pairs",
+    "refine_motion_pairs",
+    "residual_section",
+    "solve_pairs",
+    "y_section",
+]
