@@ -11,7 +11,9 @@ The rule (docs/math.md, "The automatic choice"):
    least-squares refinement of X and Y). Both are scored by **K-fold cross-validation
    on the pose pairs** (:data:`FOLDS` folds; contiguous blocks of time for trajectories,
    interleaved samples for stations): each candidate is fitted without the held-out fold
-   (batch: X from the streams, which do not use the pairs; Y from the training pairs),
+   (batch: X from the streams without the held-out samples, Y from the training pairs;
+   paired: the closed form on the training pairs, not refined, which keeps the folds
+   cheap and can only understate the refined answer's fit),
    and its residuals of ``P_i X`` against ``Y Q_i`` are taken on the held-out pairs. The
    criterion is the median over all held-out pairs of
    ``(r_i / s_r)^2 + (d_i / s_t)^2`` (rotation angle r_i, translation distance d_i), with
@@ -83,9 +85,16 @@ def _folds(n: int, trajectories: bool) -> list[np.ndarray]:
 
 
 def fit_paired(
-    P: np.ndarray, Q: np.ndarray, trajectories: bool, robust: bool, seed: int = 0
+    P: np.ndarray,
+    Q: np.ndarray,
+    trajectories: bool,
+    robust: bool,
+    seed: int = 0,
+    refine: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The refined paired answer (X, Y) on pose pairs (consensus on stations)."""
+    """The paired answer (X, Y) on pose pairs: consensus on stations (``robust``), the
+    closed form, and with ``refine`` the least-squares refinement of X and Y."""
+    from axxb_cli.core.paired import refine_station_poses
     from axxb_cli.core.refine import refine_poses
     from axxb_cli.pairs import closed_form
 
@@ -94,11 +103,44 @@ def fit_paired(
         keep = consensus_keep(P, Q, seed)
     result = closed_form(PAIRED_CANDIDATE, P[keep], Q[keep])
     X, Y = result.X, result.Y
-    if P[keep].shape[0] >= 3:
-        refined = refine_poses(P[keep], Q[keep], X, Y)
-        if refined.success and np.isfinite(refined.X).all():
-            X, Y = refined.X, refined.Y
+    if refine and P[keep].shape[0] >= 3:
+        if trajectories:
+            refined = refine_poses(P[keep], Q[keep], X, Y)
+            if refined.success and np.isfinite(refined.X).all():
+                X, Y = refined.X, refined.Y
+        else:
+            X_s, Y_s, info = refine_station_poses(P[keep], Q[keep], X, Y)
+            if info["success"] and np.isfinite(X_s).all():
+                X, Y = X_s, Y_s
     return X, Y
+
+
+def _batch_without(streams: Any, pairs: Any, test: np.ndarray) -> np.ndarray:
+    """batch's X from the streams without the held-out pairs' samples.
+
+    Trajectories: the held-out block's time span is cut out of both streams (the motion
+    construction skips the gap); stations: the held-out stamps are dropped.
+    """
+    from axxb_cli.core.motions import build_motions
+    from axxb_cli.core.solvers import solve
+
+    a, b = streams.a, streams.b
+    stamps = pairs.t[test]
+    if pairs.trajectories:
+        lo, hi = float(stamps.min()), float(stamps.max())
+
+        def keep_of(t: np.ndarray) -> np.ndarray:
+            return (t < lo) | (t > hi)
+
+    else:
+
+        def keep_of(t: np.ndarray) -> np.ndarray:
+            return ~np.isin(t, stamps)
+
+    a = a.replace(t=a.t[keep_of(a.t)], poses=a.poses[keep_of(a.t)])
+    b = b.replace(t=b.t[keep_of(b.t)], poses=b.poses[keep_of(b.t)])
+    sets = build_motions(a, b, streams.options.motions)
+    return solve(sets.A, sets.B, FREE_CANDIDATE, streams.options.fit).X
 
 
 def consensus_keep(P: np.ndarray, Q: np.ndarray, seed: int = 0) -> np.ndarray:
@@ -174,13 +216,18 @@ def choose(
         P_te, Q_te = pairs.P[test], pairs.Q[test]
         if PAIRED_CANDIDATE not in errors:
             try:
-                X, Y = fit_paired(P_tr, Q_tr, pairs.trajectories, False, streams.options.seed)
+                X, Y = fit_paired(P_tr, Q_tr, pairs.trajectories, False, refine=False)
                 held[PAIRED_CANDIDATE].append(pose_residuals(P_te, Q_te, X, Y))
             except (AxxbError, ValueError, np.linalg.LinAlgError) as err:
                 errors[PAIRED_CANDIDATE] = " ".join(str(err).split())
-        if batch_X is not None:
-            Y = y_from_x(P_tr, Q_tr, batch_X)
-            held[FREE_CANDIDATE].append(pose_residuals(P_te, Q_te, batch_X, Y))
+        if FREE_CANDIDATE not in errors:
+            try:
+                X = _batch_without(streams, pairs, test)
+            except AxxbError as err:
+                errors[FREE_CANDIDATE] = " ".join(str(err).split())
+            else:
+                Y = y_from_x(P_tr, Q_tr, X)
+                held[FREE_CANDIDATE].append(pose_residuals(P_te, Q_te, X, Y))
     rows: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for name, parts in held.items():
         if name not in errors and parts:
@@ -211,7 +258,7 @@ def choose(
         candidates.append(
             {
                 "method": name,
-                "refined": name == PAIRED_CANDIDATE,
+                "answer": "refined" if name == PAIRED_CANDIDATE else "correspondence-free",
                 "criterion": scores[name],
                 "held_out_rotation_deg_median": float(np.median(rot)),
                 "held_out_translation_median": float(np.median(trans)),

@@ -12,7 +12,8 @@ as :func:`axxb_cli.core.motions.pair_by_time`). :func:`solve_pairs` then
    :func:`axxb_cli.core.solvers.solve`, which checks the rotation-axis spread);
 3. refines (``refine``, default on): sampled trajectories by
    :func:`axxb_cli.core.refine.refine_streams` (X, Y and the clock offset, which is added
-   to the sync step's), stations by :func:`axxb_cli.core.refine.refine_poses` (X and Y);
+   to the sync step's), stations by :func:`axxb_cli.core.paired.refine_station_poses`
+   (X and Y, residuals in the eye frame with per-axis robust scales);
 4. reports Y and the per-sample residuals of ``P_i X`` against ``Y Q_i``
    (:func:`residual_section`).
 
@@ -174,7 +175,7 @@ def solve_pairs(
     from axxb_cli.core import consensus as consensus_mod
     from axxb_cli.core import refine as refine_mod
     from axxb_cli.core.motions import MotionSets
-    from axxb_cli.core.paired import poses_to_motions
+    from axxb_cli.core.paired import poses_to_motions, refine_station_poses
     from axxb_cli.core.sync import shift_stream
 
     warnings: list[str] = []
@@ -236,24 +237,38 @@ def solve_pairs(
                     max_samples=REFINE_MAX_SAMPLES,
                 )
             else:
-                refined = refine_mod.refine_poses(used.P, used.Q, X, Y)
+                refined = None
+                X_s, Y_s, info = refine_station_poses(used.P, used.Q, X, Y)
         except ValueError as err:
             warnings.append(f"{method}: refinement skipped: {err}")
             sections["refinement"] = {"applied": False, "error": str(err)}
         else:
-            if refined.success and np.isfinite(refined.X).all():
+            if refined is None:
+                if info["success"] and np.isfinite(X_s).all():
+                    X, Y = X_s, Y_s
+                    sigma = np.asarray(info["sigma"])
+                    sections["refinement"] = {
+                        "applied": True,
+                        "problem": "poses",
+                        "loss": "huber",
+                        "offset_s": None,
+                        "samples": len(used),
+                        "sigma_rotation_deg": np.degrees(sigma[:3]).tolist(),
+                        "sigma_translation": sigma[3:].tolist(),
+                    }
+                else:
+                    warnings.append(f"{method}: refinement did not converge ({info['message']})")
+                    sections["refinement"] = {"applied": False, "error": info["message"]}
+            elif refined.success and np.isfinite(refined.X).all():
                 X, Y, offset = refined.X, refined.Y, float(refined.offset)
                 sections["refinement"] = {
                     "applied": True,
-                    "problem": "streams" if pairs.trajectories else "poses",
+                    "problem": "streams",
                     "loss": "huber",
-                    "offset_s": offset if pairs.trajectories else None,
+                    "offset_s": offset,
                     "samples": int(refined.n),
                     "sigma_rotation_deg": math.degrees(refined.sigma_rotation_rad),
                     "sigma_translation": float(refined.sigma_translation),
-                    "passes": int(refined.passes),
-                    "cost": float(refined.cost),
-                    "initial_cost": float(refined.initial_cost),
                 }
                 if refined.offset_at_bound:
                     warnings.append(

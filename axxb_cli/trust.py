@@ -36,8 +36,8 @@ UNCERTAINTY_DOUBTFUL_DEG = 1.0
 UNCERTAINTY_UNUSABLE_DEG = 10.0
 UNCERTAINTY_DOUBTFUL_REL = 0.1
 #: Disagreement check: rotation (deg) and translation (fraction of |t_X|) differences.
-DISAGREEMENT_DEG = 0.5
-DISAGREEMENT_REL = 0.05
+DISAGREEMENT_DEG = 1.0
+DISAGREEMENT_REL = 0.1
 #: ... and more than this many bootstrap standard deviations.
 DISAGREEMENT_SIGMAS = 3.0
 

@@ -158,3 +158,66 @@ def solve_robotworld(method: str) -> Callable[..., Result]:
     function.__doc__ = f"{method} on paired poses (P_i, Q_i): {closed_form.__doc__}"
     function.__name__ = f"solve_{method}"
     return function
+
+
+# --------------------------------------------------------------------------- refinement
+
+#: Huber threshold in units of the per-axis noise scale (as :mod:`axxb_cli.core.refine`).
+EYE_HUBER = 3.0
+#: At most this many passes of scale re-estimation.
+EYE_PASSES = 4
+
+
+def eye_frame_residuals(P: np.ndarray, Q: np.ndarray, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """(n, 6) residuals of ``P_i X`` against ``Y Q_i`` in the eye frame: the rotation
+    vector and the translation of ``(Y Q_i)^-1 P_i X``."""
+    E = se3.inverse(Y @ Q) @ P @ X
+    return np.concatenate([se3.so3_log(E[:, :3, :3]), E[:, :3, 3]], axis=1)
+
+
+def refine_station_poses(
+    P: np.ndarray, Q: np.ndarray, X0: np.ndarray, Y0: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, dict[str, object]]:
+    """Refine X and Y on paired station poses, residuals in the eye frame, per axis.
+
+    Like :func:`axxb_cli.core.refine.refine_poses` (right perturbations of X0 and Y0,
+    Huber loss, robust scales re-estimated until they settle), but the residual
+    ``(Y Q_i)^-1 P_i X`` is expressed in the eye (camera) frame and each of its six
+    components gets its own robust scale (1.4826 median |r|). A camera's noise is
+    anisotropic in its own frame (depth several times the lateral noise); per-axis scales
+    there weight the samples close to their likelihood. Unit-free like the rest: lengths
+    scaled by k scale the translation scales by k.
+
+    Returns (X, Y, info) with ``sigma`` (the six scales) and ``success``.
+    """
+    from scipy.optimize import least_squares
+
+    def unpack(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return X0 @ se3.exp(p[:6]), Y0 @ se3.exp(p[6:])
+
+    p = np.zeros(12)
+    r = eye_frame_residuals(P, Q, X0, Y0)
+    spread = float(np.abs(P[:, :3, 3]).max() + np.abs(Q[:, :3, 3]).max())
+    floor = np.r_[np.full(3, 1e-12), np.full(3, 1e-12 * max(spread, 1e-300))]
+    sigma = np.maximum(1.4826 * np.median(np.abs(r), axis=0), floor)
+    success = True
+    message = ""
+    for _ in range(EYE_PASSES):
+
+        def fun(q: np.ndarray, s: np.ndarray = sigma) -> np.ndarray:
+            return (eye_frame_residuals(P, Q, *unpack(q)) / s).ravel()
+
+        fit = least_squares(
+            fun, p, method="trf", loss="huber", f_scale=EYE_HUBER, x_scale="jac",
+            xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2400,
+        )  # fmt: skip
+        p = fit.x
+        success, message = bool(fit.status > 0 and np.isfinite(p).all()), str(fit.message)
+        r = eye_frame_residuals(P, Q, *unpack(p))
+        new = np.maximum(1.4826 * np.median(np.abs(r), axis=0), floor)
+        settled = bool(np.all(np.abs(new - sigma) <= 0.05 * sigma))
+        sigma = new
+        if settled:
+            break
+    X, Y = unpack(p)
+    return X, Y, {"sigma": sigma, "success": success, "message": message}
