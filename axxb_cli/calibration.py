@@ -219,7 +219,7 @@ def calibrate(
     notes = [*streams.notes, *answer.notes]
     warnings = [*streams.warnings, *sets.warnings, *answer.warnings]
     frames = pipeline.frame_names(streams)
-    if answer.choice is not None:
+    if answer.choice is not None and answer.choice.paired:
         notes.append(f"method auto: {answer.choice.method}, because {answer.choice.reason}")
     spread = None
     if answer.paired is not None:

@@ -138,7 +138,10 @@ def test_compare_rejects_bad_options(tmp_path: Path) -> None:
 def test_compare_files_side_by_side(tmp_path: Path) -> None:
     invoke("simulate", "--seed", "7", "--out", tmp_path)
     a, b, truth = tmp_path / "A.csv", tmp_path / "B.csv", tmp_path / "truth.yaml"
-    text = invoke("compare", a, b, "--truth", truth, "-o", tmp_path / "all.json")
+    text = invoke(
+        "compare", a, b, "--truth", truth, "-o", tmp_path / "all.json",
+        "--methods", ",".join(METHODS),
+    )  # fmt: skip
     for method in METHODS:
         assert f"X ({method}):" in text
     assert "pairwise differences" in text

@@ -50,10 +50,10 @@ def test_missing_file(sim: Path, tmp_path: Path) -> None:
 
 
 def test_unknown_method_is_a_usage_error(sim: Path) -> None:
-    result = run("solve", sim / "A.csv", sim / "B.csv", "--method", "tsai")
+    result = run("solve", sim / "A.csv", sim / "B.csv", "--method", "tsia")
     assert result.exit_code == 2
-    assert "unknown method 'tsai'" in result.stderr
-    assert "batch, batch1, batch2, kronecker" in result.stderr
+    assert "unknown method 'tsia'" in result.stderr
+    assert "auto, batch, batch1, batch2, kronecker, tsai" in result.stderr
     assert "Traceback" not in result.stderr
 
 

@@ -254,8 +254,9 @@ def test_independent_draws_skip_sync_and_outlier_rejection(tmp_path: Path) -> No
     invoke("simulate", "--seed", "3", "--n", "40", "--format", "mcap", "--out", tmp_path)
     log, truth = tmp_path / "sim.mcap", tmp_path / "truth.yaml"
     data, stderr = solve_json(
-        log, log, "--a-topic", "/hand/pose", "--b-topic", "/eye/pose", "--truth", truth
-    )
+        log, log, "--a-topic", "/hand/pose", "--b-topic", "/eye/pose", "--truth", truth,
+        "--method", "batch",
+    )  # fmt: skip
     assert data["sync"]["applied"] is False and data["sync"]["offset_s"] == 0.0
     assert "not a sampled trajectory" in data["sync"]["note"]
     assert data["robust"]["a"]["rejected"] == data["robust"]["b"]["rejected"] == 0
@@ -268,17 +269,28 @@ def test_independent_draws_skip_sync_and_outlier_rejection(tmp_path: Path) -> No
     assert "uncertainty" not in data
     assert "clock offset" not in stderr and "uncertainty" not in stderr
     asked, _ = solve_json(
-        log, log, "--a-topic", "/hand/pose", "--b-topic", "/eye/pose", "--bootstrap", "20"
-    )
+        log, log, "--a-topic", "/hand/pose", "--b-topic", "/eye/pose", "--bootstrap", "20",
+        "--method", "batch",
+    )  # fmt: skip
     assert asked["uncertainty"]["scheme"] == "independent"
     # asked for explicitly, the skip is a warning
     explicit, stderr = solve_json(
         log, log, "--a-topic", "/hand/pose", "--b-topic", "/eye/pose", "--sync", "auto",
-        "--robust", "--bootstrap", "0",
+        "--robust", "--bootstrap", "0", "--method", "batch",
     )  # fmt: skip
     assert explicit["X"] == data["X"]
     assert sum("not a sampled trajectory" in w for w in explicit["warnings"]) == 3
     assert "axxb: warning:" in stderr
+    # the default (auto) pairs the logs by their stamps: the consensus drops the pairs
+    # that lost their partner (30 % of 40, simulate's default rate) and X stays exact
+    auto, _ = solve_json(
+        log, log, "--a-topic", "/hand/pose", "--b-topic", "/eye/pose", "--truth", truth,
+        "--bootstrap", "0",
+    )  # fmt: skip
+    assert auto["method"] == "park"
+    assert auto["errors"]["rotation_rad"] <= 1e-12
+    assert auto["errors"]["translation_rel"] <= 1e-12
+    assert auto["consensus"]["rejected"] == 12
 
 
 def test_trajectory_growth_separates_recordings_from_draws() -> None:

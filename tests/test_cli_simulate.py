@@ -150,6 +150,8 @@ def test_log_formats_solve_to_the_papers_accuracy(tmp_path: Path, fmt: str) -> N
         tmp_path / "truth.yaml",
         "--format",
         "json",
+        "--method",  # the paper's accuracy is batch's (auto pairs logs by their stamps)
+        "batch",
     ]
     batch = json.loads(invoke("solve", log, log, *common))
     assert batch["motions"]["construction"] == "uniform"

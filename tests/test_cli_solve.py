@@ -75,14 +75,17 @@ def test_cli_result_equals_in_memory_solve_of_the_same_seed(sim: Path) -> None:
     A, B = simulate.generate("eq44", 50, 0.9, X, B0, rng)
     B = simulate.scramble(B, 0.3, rng)
     np.testing.assert_allclose(read_truth(sim / "truth.yaml"), X, rtol=0, atol=1e-15)
-    for method in SOLVERS:
-        data = run("solve", sim / "A.csv", sim / "B.csv", "-m", method, "--format", "json")
+    for method in [m for m in SOLVERS if not SOLVERS[m].needs_poses]:
+        data = run(
+            "solve", sim / "A.csv", sim / "B.csv", "-m", method, "--format", "json",
+            "--no-refine",
+        )  # fmt: skip
         expected = solve(A, B, method).X
         # CSV holds %.17g numbers and quaternions: the round trip costs ~1e-16 per entry.
         np.testing.assert_allclose(np.array(data["X"]), expected, rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("method", list(SOLVERS))
+@pytest.mark.parametrize("method", [m for m in SOLVERS if not SOLVERS[m].needs_poses])
 def test_truth_errors_are_eqs_47_48(sim: Path, method: str) -> None:
     data = run(
         "solve",
@@ -208,7 +211,7 @@ def test_pose_csv_streams_reference_motions_are_exact(tmp_path: Path) -> None:
     t = np.arange(40) * 0.1
     a = _pose_csv(tmp_path / "hand.csv", t, P)
     b = _pose_csv(tmp_path / "eye.csv", t, Q, header=False)
-    data = run("solve", a, b, "--motions", "reference", "--format", "json")
+    data = run("solve", a, b, "--method", "batch", "--motions", "reference", "--format", "json")
     assert data["inputs"]["a"]["kind"] == "poses"
     assert data["motions"]["construction"] == "reference"
     assert data["n_a"] == data["n_b"] == 39  # the reference itself is not a motion
@@ -222,11 +225,22 @@ def test_invert_b_and_time_offset_recover_the_same_x(tmp_path: Path) -> None:
     a = _pose_csv(tmp_path / "hand.csv", t, P)
     # Target-in-camera poses (inverted) on a clock running 2.5 s ahead.
     b = _pose_csv(tmp_path / "target_in_camera.csv", t + 2.5, se3.inverse(Q))
-    data = run("solve", a, b, "--invert-b", "--time-offset", "-2.5", "--format", "json")
+    data = run(
+        "solve",
+        a,
+        b,
+        "--method",
+        "batch",
+        "--invert-b",
+        "--time-offset",
+        "-2.5",
+        "--format",
+        "json",
+    )
     assert rotation_error(np.array(data["X"]), X) <= 1e-10
     assert translation_error(np.array(data["X"]), X) <= 1e-10
     assert data["inputs"]["b"]["inverted"] is True
-    without = run("solve", a, b, "--time-offset", "-2.5", "--format", "json")
+    without = run("solve", a, b, "--method", "batch", "--time-offset", "-2.5", "--format", "json")
     assert rotation_error(np.array(without["X"]), X) > 1e-3
 
 
@@ -235,7 +249,9 @@ def test_start_end_window_counts(tmp_path: Path) -> None:
     t = np.arange(40) * 0.1
     a = _pose_csv(tmp_path / "hand.csv", t, P)
     b = _pose_csv(tmp_path / "eye.csv", t, Q)
-    data = run("solve", a, b, "--start", "0.95", "--end", "3.05", "--format", "json")
+    data = run(
+        "solve", a, b, "--method", "batch", "--start", "0.95", "--end", "3.05", "--format", "json"
+    )
     # Samples 1.0 .. 3.0 are 21 poses; the first one is the reference.
     assert data["n_a"] == data["n_b"] == 20
     assert data["motions"]["window"] == pytest.approx([1.0, 3.0])
@@ -246,7 +262,7 @@ def test_consecutive_motions(tmp_path: Path) -> None:
     t = np.arange(30) * 0.1
     a = _pose_csv(tmp_path / "hand.csv", t, P)
     b = _pose_csv(tmp_path / "eye.csv", t, Q)
-    data = run("solve", a, b, "--motions", "consecutive", "--format", "json")
+    data = run("solve", a, b, "--method", "batch", "--motions", "consecutive", "--format", "json")
     assert data["motions"]["construction"] == "consecutive"
     assert data["n_a"] == 29
     assert rotation_error(np.array(data["X"]), X) <= 1e-10
@@ -299,10 +315,12 @@ def test_eye_to_hand_as_documented_in_conventions(tmp_path: Path) -> None:
     t = np.arange(30) * 0.1
     a = _pose_csv(tmp_path / "hand_in_base.csv", t, P)
     b = _pose_csv(tmp_path / "marker_in_camera.csv", t, M)
-    data = run("solve", a, b, "--invert-a", "--invert-b", "--format", "json")
+    data = run("solve", a, b, "--method", "batch", "--invert-a", "--invert-b", "--format", "json")
     assert rotation_error(np.array(data["X"]), C) <= 1e-10
     assert translation_error(np.array(data["X"]), C) <= 1e-10
-    plain = run("solve", a, b, "--format", "json")  # no inversion: marker in hand
+    plain = run(
+        "solve", a, b, "--method", "batch", "--format", "json"
+    )  # no inversion: marker in hand
     assert rotation_error(np.array(plain["X"]), Y) <= 1e-10
     assert translation_error(np.array(plain["X"]), Y) <= 1e-10
 
@@ -325,10 +343,12 @@ def test_uniform_motions_for_streams_with_dropped_frames(tmp_path: Path) -> None
     t_eye = np.delete(t_eye, np.arange(100, 160))
     a = _pose_csv(tmp_path / "hand.csv", t_hand, hand(t_hand))
     b = _pose_csv(tmp_path / "eye.csv", t_eye, hand(t_eye) @ X)
-    uniform = run("solve", a, b, "--motions", "uniform", "--format", "json")
+    uniform = run("solve", a, b, "--method", "batch", "--motions", "uniform", "--format", "json")
     assert uniform["motions"]["construction"] == "uniform"
     assert uniform["motions"]["support_segments"] == 2
     assert rotation_error(np.array(uniform["X"]), X) < 2e-3
     assert translation_error(np.array(uniform["X"]), X) < 5e-3
-    reference = run("solve", a, b, "--motions", "reference", "--format", "json")
+    reference = run(
+        "solve", a, b, "--method", "batch", "--motions", "reference", "--format", "json"
+    )
     assert rotation_error(np.array(reference["X"]), X) > 1e-2

@@ -98,7 +98,7 @@ def test_solve_many_errors_name_the_problem() -> None:
     with pytest.raises(AxxbError, match="shape"):
         solve_many(A[0], B[0], "batch")
     with pytest.raises(AxxbError, match="unknown method"):
-        solve_many(A, B, "tsai")
+        solve_many(A, B, "tsia")
     assert solve_many(A[:0], B[:0], "batch") == []
 
 

@@ -73,9 +73,7 @@ def test_exact_with_large_rotations(method: str) -> None:
     P, Q, X, _ = station(16, rng, rot_spread=1.5)
     A, B = handeye.all_pairs(P, Q)
     assert max_pair_angle_deg(A) > 150.0
-    X_hat = (
-        handeye.tsai(A, B, select=False) if method == "tsai" else handeye.METHODS[method](A, B)
-    )
+    X_hat = handeye.tsai(A, B, select=False) if method == "tsai" else handeye.METHODS[method](A, B)
     rot, trans = transform_difference(X_hat, X)
     assert rot < 1e-9
     assert trans < 1e-9

@@ -93,7 +93,9 @@ def test_translation_unit_does_not_change_the_answer() -> None:
     millimetres = refine.refine_poses(Pm, Qm, X0m)
     np.testing.assert_allclose(millimetres.X[:3, :3], metres.X[:3, :3], atol=1e-8)
     np.testing.assert_allclose(millimetres.X[:3, 3], 1000.0 * metres.X[:3, 3], rtol=1e-6)
-    assert millimetres.sigma_translation == pytest.approx(1000.0 * metres.sigma_translation, rel=1e-4)
+    assert millimetres.sigma_translation == pytest.approx(
+        1000.0 * metres.sigma_translation, rel=1e-4
+    )
     # ... which is not a property of an unnormalised fit: the 12x12 Andreff system differs
     A, B = handeye.all_pairs(P, Q)
     Am, Bm = handeye.all_pairs(Pm, Qm)
@@ -147,9 +149,7 @@ def recordings() -> list[dict[str, object]]:
             for name, f in robotworld.METHODS.items()
         }
         A, B = handeye.all_pairs(d["P_oracle"][::4], d["Q_oracle"][::4])
-        classical.update(
-            {name: relative(f(A, B), d["X"]) for name, f in handeye.METHODS.items()}
-        )
+        classical.update({name: relative(f(A, B), d["X"]) for name, f in handeye.METHODS.items()})
         out.append(
             {
                 "data": d,

@@ -134,7 +134,10 @@ def test_batch2_falls_back_consistently_when_eq39_has_no_root() -> None:
 
 
 def test_registry_entries() -> None:
-    assert set(SOLVERS) == {"batch", "batch1", "batch2", "kronecker"}
+    assert set(SOLVERS) == {
+        "batch", "batch1", "batch2", "kronecker",
+        "tsai", "park", "horaud", "andreff", "daniilidis", "shah", "li",
+    }  # fmt: skip
     assert SOLVERS["kronecker"].needs_correspondence
     assert not any(SOLVERS[m].needs_correspondence for m in ("batch", "batch1", "batch2"))
 
@@ -148,8 +151,8 @@ def _good():
 
 def test_unknown_method() -> None:
     _, A, B = _good()
-    with pytest.raises(AxxbError, match="unknown method 'tsai'"):
-        solve(A, B, "tsai")
+    with pytest.raises(AxxbError, match="unknown method 'tsia'"):
+        solve(A, B, "tsia")
 
 
 def test_too_few_motions() -> None:

@@ -316,8 +316,8 @@ def test_truth_file_without_x(tmp_path: Path, good: Path, guard: OutputGuard) ->
 
 
 def test_unknown_method_is_a_usage_error(good: Path, guard: OutputGuard) -> None:
-    result = run_cli("solve", good, good, "--method", "tsai", "-o", guard.path)
-    assert_cli_error(result, 2, "unknown method 'tsai'")
+    result = run_cli("solve", good, good, "--method", "tsia", "-o", guard.path)
+    assert_cli_error(result, 2, "unknown method 'tsia'")
     guard.assert_untouched()
 
 

@@ -35,10 +35,12 @@ from reliability_common import (
     write_rows,
 )
 
-from axxb_cli.core.solvers import SOLVERS
 from axxb_cli.core.stream import PoseStream
 from axxb_cli.errors import AxxbError
 from axxb_cli.io.reader import read_stream
+
+#: The paper's methods (the paired classical methods: test_paired_pipeline.py).
+PAPER_METHODS = ["batch", "batch1", "batch2", "kronecker"]
 
 #: Seconds one damaged-log read may take (they take milliseconds; a hang is caught).
 READ_TIME_LIMIT = 10
@@ -158,7 +160,7 @@ def test_solve_on_random_numeric_pose_rows(
     angle=st.sampled_from([0.0, 1e-9, 1e-3, 0.5, 3.1]),
     shift=st.sampled_from([0.0, 1e-9, 1.0, 1e6]),
     seed=st.integers(0, 2**16),
-    method=st.sampled_from(list(SOLVERS)),
+    method=st.sampled_from(PAPER_METHODS),
 )
 def test_solve_on_degenerate_motion_sets(
     workdir: Path, n: int, axes: int, angle: float, shift: float, seed: int, method: str
@@ -329,7 +331,7 @@ def noisy_sets(workdir: Path) -> dict[tuple[str, float], Path]:
     return out
 
 
-@pytest.mark.parametrize("method", list(SOLVERS))
+@pytest.mark.parametrize("method", PAPER_METHODS)
 @pytest.mark.parametrize("generator", ["eq44", "eq45"])
 @pytest.mark.parametrize("level", [0.0, 1e-3, 1e-2, 5e-2, 0.3])
 def test_noisy_data_gives_a_rigid_x_and_warnings_that_say_why(
@@ -367,7 +369,7 @@ _BADLY_WRONG_CASES = [
     )
     for level in (0.0, 5e-2, 0.3)
     for generator in ("eq44", "eq45")
-    for method in SOLVERS
+    for method in PAPER_METHODS
 ]
 
 

@@ -35,7 +35,9 @@ from axxb_cli.core.keyequations import (
 from axxb_cli.core.simulate import add_noise, generate, random_transform
 from axxb_cli.core.solvers import SOLVERS
 
-METHODS = list(SOLVERS)
+#: The paper's methods (the paired classical methods have their own tests:
+#: test_core_handeye.py, test_paired_pipeline.py).
+METHODS = ["batch", "batch1", "batch2", "kronecker"]
 BATCH_METHODS = [name for name, spec in SOLVERS.items() if not spec.needs_correspondence]
 
 
@@ -186,7 +188,11 @@ def test_motions_without_rotation_are_refused(
     b = write_motions(tmp_path / "B.csv", B)
     result = run_cli("solve", a, b, "--method", method, "-o", guard.path)
     message = assert_cli_error(result, 1)
-    assert "undetermined" in message or "span too few axes" in message, message
+    assert (
+        "undetermined" in message
+        or "span too few axes" in message
+        or "cannot determine X" in message  # the paired methods' axis-spread check
+    ), message
     guard.assert_untouched()
 
 
@@ -265,7 +271,9 @@ def test_inverted_eye_poses_are_never_silent(tmp_path: Path, truth: np.ndarray, 
     t = np.arange(60.0)
     hand = write_poses(tmp_path / "hand.csv", P, t)
     eye_inverted = write_poses(tmp_path / "target_in_camera.csv", se3.inverse(P @ truth), t)
-    result = run_cli("solve", hand, eye_inverted, "--format", "json")
+    auto = json_output(run_cli("solve", hand, eye_inverted, "--format", "json"))
+    assert auto["warnings"] and auto["verdict"] != "ok"  # the default is not silent either
+    result = run_cli("solve", hand, eye_inverted, "--format", "json", "--method", "batch")
     out = json_output(result)
     assert_rigid(out["X"])
     assert (

@@ -76,7 +76,8 @@ def check_spread(A: np.ndarray, B: np.ndarray, method: str) -> tuple[dict[str, f
     metrics = {"axis_spread": float(spread.spread), "rms_angle_rad": float(spread.rms_angle_rad)}
     if spread.level == "unusable":
         raise DegenerateMotionError(
-            f"{method}: the motions cannot determine X: {'; '.join(spread.reasons)}",
+            f"{method}: the motions rotate about a single axis or not at all, so X is "
+            f"undetermined: {'; '.join(spread.reasons)}",
             hint="record motions about at least two non-parallel axes",
         )
     warnings = [f"{method}: {reason}" for reason in spread.reasons]

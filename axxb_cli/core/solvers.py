@@ -217,6 +217,22 @@ def solve_many(
         validate_stack(B_arr, labels_b)
     check_count(A_arr, labels_a[0] if k == 1 else "A_sets", spec.name, spec.min_motions)
     check_count(B_arr, labels_b[0] if k == 1 else "B_sets", spec.name, spec.min_motions)
+    paired_motions = spec.needs_correspondence and not spec.needs_poses
+    checks = []
+    if paired_motions and A_arr.shape == B_arr.shape:  # as solve(): the axis spread
+        for p in range(k):
+            try:
+                checks.append(check_spread(A_arr[p], B_arr[p], spec.name))
+            except AxxbError as err:
+                if k > 1:
+                    err.message = f"problem {p}: {err.message}"
+                    err.args = (err.message,)
+                raise
     if spec.many is None:
-        return [spec.function(A_arr[p], B_arr[p], fit=fit) for p in range(k)]
-    return spec.many(A_arr, B_arr, fit)
+        results = [spec.function(A_arr[p], B_arr[p], fit=fit) for p in range(k)]
+    else:
+        results = spec.many(A_arr, B_arr, fit)
+    for result, (spread, warnings) in zip(results, checks, strict=False):
+        result.metrics.update(spread)
+        result.warnings[:0] = warnings
+    return results
