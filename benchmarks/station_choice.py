@@ -1,7 +1,7 @@
 """Station data: the default answer against the best classical method (docs/math.md).
 
-    python benchmarks/station_choice.py OUTLIER_FRACTION N_LIST SEEDS
-    python benchmarks/station_choice.py 0 10,20,50 30
+python benchmarks/station_choice.py OUTLIER_FRACTION N_LIST SEEDS
+python benchmarks/station_choice.py 0 10,20,50 30
 """
 
 import sys
@@ -11,7 +11,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tests.test_paired_pipeline import _station_run  # noqa: E402
+from tests.test_paired_pipeline import _station_run
 
 
 def main() -> None:
