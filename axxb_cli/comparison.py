@@ -24,6 +24,9 @@ from axxb_cli.calibration import prepare_streams, resolve_options
 from axxb_cli.errors import AxxbError, DegenerateMotionError
 from axxb_cli.options import CalibrationOptions
 
+#: Bootstrap resamples of the pose pairs for each paired answer (compare only).
+COMPARE_RESAMPLES = 50
+
 
 @dataclass
 class Comparison:
@@ -81,14 +84,16 @@ def compare_recordings(
 
     ``a``, ``b``, ``options`` and ``overrides`` as for :func:`axxb_cli.calibrate` (the
     bootstrap is not run); ``truth`` adds each method's errors (Eqs. 47-48). Each
-    method's document adds ``family`` (correspondence-free or paired), ``time_s`` and,
+    method's document adds ``family`` (correspondence-free or paired), ``time_s``, for
+    paired answers on pose pairs an ``uncertainty`` from :data:`COMPARE_RESAMPLES`
+    resamples of the pairs, and,
     on pose streams that pair in time, ``Y`` and ``residuals``; :attr:`Comparison.choice`
     is what ``method="auto"`` picks.
     Raises AxxbError when every method fails.
     """
     from axxb_cli.core.solvers import SOLVERS
-    from axxb_cli.io.report import result_to_dict
-    from axxb_cli.pairs import y_section
+    from axxb_cli.io.report import plain, result_to_dict
+    from axxb_cli.pairs import pair_bootstrap, y_section
 
     opts = resolve_options(options, overrides)
     names = list(SOLVERS) if methods is None else list(methods)
@@ -124,6 +129,19 @@ def compare_recordings(
             "paired" if SOLVERS[method].needs_correspondence else "correspondence-free"
         )
         results[method]["time_s"] = elapsed
+        if answer.paired is not None:  # paired answers on pose pairs: a quick bootstrap
+            try:
+                spread = pair_bootstrap(
+                    answer.paired.pairs.subset(answer.paired.inliers),
+                    result.X,
+                    method,
+                    COMPARE_RESAMPLES,
+                    opts.seed,
+                )
+            except AxxbError as err:
+                results[method]["uncertainty"] = {"error": " ".join(str(err).split())}
+            else:
+                results[method]["uncertainty"] = plain(spread.as_dict())
     choice = None
     try:
         choice = solve_streams(streams, "auto").choice

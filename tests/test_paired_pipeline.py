@@ -316,6 +316,7 @@ def test_compare_shows_every_method_and_marks_the_choice() -> None:
         entry = comparison.methods[method]
         assert entry["family"] == "paired" and entry["time_s"] > 0
         assert entry["residuals"]["rotation_deg"]["median"] < 0.5
+        assert 0 < entry["uncertainty"]["rotation_std_deg"] < 0.5
         assert transform_difference(np.array(entry["X"]), X)[0] < np.deg2rad(0.5)
     assert comparison.methods["batch"]["family"] == "correspondence-free"
     from axxb_cli.cli.tables import format_side_by_side

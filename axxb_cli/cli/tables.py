@@ -303,7 +303,7 @@ def format_side_by_side(
     for method, result in results.items():
         mark = "*" if method == chosen else ""
         if "error" in result:
-            rows.append([f"{method}{mark}", "-", "-", "-", "-", "-", "-", "failed"])
+            rows.append([f"{method}{mark}", "-", "-", "-", "-", "-", "-", "-", "-", "failed"])
             continue
         residuals = result.get("residuals") or {}
         rot = (residuals.get("rotation_deg") or {}).get("median")
@@ -311,6 +311,9 @@ def format_side_by_side(
         refined = (result.get("refinement") or {}).get("applied")
         rotvec = np.degrees(np.linalg.norm(result["rotation_vector"]))
         t = result["translation"]
+        spread = result.get("uncertainty") or {}
+        std_rot = spread.get("rotation_std_deg")
+        std_trans = spread.get("translation_std")
         rows.append(
             [
                 f"{method}{mark}",
@@ -320,6 +323,8 @@ def format_side_by_side(
                 " ".join(f"{v:.4f}" for v in t),
                 "-" if rot is None else f"{rot:.3g}",
                 "-" if trans is None else f"{trans:.3g}",
+                "-" if std_rot is None else f"{std_rot:.3g}",
+                "-" if std_trans is None else f"{std_trans:.3g}",
                 f"{1e3 * float(result.get('time_s', float('nan'))):.1f}",
             ]
         )
@@ -332,12 +337,14 @@ def format_side_by_side(
             "t of X",
             "resid. rot (deg)",
             "resid. trans",
+            "std rot (deg)",
+            "std trans",
             "time (ms)",
         ],
         rows,
-        "every method side by side (residuals: median per-sample P_i X vs Y Q_i; "
-        "* = the automatic choice)",
-        align="lllrrrrr",
+        "every method side by side (residuals: median per-sample P_i X vs Y Q_i; std: "
+        "bootstrap of the pose pairs, paired answers; * = the automatic choice)",
+        align="lllrrrrrrr",
     )
     if choice:
         text += f"auto: {choice.get('method')}, because {choice.get('reason')}\n"
