@@ -45,6 +45,7 @@ class Answer:
     reference_X: np.ndarray | None = None
     reference_residuals: dict[str, Any] | None = None
     free_residuals: dict[str, Any] | None = None
+    reference_Y: np.ndarray | None = None
 
 
 def solve_streams(streams: Any, method: str) -> Answer:
@@ -136,6 +137,7 @@ def solve_streams(streams: Any, method: str) -> Answer:
         )
     if answer.paired is not None and options.refine:
         answer.reference_X = answer.result.X
+        answer.reference_Y = Y
         answer.reference_residuals = answer.sections["residuals"]
     else:
         try:
@@ -145,6 +147,7 @@ def solve_streams(streams: Any, method: str) -> Answer:
             pass
         else:
             answer.reference_X = X_ref
+            answer.reference_Y = Y_ref
             answer.reference_residuals = pairs_mod.residual_section(pairs, X_ref, Y_ref)
     return answer
 
@@ -159,7 +162,19 @@ def findings(answer: Answer, spread: Any) -> tuple[list[Finding], dict[str, Any]
     found = trust.degeneracy(
         getattr(answer.sets, "A", None), getattr(answer.sets, "B", None), spec.needs_correspondence
     )
-    found += trust.residuals(answer.sections.get("residuals"), answer.reference_residuals)
+    more = trust.residuals(answer.sections.get("residuals"), answer.reference_residuals)
+    if (
+        not more
+        and answer.pairs is not None
+        and answer.Y is not None
+        and answer.reference_X is not None
+        and answer.reference_Y is not None
+        and answer.reference_X is not answer.result.X
+    ):
+        more, _ = trust.residual_excess(
+            answer.pairs, answer.result.X, answer.Y, answer.reference_X, answer.reference_Y
+        )
+    found += more
     found += trust.uncertainty(spread, answer.result.X)
     more, difference = trust.disagreement(answer.free_X, answer.reference_X, spread)
     # the two disagree; it says something about X unless batch is plainly the worse fit

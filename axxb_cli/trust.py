@@ -31,6 +31,12 @@ from axxb_cli.verdict import Finding
 
 #: Residual check: median residual above this many times the refined paired answer's.
 RESIDUAL_FACTOR = 2.0
+#: Residual check, significance: the answer's summed squared eye-frame residuals (each
+#: component in units of the refined answer's robust per-axis noise scale, capped at
+#: RESIDUAL_CAP^2) exceed the refined answer's by more than this: the 99.9 % quantile of
+#: chi^2 with 12 degrees of freedom (X and Y), what an equally good answer would reach.
+RESIDUAL_EXCESS = 32.9
+RESIDUAL_CAP = 3.0
 #: Uncertainty check thresholds (bootstrap standard deviations).
 UNCERTAINTY_DOUBTFUL_DEG = 1.0
 UNCERTAINTY_UNUSABLE_DEG = 10.0
@@ -79,6 +85,39 @@ def residuals(answer: dict[str, Any] | None, floor: dict[str, Any] | None) -> li
             )
             break
     return out
+
+
+def residual_excess(
+    pairs: Any, X: np.ndarray, Y: np.ndarray, X_ref: np.ndarray, Y_ref: np.ndarray
+) -> tuple[list[Finding], float]:
+    """Is (X, Y) significantly worse than the refined paired answer on the pose pairs?
+
+    Per-axis robust scales from the reference's eye-frame residuals; the excess of the
+    capped, normalised sum of squares over the reference's (see :data:`RESIDUAL_EXCESS`).
+    """
+    from axxb_cli.core.paired import eye_frame_residuals
+
+    ref = eye_frame_residuals(pairs.P, pairs.Q, X_ref, Y_ref)
+    ans = eye_frame_residuals(pairs.P, pairs.Q, X, Y)
+    tiny = np.finfo(np.float64).tiny
+    sigma = np.maximum(1.4826 * np.median(np.abs(ref), axis=0), tiny)
+    cap = RESIDUAL_CAP**2
+
+    def cost(r: np.ndarray) -> float:
+        return float(np.minimum((r / sigma) ** 2, cap).sum())
+
+    excess = cost(ans) - cost(ref)
+    if not math.isfinite(excess) or excess <= RESIDUAL_EXCESS:
+        return [], excess
+    return [
+        Finding(
+            "residuals",
+            "doubtful",
+            f"X explains the pose pairs significantly worse than the refined paired answer "
+            f"(excess of the normalised squared residuals {excess:.3g} > {RESIDUAL_EXCESS:g}, "
+            "the 99.9 % level for an equally good answer); use --method auto",
+        )
+    ], excess
 
 
 def uncertainty(spread: Any, X: np.ndarray) -> list[Finding]:

@@ -259,6 +259,22 @@ def test_batch_answer_on_station_data_is_doubtful() -> None:
     assert paired.verdict == "ok", paired.findings
 
 
+@pytest.mark.parametrize("setup", SETUPS)
+def test_forced_batch_on_stations_is_never_ok_while_auto_is(setup: str) -> None:
+    """Measured (docs/math.md): forced batch on 20-50 station poses is 0.1-2 deg / 1-41 mm
+    off where the refined paired answer is 0.01-0.14 deg / ~1 mm; the residual check
+    flags all of them (20 of 20 per setup), and none of the auto answers."""
+    for seed in range(4):
+        rng = np.random.default_rng(seed)
+        P, Q, X, _ = station(20, rng, setup)
+        P, Q = robot_noise(P, rng), camera_noise(Q, rng)
+        forced = calibrate(*streams_of(P, Q), method="batch", bootstrap=0)
+        auto = calibrate(*streams_of(P, Q), bootstrap=0)
+        assert transform_difference(forced.X, X)[0] > 2 * transform_difference(auto.X, X)[0]
+        assert forced.verdict == "doubtful" and "residuals" in {f.check for f in forced.findings}
+        assert auto.verdict == "ok", auto.findings
+
+
 # --------------------------------------------------------------------------- CLI
 
 
