@@ -376,6 +376,12 @@ def test_cli_constants_follow_the_core() -> None:
     assert options.FITS == likelihood.FITS
     assert options.GENERATORS == simulate.GENERATORS
     assert options.DEFAULT_FIT == likelihood.DEFAULT_FIT
+    from axxb_cli import options as library_options
+    from axxb_cli.choice import AUTO
+    from axxb_cli.core import solvers
+
+    assert options.default_method() == library_options.DEFAULT_METHOD == solvers.DEFAULT_METHOD
+    assert solvers.DEFAULT_METHOD == AUTO
 
 
 # --------------------------------------------------------------------------- compare A B
