@@ -22,10 +22,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from axxb_cli import pipeline
+from axxb_cli import pairs, pipeline
 from axxb_cli.core.stream import PoseStream
-from axxb_cli.errors import UsageError
-from axxb_cli.options import CalibrationOptions
+from axxb_cli.errors import AxxbError, UsageError, both_spellings
+from axxb_cli.options import DEFAULT_BOOTSTRAP, CalibrationOptions
 from axxb_cli.verdict import Finding, verdict, verdict_entries
 
 if TYPE_CHECKING:
@@ -63,6 +63,11 @@ class Calibration:
             offset; ``streams.conditioned``: before them), for figures and trajectories.
         a, b: the streams as X was solved from: conditioned, cleaned of outliers and
             (B) shifted by the clock offset; None when not kept.
+        Y: (4, 4) the pose of B's reference frame in A's reference frame (the target or
+            world in the robot base for eye-in-hand; ``sections["Y"]`` names the frames),
+            when the streams pair in time; else None.
+        choice: the automatic choice (``method``, ``reason``, ``criterion``,
+            ``candidates``), or None when the method was given.
     """
 
     X: np.ndarray
@@ -81,6 +86,8 @@ class Calibration:
     a: PoseStream | None = None
     b: PoseStream | None = None
     streams: pipeline.Prepared | None = field(default=None, repr=False)
+    Y: np.ndarray | None = None
+    choice: dict[str, Any] | None = None
 
     @property
     def meaning(self) -> dict[str, str]:
@@ -88,6 +95,11 @@ class Calibration:
         from axxb_cli.setup import describe
 
         return describe(self.frames, self.options.setup, self.options.b_measures)
+
+    @property
+    def residuals(self) -> dict[str, Any] | None:
+        """Per-sample residual summary of ``P_i X`` against ``Y Q_i`` (pose pairs)."""
+        return self.sections.get("residuals")
 
     @property
     def verdict(self) -> str:
@@ -131,7 +143,8 @@ class Calibration:
                 if self.options.unit:
                     ordered["unit"] = self.options.unit
         method = {"method": ordered.pop("method")}
-        return {**method, **verdict_entries(self.findings), **ordered}
+        choice = {"choice": self.choice} if self.choice is not None else {}
+        return {**method, **verdict_entries(self.findings), **choice, **ordered}
 
     def aligned(self) -> Any:
         """The time-aligned correspondence answer on the streams X was solved from
@@ -194,8 +207,10 @@ def resolve_options(options: CalibrationOptions | None, overrides: dict[str, Any
                 + ", ".join(CalibrationOptions.names())
             )
         base = base.replace(**overrides)
-    if base.method not in SOLVERS:
-        raise UsageError(f"unknown method {base.method!r}; choose one of {', '.join(SOLVERS)}")
+    if base.method not in SOLVERS and base.method != "auto":
+        raise UsageError(
+            f"unknown method {base.method!r}; choose auto or one of {', '.join(SOLVERS)}"
+        )
     return base
 
 
@@ -245,6 +260,7 @@ def calibrate(
         DegenerateMotionError (all :class:`~axxb_cli.errors.AxxbError`) when the data
         cannot give X.
     """
+    from axxb_cli.answer import findings, solve_streams
     from axxb_cli.core import limits
 
     opts = resolve_options(options, overrides)
@@ -253,14 +269,48 @@ def calibrate(
         limits.check_bootstrap(opts.bootstrap, sizes[0], sizes[1], opts.method)
     streams = prepare_streams(a, b, opts)
     n_resamples = pipeline.bootstrap_count(streams)
-    result, sets = pipeline.solve_prepared(streams, opts.method)
+    answer = _second_look(streams, solve_streams(streams, opts.method))
+    result, sets = answer.result, answer.sets
     sections = dict(streams.sections)
     if streams.trim_motions:
         sections["robust"] = pipeline.motion_robust_section(sets)
-    notes = list(streams.notes)
-    warnings = [*streams.warnings, *sets.warnings]
+    notes = [*streams.notes, *answer.notes]
+    warnings = [*streams.warnings, *sets.warnings, *answer.warnings]
+    frames = pipeline.frame_names(streams)
+    if answer.choice is not None and answer.choice.paired:
+        notes.append(f"method auto: {answer.choice.method}, because {answer.choice.reason}")
     spread = None
-    if n_resamples:
+    if answer.paired is not None:
+        # a paired answer on pose pairs: resample the pairs (stations get it by default)
+        count = opts.bootstrap if opts.bootstrap is not None else DEFAULT_BOOTSTRAP
+        if count:
+            try:
+                spread = pairs.pair_bootstrap(
+                    answer.paired.pairs.subset(answer.paired.inliers),
+                    result.X,
+                    result.method,
+                    count,
+                    opts.seed,
+                )
+            except AxxbError as err:
+                message = " ".join(err.render(both_spellings).split())
+                sections["uncertainty"] = {"resamples": count, "seed": opts.seed, "error": message}
+                warnings.append(f"no uncertainty: {message}")
+            else:
+                sections["uncertainty"] = spread.as_dict()
+                unit = opts.unit
+                rot_p95 = spread.rotation_percentiles_deg[95.0]
+                trans_p95 = spread.translation_percentiles[95.0]
+                line = (
+                    f"uncertainty ({spread.n_resamples} resamples of the pose pairs, closed "
+                    f"form): rotation {spread.rotation_std_deg:.3g} deg std (p95 "
+                    f"{rot_p95:.3g} deg), translation "
+                    f"{pipeline.format_length(spread.translation_std)} {unit or ''} std (p95 "
+                    f"{pipeline.format_length(trans_p95)} {unit or ''})"
+                    + ("" if unit else ", in the input's length unit")
+                )
+                notes.append(" ".join(line.replace(" )", ")").split()))
+    elif n_resamples:
         spread, section, more_warnings, summary = pipeline.bootstrap_section(
             sets,
             result,
@@ -273,6 +323,12 @@ def calibrate(
         sections["uncertainty"] = section
         warnings += more_warnings
         notes += summary
+    sections.update(answer.sections)
+    if answer.Y is not None:
+        sections["Y"] = pairs.y_section(answer.Y, frames)
+    found, difference = findings(answer, spread)
+    if difference is not None:
+        sections["disagreement"] = difference
     return Calibration(
         X=result.X,
         method=result.method,
@@ -282,12 +338,45 @@ def calibrate(
         uncertainty=spread,
         motions=sets,
         options=streams.options,
-        frames=pipeline.frame_names(streams),
+        frames=frames,
         inputs=pipeline.input_summary(streams),
         rejected=dict(streams.rejected),
         sections=sections,
         streams=streams,
         a=streams.a,
         b=streams.b,
-        findings=list(streams.findings),
+        findings=[*streams.findings, *found],
+        Y=answer.Y,
+        choice=None if answer.choice is None else answer.choice.as_dict(),
     )
+
+
+def _second_look(streams: pipeline.Prepared, answer: Any) -> Any:
+    """``auto``'s safeguard: a batch answer that won the cross-validation but that the
+    residual check rejects on all pose pairs (it explains them significantly worse than
+    the refined paired answer: :func:`axxb_cli.trust.residual_excess`) gives way to the
+    paired answer, and the choice's reason says so."""
+    import dataclasses
+
+    from axxb_cli.answer import findings, solve_streams
+
+    choice = answer.choice
+    if choice is None or choice.method != "batch" or not choice.paired:
+        return answer
+    early, _ = findings(answer, None)
+    if not any(f.check == "residuals" for f in early):
+        return answer
+    paired = [c["method"] for c in choice.candidates if c["method"] != "batch" and "error" not in c]
+    if not paired:
+        return answer
+    try:
+        better = solve_streams(streams, paired[0])
+    except AxxbError:
+        return answer
+    better.choice = dataclasses.replace(
+        choice,
+        method=paired[0],
+        reason=f"{choice.reason}; but on all pose pairs the batch answer fits significantly "
+        f"worse than the refined {paired[0]} answer (the residual check), so that is used",
+    )
+    return better

@@ -12,15 +12,20 @@ does), solves with each method, and on pose streams adds
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from axxb_cli import pipeline
+from axxb_cli.answer import solve_streams
 from axxb_cli.calibration import prepare_streams, resolve_options
 from axxb_cli.errors import AxxbError, DegenerateMotionError, both_spellings
 from axxb_cli.options import CalibrationOptions
+
+#: Bootstrap resamples of the pose pairs for each paired answer (compare only).
+COMPARE_RESAMPLES = 50
 
 
 @dataclass
@@ -36,6 +41,7 @@ class Comparison:
         warnings: the streams' warnings (reading, outliers, sync).
         notes: what the steps did.
         sections: the ``sync`` / ``robust`` sections of the prepared streams.
+        choice: the automatic choice (:mod:`axxb_cli.choice`) on these streams, or None.
     """
 
     methods: dict[str, dict[str, Any]]
@@ -45,6 +51,8 @@ class Comparison:
     warnings: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     sections: dict[str, Any] = field(default_factory=dict)
+    #: The automatic choice on these streams (``method``, ``reason``, ``candidates``).
+    choice: dict[str, Any] | None = None
 
     def differences(self) -> list[dict[str, Any]]:
         """Rotation (deg) and translation differences between every two methods' X."""
@@ -55,6 +63,8 @@ class Comparison:
     def to_dict(self) -> dict[str, Any]:
         """The document of ``axxb compare A B -o all.json``."""
         document: dict[str, Any] = {"methods": self.methods, "differences": self.differences()}
+        if self.choice is not None:
+            document["choice"] = self.choice
         document.update(self.sections)
         if self.aligned is not None:
             document["aligned"] = self.aligned
@@ -73,11 +83,17 @@ def compare_recordings(
     """Solve with every method in ``methods`` (default: all registered) and compare.
 
     ``a``, ``b``, ``options`` and ``overrides`` as for :func:`axxb_cli.calibrate` (the
-    bootstrap is not run); ``truth`` adds each method's errors (Eqs. 47-48).
+    bootstrap is not run); ``truth`` adds each method's errors (Eqs. 47-48). Each
+    method's document adds ``family`` (correspondence-free or paired), ``time_s``, for
+    paired answers on pose pairs an ``uncertainty`` from :data:`COMPARE_RESAMPLES`
+    resamples of the pairs, and,
+    on pose streams that pair in time, ``Y`` and ``residuals``; :attr:`Comparison.choice`
+    is what ``method="auto"`` picks.
     Raises AxxbError when every method fails.
     """
     from axxb_cli.core.solvers import SOLVERS
-    from axxb_cli.io.report import result_to_dict
+    from axxb_cli.io.report import plain, result_to_dict
+    from axxb_cli.pairs import pair_bootstrap, y_section
 
     opts = resolve_options(options, overrides)
     if isinstance(methods, str):
@@ -89,22 +105,50 @@ def compare_recordings(
     frames = pipeline.frame_names(streams)
     results: dict[str, dict[str, Any]] = {}
     for method in names:
+        started = time.perf_counter()
         try:
-            result, sets = pipeline.solve_prepared(streams, method)
+            answer = solve_streams(streams, method)
         except AxxbError as err:
             results[method] = {"error": err.render(both_spellings)}
             continue
+        result, sets = answer.result, answer.sets
+        elapsed = time.perf_counter() - started
         sections = {}
         if streams.trim_motions:
             sections["robust"] = pipeline.motion_robust_section(sets)
+        sections.update(answer.sections)
+        if answer.Y is not None:
+            sections["Y"] = y_section(answer.Y, frames)
         results[method] = result_to_dict(
             result,
             truth=truth,
             frames=frames,
             motions=sets.info,
-            warnings=sets.warnings,
+            warnings=[*sets.warnings, *answer.warnings],
             sections=sections,
         )
+        results[method]["family"] = (
+            "paired" if SOLVERS[method].needs_correspondence else "correspondence-free"
+        )
+        results[method]["time_s"] = elapsed
+        if answer.paired is not None:  # paired answers on pose pairs: a quick bootstrap
+            try:
+                spread = pair_bootstrap(
+                    answer.paired.pairs.subset(answer.paired.inliers),
+                    result.X,
+                    method,
+                    COMPARE_RESAMPLES,
+                    opts.seed,
+                )
+            except AxxbError as err:
+                results[method]["uncertainty"] = {"error": " ".join(str(err).split())}
+            else:
+                results[method]["uncertainty"] = plain(spread.as_dict())
+    choice = None
+    try:
+        choice = solve_streams(streams, "auto").choice
+    except AxxbError:
+        pass
     if all("error" in r for r in results.values()):
         first = next(iter(results.values()))["error"]
         raise DegenerateMotionError(f"every method failed; {names[0]}: {first}")
@@ -114,6 +158,7 @@ def compare_recordings(
         aligned = aligned_section(streams, transforms, truth)
         stability = stability_section(streams, names)
     return Comparison(
+        choice=None if choice is None else choice.as_dict(),
         methods=results,
         transforms=transforms,
         aligned=aligned,

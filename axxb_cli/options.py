@@ -35,8 +35,9 @@ BOOTSTRAP_SCHEMES = ("blocks", "independent")
 DEFAULT_BOOTSTRAP = 200
 #: kronecker's pairing tolerance on pose streams when ``max_dt`` is None (seconds).
 DEFAULT_MAX_DT = 0.05
-#: The default solver (``core.solvers.DEFAULT_METHOD``).
-DEFAULT_METHOD = "batch"
+#: The default method (``core.solvers.DEFAULT_METHOD``): the automatic choice
+#: (:mod:`axxb_cli.choice`); any registered solver name forces that solver.
+DEFAULT_METHOD = "auto"
 #: Length units the output can name (``unit``).
 UNITS = ("m", "mm")
 
@@ -54,7 +55,8 @@ class CalibrationOptions:
     the same default.
 
     Attributes:
-        method: a solver of the registry (``axxb_cli.SOLVERS``).
+        method: ``auto`` (the method the data support, chosen by a held-out residual:
+            docs/math.md) or a solver of the registry (``axxb_cli.SOLVERS``), forced.
         fit: how the batch methods fit Eq. (18): ``windows`` (default), ``gated``,
             ``halves``, ``likelihood`` or ``paper`` (docs/math.md).
         motions: motion construction from pose streams: ``uniform``, ``reference`` or
@@ -83,6 +85,9 @@ class CalibrationOptions:
             the choice that fits, and report it (docs/troubleshooting.md).
         max_offset: the largest clock offset (seconds) ``sync='auto'`` may apply; None:
             :data:`DEFAULT_MAX_OFFSET`. A larger estimate is refused (SyncError).
+        refine: refine the paired methods' answers by robust least squares (X, Y and,
+            for sampled trajectories, the clock offset); kronecker and the batch methods
+            are not refined.
     """
 
     method: str = DEFAULT_METHOD
@@ -106,6 +111,7 @@ class CalibrationOptions:
     unit: str | None = None
     orient: str = "given"
     max_offset: float | None = None
+    refine: bool = True
 
     def __post_init__(self) -> None:
         self._check_types()

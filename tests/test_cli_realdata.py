@@ -37,6 +37,11 @@ def invoke(*args: object) -> tuple[str, str]:
 
 
 def solve_json(*args: object) -> tuple[dict, str]:
+    """``axxb solve ARGS --format json``; these tests are about the correspondence-free
+    pipeline, so ``--method batch`` unless a method is given (``auto`` would pick the
+    refined paired answer on these recordings: tests/test_paired_pipeline.py)."""
+    if "-m" not in args and "--method" not in args:
+        args = (*args, "--method", "batch")
     stdout, stderr = invoke("solve", *args, "--format", "json")
     return json.loads(stdout), stderr
 
@@ -137,11 +142,13 @@ def test_defaults_reject_the_gross_outliers(default_solve: tuple[dict, str]) -> 
     assert f"{robust['b']['rejected']} of {total} poses rejected as isolated outliers" in stderr
 
 
-def test_defaults_recover_x_within_the_reported_uncertainty(
-    rec: tuple[Path, Path, np.ndarray], default_solve: tuple[dict, str]
+def test_batch_defaults_recover_x_within_the_reported_uncertainty(
+    rec: tuple[Path, Path, np.ndarray],
 ) -> None:
-    _, _, X = rec
-    data, stderr = default_solve
+    """The correspondence-free pipeline (batch with its defaults: uniform motions, block
+    bootstrap); the automatic choice may pick a paired answer on this recording."""
+    a, b, X = rec
+    data, stderr = solve_json(a, b, "--bootstrap", "50", "--method", "batch")
     assert data["motions"]["construction"] == "uniform"
     rotation, translation = transform_difference(np.array(data["X"]), X)
     assert np.degrees(rotation) < 1.0 and translation < 0.01
@@ -191,9 +198,12 @@ def test_the_pipeline_steps_can_be_switched_off(
     assert "uncertainty" not in data and "uncertainty" not in stderr
     robust = default_solve[0]["robust"]["b"]
     assert data["inputs"]["b"]["samples"] == robust["kept"] + robust["rejected"]
-    # without the clock offset and with the outliers, X is worse than with the defaults
-    wrong, _ = transform_difference(np.array(data["X"]), X)
-    right, _ = transform_difference(np.array(default_solve[0]["X"]), X)
+    # batch without the clock offset and with the outliers is worse than with the defaults
+    # (the refined paired answer, which fits the offset itself, is not)
+    off, _ = solve_json(a, b, "--sync", "off", "--no-robust", "--bootstrap", "0", "-m", "batch")
+    on, _ = solve_json(a, b, "--bootstrap", "0", "-m", "batch")
+    wrong, _ = transform_difference(np.array(off["X"]), X)
+    right, _ = transform_difference(np.array(on["X"]), X)
     assert wrong > 2 * right
 
 
@@ -236,7 +246,7 @@ def test_kronecker_on_the_synchronised_streams(rec: tuple[Path, Path, np.ndarray
 
 def test_yaml_output_holds_the_same_sections(rec: tuple[Path, Path, np.ndarray]) -> None:
     a, b, _ = rec
-    stdout, _ = invoke("solve", a, b, "--bootstrap", "10")
+    stdout, _ = invoke("solve", a, b, "--bootstrap", "10", "--method", "batch")
     data = yaml.safe_load(stdout)
     keys = list(data)
     assert keys.index("motions") < keys.index("sync") < keys.index("robust")
@@ -254,8 +264,9 @@ def test_independent_draws_skip_sync_and_outlier_rejection(tmp_path: Path) -> No
     invoke("simulate", "--seed", "3", "--n", "40", "--format", "mcap", "--out", tmp_path)
     log, truth = tmp_path / "sim.mcap", tmp_path / "truth.yaml"
     data, stderr = solve_json(
-        log, log, "--a-topic", "/hand/pose", "--b-topic", "/eye/pose", "--truth", truth
-    )
+        log, log, "--a-topic", "/hand/pose", "--b-topic", "/eye/pose", "--truth", truth,
+        "--method", "batch",
+    )  # fmt: skip
     assert data["sync"]["applied"] is False and data["sync"]["offset_s"] == 0.0
     assert "not a sampled trajectory" in data["sync"]["note"]
     assert data["robust"]["a"]["rejected"] == data["robust"]["b"]["rejected"] == 0
@@ -268,17 +279,28 @@ def test_independent_draws_skip_sync_and_outlier_rejection(tmp_path: Path) -> No
     assert "uncertainty" not in data
     assert "clock offset" not in stderr and "uncertainty" not in stderr
     asked, _ = solve_json(
-        log, log, "--a-topic", "/hand/pose", "--b-topic", "/eye/pose", "--bootstrap", "20"
-    )
+        log, log, "--a-topic", "/hand/pose", "--b-topic", "/eye/pose", "--bootstrap", "20",
+        "--method", "batch",
+    )  # fmt: skip
     assert asked["uncertainty"]["scheme"] == "independent"
     # asked for explicitly, the skip is a warning
     explicit, stderr = solve_json(
         log, log, "--a-topic", "/hand/pose", "--b-topic", "/eye/pose", "--sync", "auto",
-        "--robust", "--bootstrap", "0",
+        "--robust", "--bootstrap", "0", "--method", "batch",
     )  # fmt: skip
     assert explicit["X"] == data["X"]
     assert sum("not a sampled trajectory" in w for w in explicit["warnings"]) == 3
     assert "axxb: warning:" in stderr
+    # the default (auto) pairs the logs by their stamps: the consensus drops the pairs
+    # that lost their partner (30 % of 40, simulate's default rate) and X stays exact
+    auto, _ = solve_json(
+        log, log, "--a-topic", "/hand/pose", "--b-topic", "/eye/pose", "--truth", truth,
+        "--bootstrap", "0", "--method", "auto",
+    )  # fmt: skip
+    assert auto["method"] == "park"
+    assert auto["errors"]["rotation_rad"] <= 1e-12
+    assert auto["errors"]["translation_rel"] <= 1e-12
+    assert auto["consensus"]["rejected"] == 12
 
 
 def test_trajectory_growth_separates_recordings_from_draws() -> None:
@@ -364,6 +386,12 @@ def test_cli_constants_follow_the_core() -> None:
     assert options.FITS == likelihood.FITS
     assert options.GENERATORS == simulate.GENERATORS
     assert options.DEFAULT_FIT == likelihood.DEFAULT_FIT
+    from axxb_cli import options as library_options
+    from axxb_cli.choice import AUTO
+    from axxb_cli.core import solvers
+
+    assert options.default_method() == library_options.DEFAULT_METHOD == solvers.DEFAULT_METHOD
+    assert solvers.DEFAULT_METHOD == AUTO
 
 
 # --------------------------------------------------------------------------- compare A B

@@ -145,7 +145,11 @@ def test_one_file_equals_two_files(rigs):
 def test_compare_with_one_file(rigs):
     path, _ = rigs["eye-in-hand"]
     flags = [*A_FLAGS, "--methods", "batch,kronecker", "--invert-b"]
-    assert run(["compare", path, *flags]).stdout == run(["compare", path, path, *flags]).stdout
+    one = run(["compare", path, *flags]).stdout
+    two = run(["compare", path, path, *flags]).stdout
+    # equal but for the side-by-side table's timing column
+    timing = re.compile(r"\s+[0-9.]+\s*$", re.M)
+    assert timing.sub("", one) == timing.sub("", two)
 
 
 # --------------------------------------------------------------------------- units

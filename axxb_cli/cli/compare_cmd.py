@@ -12,7 +12,6 @@ from axxb_cli.cli.options import (
     GENERATORS,
     ChoiceListType,
     FloatListType,
-    LazyDefaultOption,
     MethodListType,
     motions_per_set_option,
     sigma_option,
@@ -21,6 +20,8 @@ from axxb_cli.cli.options import (
     trials_type,
 )
 
+#: The methods of the paper's Sec. IV experiment (the default there).
+PAPER_METHODS = ("batch", "batch1", "batch2", "kronecker")
 EXPERIMENT_OPTIONS = ("generators", "rates", "trials", "n", "sigma", "seed")
 
 
@@ -28,11 +29,10 @@ EXPERIMENT_OPTIONS = ("generators", "rates", "trials", "n", "sigma", "seed")
 @click.argument("files", nargs=-1, metavar="[A B]")
 @click.option(
     "--methods",
-    cls=LazyDefaultOption,
     type=MethodListType(),
-    default=lambda: ",".join(solver_names()),
-    show_default=True,
-    help="Comma-separated solvers to compare.",
+    default=None,
+    help="Comma-separated solvers to compare. Default: the paper's batch, batch1, batch2, "
+    "kronecker for the experiment; every registered method for files A B.",
 )
 @click.option(
     "--generators",
@@ -140,7 +140,9 @@ def compare(
             raise click.UsageError(
                 f"--{given[0]} applies to the simulated experiment, not to files A B"
             )
-        _compare_files(files[0], files[1], methods, output, truth, stream_kwargs, plot, quiet)
+        _compare_files(
+            files[0], files[1], methods or solver_names(), output, truth, stream_kwargs, plot, quiet
+        )
         return
     fit = stream_kwargs.pop("fit")  # applies to both
     given = [
@@ -152,7 +154,9 @@ def compare(
         raise click.UsageError(
             f"--{given[0].replace('_', '-')} applies to files A B, not to the experiment"
         )
-    _compare_experiment(methods, generators, rates, trials, n, sigma, seed, output, plot, fit)
+    _compare_experiment(
+        methods or list(PAPER_METHODS), generators, rates, trials, n, sigma, seed, output, plot, fit
+    )
 
 
 def _compare_experiment(
@@ -244,7 +248,12 @@ def _compare_files(
     from axxb_cli.cli.console import emit, note, result_format, warn
     from axxb_cli.cli.options import split_options
     from axxb_cli.cli.pipeline import read_streams
-    from axxb_cli.cli.tables import format_aligned, format_method_results, format_stability
+    from axxb_cli.cli.tables import (
+        format_aligned,
+        format_method_results,
+        format_side_by_side,
+        format_stability,
+    )
     from axxb_cli.comparison import compare_recordings
     from axxb_cli.io.writers import check_output_not_input, dump, read_truth
 
@@ -288,6 +297,7 @@ def _compare_files(
             emit(dump(comparison.to_dict(), out_format), output)
     unit = options.unit or "input units"
     text = format_method_results(comparison.methods, unit)
+    text += "\n" + format_side_by_side(comparison.methods, comparison.choice)
     if aligned is not None and comparison.stability is not None:
         text += "\n" + format_aligned(aligned, comparison.sections.get("sync"), unit)
         text += "\n" + format_stability(comparison.stability, unit)

@@ -32,7 +32,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from axxb_cli.core import se3
 from axxb_cli.core.handeye import all_pairs, park
@@ -72,7 +72,7 @@ MAX_ROUNDS = 5
 #: :func:`consensus_poses` keeps a pose when at least this fraction of its motions are inliers.
 POSE_INLIER_FRACTION = 0.5
 #: Median of the norm of a 3-vector of independent N(0, 1) components.
-_CHI3_MEDIAN = float(np.sqrt(chi2.ppf(0.5, 3)))
+_CHI3_MEDIAN = float(np.sqrt(2.0 * gammaincinv(1.5, 0.5)))  # chi2.ppf(0.5, 3)
 
 Solver = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -254,7 +254,8 @@ def consensus_motions(
     med_t = np.median(trans, axis=1)
     s_r = max(float(np.min(med_r)), tiny)
     s_t = max(float(np.min(med_t)), tiny)
-    combined = (rot / s_r) ** 2 + (trans / s_t) ** 2
+    with np.errstate(over="ignore"):  # exact data: s_r, s_t ~ 0; inf ranks last
+        combined = (rot / s_r) ** 2 + (trans / s_t) ** 2
     score = np.median(combined, axis=1)
     best = int(np.argmin(score))
     X = candidates[best]

@@ -34,6 +34,7 @@ from axxb_cli.core.batch import (
 from axxb_cli.core.keyequations import check_fit, solve_key_equations
 from axxb_cli.core.kronecker import many_kronecker, solve_kronecker
 from axxb_cli.core.likelihood import DEFAULT_FIT, WINDOW_FITS
+from axxb_cli.core.paired import check_spread, solve_handeye, solve_robotworld
 from axxb_cli.core.result import Result
 from axxb_cli.core.validation import check_count, validate_motions, validate_stack
 from axxb_cli.errors import AxxbError, UsageError
@@ -66,6 +67,9 @@ class SolverSpec:
     needs_correspondence: bool
     summary: str
     many: Callable[[np.ndarray, np.ndarray, str], list[Result]] | None = None
+    #: Takes paired absolute poses (P_i, Q_i) instead of motions and returns Y too
+    #: (robot-world methods: shah, li).
+    needs_poses: bool = False
 
 
 SOLVERS: dict[str, SolverSpec] = {
@@ -81,13 +85,36 @@ SOLVERS: dict[str, SolverSpec] = {
         SolverSpec(
             "kronecker", solve_kronecker, 2, True, "Kronecker product, needs pairs", many_kronecker
         ),
+        *(
+            SolverSpec(name, solve_handeye(name), 2, True, summary)
+            for name, summary in (
+                ("tsai", "Tsai & Lenz 1989, paired motions"),
+                ("park", "Park & Martin 1994, paired motions"),
+                ("horaud", "Horaud & Dornaika 1995, paired motions"),
+                ("andreff", "Andreff et al. 1999, paired motions"),
+                ("daniilidis", "Daniilidis 1999 (dual quaternions), paired motions"),
+            )
+        ),
+        *(
+            SolverSpec(name, solve_robotworld(name), 3, True, summary, needs_poses=True)
+            for name, summary in (
+                ("shah", "Shah 2013, paired poses, gives X and Y"),
+                ("li", "Li et al. 2010, paired poses, gives X and Y"),
+            )
+        ),
     )
 }
 
-DEFAULT_METHOD = "batch"
+#: The default method: the automatic choice, which on motion stacks (no time, no pairs)
+#: is ``batch`` (:mod:`axxb_cli.choice`); ``options.DEFAULT_METHOD`` is the same.
+DEFAULT_METHOD = "auto"
+#: What ``auto`` is on motion stacks.
+AUTO_ON_MOTIONS = "batch"
 
 
 def _spec(method: str) -> SolverSpec:
+    if method == "auto":
+        method = AUTO_ON_MOTIONS
     spec = SOLVERS.get(method)
     if spec is None:
         raise UsageError(f"unknown method {method!r}; choose one of {', '.join(SOLVERS)}")
@@ -104,8 +131,13 @@ def solve(
 ) -> Result:
     """Solve AX = XB for X from motion sets A (n_a, 4, 4) and B (n_b, 4, 4).
 
-    ``method`` is a key of :data:`SOLVERS`. The batch methods accept n_a != n_b and any
-    order of the motions; kronecker needs A[i] and B[i] to correspond. ``fit`` is how the
+    ``method`` is a key of :data:`SOLVERS`, or ``auto`` (``batch``: motion stacks carry no
+    time to pair them by). The batch methods accept n_a != n_b and any
+    order of the motions; kronecker, tsai, park, horaud, andreff and daniilidis need A[i]
+    and B[i] to correspond (their rotation-axis spread is checked: a single axis is
+    refused, nearly parallel axes are a warning); shah and li take paired absolute
+    poses A[i] = P_i (hand in A's frame), B[i] = Q_i (eye in B's frame) instead of
+    motions and return Y as well (``Result.Y``). ``fit`` is how the
     batch methods fit Eq. (18) (:data:`FITS`). ``t_a``, ``t_b``: the motions' times
     (``MotionSets.t_a``, ``.t_b``), used by the window fits (``windows``, ``halves``:
     :mod:`axxb_cli.core.windows`); without them those fits are the ``gated`` one.
@@ -143,7 +175,15 @@ def solve(
         validate_motions(B_arr, "B")
     check_count(A_arr, "A", spec.name, spec.min_motions)
     check_count(B_arr, "B", spec.name, spec.min_motions)
+    if spec.needs_poses:  # absolute poses: their angles need not agree
+        return spec.function(A_arr, B_arr, fit=fit)
+    checked = None
+    if spec.needs_correspondence and A_arr.shape == B_arr.shape:
+        checked = check_spread(A_arr, B_arr, spec.name)
     result = spec.function(A_arr, B_arr, fit=fit)
+    if checked is not None:
+        result.metrics.update(checked[0])
+        result.warnings[:0] = checked[1]
     mismatch = angle_mismatch(A_arr, B_arr)
     if mismatch is not None:
         result.warnings.append(mismatch)
@@ -233,6 +273,22 @@ def solve_many(
         validate_stack(B_arr, labels_b)
     check_count(A_arr, labels_a[0] if k == 1 else "A_sets", spec.name, spec.min_motions)
     check_count(B_arr, labels_b[0] if k == 1 else "B_sets", spec.name, spec.min_motions)
+    paired_motions = spec.needs_correspondence and not spec.needs_poses
+    checks = []
+    if paired_motions and A_arr.shape == B_arr.shape:  # as solve(): the axis spread
+        for p in range(k):
+            try:
+                checks.append(check_spread(A_arr[p], B_arr[p], spec.name))
+            except AxxbError as err:
+                if k > 1:
+                    err.message = f"problem {p}: {err.message}"
+                    err.args = (err.message,)
+                raise
     if spec.many is None:
-        return [spec.function(A_arr[p], B_arr[p], fit=fit) for p in range(k)]
-    return spec.many(A_arr, B_arr, fit)
+        results = [spec.function(A_arr[p], B_arr[p], fit=fit) for p in range(k)]
+    else:
+        results = spec.many(A_arr, B_arr, fit)
+    for result, (spread, warnings) in zip(results, checks, strict=False):
+        result.metrics.update(spread)
+        result.warnings[:0] = warnings
+    return results
