@@ -327,6 +327,7 @@ def calibrate(
     if answer.Y is not None:
         sections["Y"] = pairs.y_section(answer.Y, frames)
     found, difference = findings(answer, spread)
+    found += solver_findings(result.warnings, [] if spread is None else spread.warnings)
     if difference is not None:
         sections["disagreement"] = difference
     return Calibration(
@@ -380,3 +381,31 @@ def _second_look(streams: pipeline.Prepared, answer: Any) -> Any:
         f"worse than the refined {paired[0]} answer (the residual check), so that is used",
     )
     return better
+
+
+#: Solver warnings that make X unusable (the sets cannot be motions of one rigid body).
+_UNUSABLE_WARNINGS = ("rotation angles of the A and B motions differ",)
+#: Solver and bootstrap warnings that make X doubtful (it may be far off).
+_DOUBTFUL_WARNINGS = (
+    "is ambiguous",
+    "is not satisfied",
+    "do not fit AX = XB",
+    "the pairs do not fit",
+    "did not converge",
+    "flip X by more than 90 deg",
+    "poorly determined",
+    "nearly parallel",
+)
+
+
+def solver_findings(warnings: list[str], bootstrap_warnings: list[str]) -> list[Finding]:
+    """Findings from the solver's and the bootstrap's own warnings: what they report
+    (an ambiguous Eq. (21) sign, unsatisfied key equations, replicates flipping X, motions
+    that are no rigid body's) is a reason to distrust X, so the verdict says so too."""
+    out: list[Finding] = []
+    for warning in [*warnings, *bootstrap_warnings]:
+        if any(key in warning for key in _UNUSABLE_WARNINGS):
+            out.append(Finding("solver", "unusable", warning))
+        elif any(key in warning for key in _DOUBTFUL_WARNINGS):
+            out.append(Finding("solver", "doubtful", warning))
+    return out

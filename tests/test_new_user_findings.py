@@ -136,3 +136,23 @@ def test_exchanged_streams_are_doubtful(realistic_logs: dict) -> None:
     assert any(f"--a-frames {frames}" in w for w in data["warnings"])
     correct = run_cli("solve", rec.path, *args, "--bootstrap", "0", "--format", "json")
     assert not any("TF chain" in w for w in json.loads(correct.stdout)["warnings"])
+
+
+def test_solver_warnings_make_the_verdict_doubtful_or_unusable() -> None:
+    """Absolute poses given as motions: the angle check's warning makes X unusable; an
+    ambiguous or unsatisfied key equation makes it doubtful (it was 'ok' before)."""
+    rng = np.random.default_rng(4)
+    X = se3.exp(np.array([0.3, -0.2, 0.5, 0.1, 0.2, 0.3]))
+    Y = se3.exp(np.array([1.0, 1.5, -0.5, 0.8, 0.2, 0.1]))
+    P = se3.exp(np.concatenate([rng.normal(0, 0.4, (60, 3)), rng.normal(0, 0.2, (60, 3))], 1))
+    Q = se3.inverse(Y) @ P @ X
+    poses_as_motions = axxb_cli.calibrate(P, Q, method="batch")
+    assert poses_as_motions.verdict == "unusable"
+    assert any(f.check == "solver" for f in poses_as_motions.findings)
+    from axxb_cli.calibration import solver_findings
+
+    found = solver_findings(["X is ambiguous: two sign choices in Eq. (21) ..."], [])
+    assert [f.level for f in found] == ["doubtful"]
+    assert solver_findings(["A: timestamps go backwards at 2 rows; sorted by time"], []) == []
+    motions = axxb_cli.calibrate(se3.inverse(P[:1]) @ P[1:], se3.inverse(Q[:1]) @ Q[1:])
+    assert motions.verdict == "ok", motions.findings
