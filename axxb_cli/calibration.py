@@ -298,18 +298,8 @@ def calibrate(
                 warnings.append(f"no uncertainty: {message}")
             else:
                 sections["uncertainty"] = spread.as_dict()
-                unit = opts.unit
-                rot_p95 = spread.rotation_percentiles_deg[95.0]
-                trans_p95 = spread.translation_percentiles[95.0]
-                line = (
-                    f"uncertainty ({spread.n_resamples} resamples of the pose pairs, closed "
-                    f"form): rotation {spread.rotation_std_deg:.3g} deg std (p95 "
-                    f"{rot_p95:.3g} deg), translation "
-                    f"{pipeline.format_length(spread.translation_std)} {unit or ''} std (p95 "
-                    f"{pipeline.format_length(trans_p95)} {unit or ''})"
-                    + ("" if unit else ", in the input's length unit")
-                )
-                notes.append(" ".join(line.replace(" )", ")").split()))
+                how = "resamples of the pose pairs, closed form"
+                notes.append(pipeline.uncertainty_summary(spread, how, opts.unit))
     elif n_resamples:
         spread, section, more_warnings, summary = pipeline.bootstrap_section(
             sets,

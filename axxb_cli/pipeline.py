@@ -536,14 +536,20 @@ def bootstrap_section(
         section = {"resamples": n_resamples, "seed": seed, "error": message}
         return None, section, [f"no uncertainty: {message}"], []
     section = spread.as_dict()
+    summary = uncertainty_summary(spread, f"bootstrap resamples, {spread.scheme}", unit)
+    return spread, section, list(spread.warnings), [summary]
+
+
+def uncertainty_summary(spread: Any, how: str, unit: str | None) -> str:
+    """The one-line summary of an uncertainty (stderr): std and p95 of rotation (deg) and
+    translation (``unit``, else the input's length unit); ``how`` names the resampling."""
     rot_p95 = spread.rotation_percentiles_deg[95.0]
     trans_p95 = spread.translation_percentiles[95.0]
     summary = (
-        f"uncertainty ({spread.n_resamples} bootstrap resamples, {spread.scheme}): rotation "
+        f"uncertainty ({spread.n_resamples} {how}): rotation "
         f"{spread.rotation_std_deg:.3g} deg std (p95 {rot_p95:.3g} deg), translation "
         f"{format_length(spread.translation_std)} {unit or ''} std (p95 "
         f"{format_length(trans_p95)} {unit or ''})"
         + ("" if unit else ", in the input's length unit")
     )
-    summary = " ".join(summary.replace(" )", ")").split())
-    return spread, section, list(spread.warnings), [summary]
+    return " ".join(summary.replace(" )", ")").split())
