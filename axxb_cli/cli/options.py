@@ -451,7 +451,7 @@ def stream_options(func: F) -> F:
         ),
         click.option(
             "--max-offset",
-            type=float,
+            type=FiniteFloat(minimum=0.0, min_open=True),
             default=None,
             metavar="SECONDS",
             help=f"--sync auto: the largest clock offset it may apply (default "
