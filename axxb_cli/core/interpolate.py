@@ -51,60 +51,158 @@ def interpolate_poses(t: np.ndarray, poses: np.ndarray, t_query: np.ndarray) -> 
     return out
 
 
-def rotation_quaternions(poses: np.ndarray) -> np.ndarray:
-    """(n, 4) unit quaternions ``x y z w`` of the poses' rotations, consecutive ones on the
-    same hemisphere (q_k . q_k+1 >= 0), so that interpolating between neighbours takes the
-    shortest path."""
+def _matrix_quaternion_rows(e: np.ndarray) -> np.ndarray:
+    """(4, n) quaternions ``x y z w`` (unit, not yet hemisphere-aligned) of rotations given
+    row-major as ``e`` (9, n), by the case choice of scipy's ``Rotation.from_matrix``
+    (Shepperd's method: the largest of the diagonal and the trace), elementwise."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = e
+    trace = m00 + m11 + m22
+    choice = np.argmax(np.stack([m00, m11, m22, trace]), axis=0)
+    q = np.empty((4, e.shape[1]))
+    q[0] = m21 - m12
+    q[1] = m02 - m20
+    q[2] = m10 - m01
+    q[3] = 1.0 + trace
+    cases = (
+        (0, (1.0 - trace + 2.0 * m00, m10 + m01, m20 + m02, m21 - m12)),
+        (1, (m10 + m01, 1.0 - trace + 2.0 * m11, m21 + m12, m02 - m20)),
+        (2, (m20 + m02, m21 + m12, 1.0 - trace + 2.0 * m22, m10 - m01)),
+    )
+    for case, values in cases:
+        where = np.flatnonzero(choice == case)
+        if where.size:
+            for row, value in enumerate(values):
+                q[row, where] = value[where]
+    q /= np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return q
+
+
+#: Largest |R R^T - I| entry taken as orthogonal without a projection (scipy's test).
+_ORTHOGONAL_ATOL = 1e-12
+
+
+def quaternion_rows(poses: np.ndarray) -> np.ndarray:
+    """(4, n) unit quaternions ``x y z w`` (rows) of the poses' rotations, consecutive ones
+    on the same hemisphere (q_k . q_k+1 >= 0), so that interpolating between neighbours
+    takes the shortest path.
+
+    The same quaternions as scipy's ``Rotation.from_matrix`` (Shepperd's method), computed
+    on the components as rows; matrices that are not orthogonal to 1e-12 (scipy then
+    projects them by SVD) or have det <= 0 go through scipy itself.
+    """
     from scipy.spatial.transform import Rotation
 
-    q = Rotation.from_matrix(np.asarray(poses)[:, :3, :3]).as_quat()
-    if q.shape[0] > 1:
-        flip = np.einsum("ij,ij->i", q[1:], q[:-1]) < 0
-        # sign of sample k: parity of the flips before it
-        sign = np.ones(q.shape[0])
-        sign[1:] = np.where(np.cumsum(flip) % 2 == 1, -1.0, 1.0)
-        q *= sign[:, None]
+    poses = np.asarray(poses, dtype=np.float64)
+    n = poses.shape[0]
+    e = np.ascontiguousarray(poses[:, :3, :3].reshape(n, 9).T)
+    q = _matrix_quaternion_rows(e)
+    r0, r1, r2 = e[0:3], e[3:6], e[6:9]
+    # scipy's test: |R R^T - I| <= 1e-12 + 1e-5 |I| entrywise
+    diagonal = [np.abs(r[0] * r[0] + r[1] * r[1] + r[2] * r[2] - 1.0) for r in (r0, r1, r2)]
+    pairs = ((r0, r1), (r0, r2), (r1, r2))
+    off = [np.abs(x[0] * y[0] + x[1] * y[1] + x[2] * y[2]) for x, y in pairs]
+    det = (
+        r0[0] * (r1[1] * r2[2] - r1[2] * r2[1])
+        - r0[1] * (r1[0] * r2[2] - r1[2] * r2[0])
+        + r0[2] * (r1[0] * r2[1] - r1[1] * r2[0])
+    )
+    bad = ~(det > 0)
+    for d in diagonal:
+        bad |= ~(d <= _ORTHOGONAL_ATOL + 1e-5)
+    for o in off:
+        bad |= ~(o <= _ORTHOGONAL_ATOL)
+    if bad.any():
+        q[:, bad] = Rotation.from_matrix(poses[bad, :3, :3]).as_quat().T
+    if n > 1:
+        dots = q[0, 1:] * q[0, :-1] + q[1, 1:] * q[1, :-1] + q[2, 1:] * q[2, :-1]
+        dots += q[3, 1:] * q[3, :-1]
+        flip = dots < 0
+        if flip.any():
+            # sign of sample k: parity of the flips before it
+            sign = np.ones(n)
+            sign[1:] = np.where(np.cumsum(flip) % 2 == 1, -1.0, 1.0)
+            q *= sign
     return q
+
+
+def rotation_quaternions(poses: np.ndarray) -> np.ndarray:
+    """(n, 4) unit quaternions ``x y z w`` of the poses' rotations, consecutive ones on the
+    same hemisphere (:func:`quaternion_rows`, transposed)."""
+    return np.ascontiguousarray(quaternion_rows(poses).T)
+
+
+def _bracket(t: np.ndarray, t_query: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lo, hi, alpha) of the samples bracketing each query (clamped to the range)."""
+    tq = np.clip(np.asarray(t_query, dtype=np.float64), t[0], t[-1])
+    hi = np.clip(np.searchsorted(t, tq, side="right"), 1, t.shape[0] - 1)
+    lo = hi - 1
+    t_lo = t[lo]
+    alpha = (tq - t_lo) / (t[hi] - t_lo)
+    return lo, hi, alpha
+
+
+def slerp_rows_at(t: np.ndarray, q: np.ndarray, t_query: np.ndarray) -> np.ndarray:
+    """(4, m) rotations at ``t_query`` by slerp between the bracketing samples of ``q``
+    (4, n) from :func:`quaternion_rows`."""
+    t = np.asarray(t, dtype=np.float64)
+    if t.shape[0] == 1:
+        return np.repeat(q[:, :1], np.shape(t_query)[0], axis=1)
+    lo, hi, alpha = _bracket(t, t_query)
+    return slerp_rows(q[:, lo], q[:, hi], alpha)
 
 
 def slerp_quaternions(t: np.ndarray, q: np.ndarray, t_query: np.ndarray) -> np.ndarray:
     """(m, 4) rotations at ``t_query`` by slerp between the bracketing samples of ``q``
     (from :func:`rotation_quaternions`); the same rotations as :func:`interpolate_poses`
     (to round-off), without forming matrices."""
-    t = np.asarray(t, dtype=np.float64)
-    if t.shape[0] == 1:
-        return np.broadcast_to(q[0], (np.shape(t_query)[0], 4)).copy()
-    tq = np.clip(np.asarray(t_query, dtype=np.float64), t[0], t[-1])
-    hi = np.clip(np.searchsorted(t, tq, side="right"), 1, t.shape[0] - 1)
-    lo = hi - 1
-    alpha = (tq - t[lo]) / (t[hi] - t[lo])
-    return slerp_pairs(q[lo], q[hi], alpha)
+    return np.ascontiguousarray(slerp_rows_at(t, np.asarray(q).T, t_query).T)
+
+
+def slerp_rows(q_lo: np.ndarray, q_hi: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """``q_lo exp(alpha log(q_lo^-1 q_hi))`` for unit quaternions given as rows (4, m)
+    ``x y z w``, along the shortest path (q_hi's sign is chosen per pair); ``alpha``
+    outside [0, 1] extrapolates along the same geodesic. Elementwise on the rows."""
+    dot = q_lo[0] * q_hi[0] + q_lo[1] * q_hi[1] + q_lo[2] * q_hi[2] + q_lo[3] * q_hi[3]
+    if dot.size and dot.min() < 0:
+        sign = np.where(dot < 0, -1.0, 1.0)
+        q_hi = q_hi * sign
+        dot = dot * sign
+    d = q_hi - dot * q_lo
+    ortho = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2] + d[3] * d[3])
+    phi = np.arctan2(ortho, dot)  # half the rotation angle between the two
+    small = phi < 1e-6
+    beta = 1.0 - alpha
+    if small.any():
+        sin_phi = np.where(small, 1.0, np.sin(phi))
+        w_lo = np.where(small, beta, np.sin(beta * phi) / sin_phi)
+        w_hi = np.where(small, alpha, np.sin(alpha * phi) / sin_phi)
+    else:
+        sin_phi = np.sin(phi)
+        w_lo = np.sin(beta * phi) / sin_phi
+        w_hi = np.sin(alpha * phi) / sin_phi
+    out = w_lo * q_lo
+    out += w_hi * q_hi
+    out /= np.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2] + out[3] * out[3])
+    return out
 
 
 def slerp_pairs(q_lo: np.ndarray, q_hi: np.ndarray, alpha: np.ndarray) -> np.ndarray:
-    """``q_lo exp(alpha log(q_lo^-1 q_hi))`` for (m, 4) unit quaternions ``x y z w`` along
-    the shortest path (q_hi's sign is chosen per pair); ``alpha`` outside [0, 1]
-    extrapolates along the same geodesic."""
-    dot = np.einsum("ij,ij->i", q_lo, q_hi)
-    if np.any(dot < 0):
-        sign = np.where(dot < 0, -1.0, 1.0)
-        q_hi = q_hi * sign[:, None]
-        dot = dot * sign
-    ortho = np.linalg.norm(q_hi - dot[:, None] * q_lo, axis=1)
-    phi = np.arctan2(ortho, dot)  # half the rotation angle between the two
-    small = phi < 1e-6
-    sin_phi = np.where(small, 1.0, np.sin(phi))
-    w_lo = np.where(small, 1.0 - alpha, np.sin((1.0 - alpha) * phi) / sin_phi)
-    w_hi = np.where(small, alpha, np.sin(alpha * phi) / sin_phi)
-    out = w_lo[:, None] * q_lo + w_hi[:, None] * q_hi
-    out /= np.linalg.norm(out, axis=1)[:, None]
-    return out
+    """:func:`slerp_rows` for (m, 4) quaternions ``x y z w``; returns (m, 4)."""
+    return np.ascontiguousarray(slerp_rows(q_lo.T, q_hi.T, np.asarray(alpha)).T)
+
+
+def quaternion_angle_rows(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Rotation angles in [0, pi] of q1^-1 q2 for unit quaternions as rows (4, m)
+    ``x y z w``: 2 atan2(|v|, |w|) of the product, elementwise."""
+    x1, y1, z1, w1 = q1
+    x2, y2, z2, w2 = q2
+    w = w1 * w2 + (x1 * x2 + y1 * y2 + z1 * z2)
+    vx = w1 * x2 - w2 * x1 - (y1 * z2 - z1 * y2)
+    vy = w1 * y2 - w2 * y1 - (z1 * x2 - x1 * z2)
+    vz = w1 * z2 - w2 * z1 - (x1 * y2 - y1 * x2)
+    return 2.0 * np.arctan2(np.sqrt(vx * vx + vy * vy + vz * vz), np.abs(w))
 
 
 def quaternion_angles(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     """Rotation angles in [0, pi] of q1^-1 q2 for (m, 4) unit quaternions ``x y z w``."""
-    v1, w1 = q1[:, :3], q1[:, 3]
-    v2, w2 = q2[:, :3], q2[:, 3]
-    w = w1 * w2 + np.einsum("ij,ij->i", v1, v2)
-    v = w1[:, None] * v2 - w2[:, None] * v1 - np.cross(v1, v2)
-    return 2.0 * np.arctan2(np.linalg.norm(v, axis=1), np.abs(w))
+    return quaternion_angle_rows(np.asarray(q1).T, np.asarray(q2).T)

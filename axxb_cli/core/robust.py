@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from axxb_cli.core import se3
-from axxb_cli.core.interpolate import quaternion_angles, rotation_quaternions, slerp_pairs
+from axxb_cli.core.interpolate import quaternion_angle_rows, quaternion_rows, slerp_rows
 from axxb_cli.core.means import batch_mean
 from axxb_cli.core.motions import MotionSets
 from axxb_cli.core.stream import PoseStream
@@ -81,9 +81,18 @@ def _predictor_deviation(
     offsets: tuple[int, int],
     max_gap: float,
     quaternions: np.ndarray | None = None,
+    positions: np.ndarray | None = None,
+    gaps: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rotation / translation deviation of each pose from the slerp / linear prediction
-    through the samples at ``offsets``; valid where the span has no gap."""
+    through the samples at ``offsets``; valid where the span has no gap.
+
+    The poses i = first .. last - 1 that have both neighbours are one contiguous range,
+    and so are their neighbours i + offset: every array below is a slice of the
+    per-stream rows (``quaternions`` (4, n) from
+    :func:`~axxb_cli.core.interpolate.quaternion_rows`, ``positions`` (3, n), ``gaps``
+    the running count of gaps), computed once per stream by the caller.
+    """
     n = t.shape[0]
     rot = np.zeros(n)
     trans = np.zeros(n)
@@ -93,18 +102,22 @@ def _predictor_deviation(
     valid = np.zeros(n, dtype=bool)
     if last - first < 1:
         return rot, trans, valid
-    i = np.arange(first, last)
-    lo, hi = i + lo_off, i + hi_off
-    span_lo, span_hi = np.minimum(i, np.minimum(lo, hi)), np.maximum(i, np.maximum(lo, hi))
-    gaps = np.concatenate([[0], np.cumsum(np.diff(t) > max_gap)])
-    valid[i] = gaps[span_hi] == gaps[span_lo]
-    alpha = (t[i] - t[lo]) / (t[hi] - t[lo])
+    i = slice(first, last)
+    lo = slice(first + lo_off, last + lo_off)
+    hi = slice(first + hi_off, last + hi_off)
+    low, high = min(0, lo_off, hi_off), max(0, lo_off, hi_off)
+    if gaps is None:
+        gaps = np.concatenate([[0], np.cumsum(np.diff(t) > max_gap)])
+    valid[i] = gaps[first + high : last + high] == gaps[first + low : last + low]
+    t_lo = t[lo]
+    alpha = (t[i] - t_lo) / (t[hi] - t_lo)
     # Slerp (and its extrapolation) on quaternions converted once per stream: the same
     # deviations as scipy's Rotation products to round-off, several times faster.
-    q = quaternions if quaternions is not None else rotation_quaternions(poses)
-    rot[i] = quaternion_angles(slerp_pairs(q[lo], q[hi], alpha), q[i])
-    t_pred = (1.0 - alpha)[:, None] * poses[lo, :3, 3] + alpha[:, None] * poses[hi, :3, 3]
-    trans[i] = np.linalg.norm(poses[i, :3, 3] - t_pred, axis=1)
+    q = quaternions if quaternions is not None else quaternion_rows(poses)
+    rot[i] = quaternion_angle_rows(slerp_rows(q[:, lo], q[:, hi], alpha), q[:, i])
+    p = positions if positions is not None else np.ascontiguousarray(poses[:, :3, 3].T)
+    d = p[:, i] - ((1.0 - alpha) * p[:, lo] + alpha * p[:, hi])
+    trans[i] = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
     return rot, trans, valid
 
 
@@ -117,15 +130,22 @@ def neighbour_deviation(
     the (-1, +1) predictor's noise level, of the predictor with the smallest deviation
     (rotation and translation each minimised on their own), and whether any predictor
     was available. An isolated gross error deviates from every predictor; a good pose
-    next to one keeps a predictor that avoids it.
+    next to one keeps a predictor that avoids it. The quaternions, positions and gap
+    counts are computed once for all predictors (elementwise on rows, no per-pose work).
     """
     n = t.shape[0]
     rot = np.full(n, np.inf)
     trans = np.full(n, np.inf)
     judged = np.zeros(n, dtype=bool)
-    quaternions = rotation_quaternions(poses) if n else None
+    if n == 0:
+        return rot, trans, judged
+    quaternions = quaternion_rows(poses)
+    positions = np.ascontiguousarray(poses[:, :3, 3].T)
+    gaps = np.concatenate([[0], np.cumsum(np.diff(t) > max_gap)])
     for offsets, factor in PREDICTORS:
-        r, tr, valid = _predictor_deviation(t, poses, offsets, max_gap, quaternions)
+        r, tr, valid = _predictor_deviation(
+            t, poses, offsets, max_gap, quaternions, positions, gaps
+        )
         rot = np.where(valid, np.minimum(rot, r / factor), rot)
         trans = np.where(valid, np.minimum(trans, tr / factor), trans)
         judged |= valid

@@ -206,8 +206,8 @@ def angle_mismatch(A: np.ndarray, B: np.ndarray) -> str | None:
     not motions of one rigid body: typically absolute poses passed as motions, or two
     streams that do not belong together.
     """
-    median_a = float(np.median(_angles(A)))
-    median_b = float(np.median(_angles(B)))
+    median_a = _median(_angles(A))
+    median_b = _median(_angles(B))
     gap = abs(median_a - median_b)
     if gap <= ANGLE_MISMATCH_FRACTION * max(median_a, median_b) + ANGLE_MISMATCH_FLOOR_RAD:
         return None
@@ -217,6 +217,18 @@ def angle_mismatch(A: np.ndarray, B: np.ndarray) -> str | None:
         "the sets are not motions of one rigid body (absolute poses passed as motions, or "
         "streams that do not belong together)"
     )
+
+
+def _median(values: np.ndarray) -> float:
+    """``np.median`` of a non-empty 1-D array of finite values, the same number (the middle
+    value, or the mean of the two middle ones), by one partition: numpy's wrapper costs
+    more than the work at n = 50."""
+    n = values.shape[0]
+    k = (n - 1) // 2
+    if n % 2:
+        return float(np.partition(values, k)[k])
+    middle = np.partition(values, [k, k + 1])
+    return float((middle[k] + middle[k + 1]) / 2.0)
 
 
 def _angles(motions: np.ndarray) -> np.ndarray:

@@ -35,7 +35,7 @@ from scipy import fft
 from scipy.optimize import minimize_scalar
 
 from axxb_cli.core import se3
-from axxb_cli.core.interpolate import quaternion_angles, rotation_quaternions, slerp_quaternions
+from axxb_cli.core.interpolate import quaternion_angle_rows, quaternion_rows, slerp_rows_at
 from axxb_cli.core.motions import MotionSets, pair_by_time, paired_motions, spread_pair_indices
 from axxb_cli.core.solvers import Result, solve
 from axxb_cli.core.stream import PoseStream
@@ -152,20 +152,85 @@ def angular_speed(
     valid = covered(stream, t_grid, half_window, max_gap)
     speed = np.zeros(t_grid.shape[0])
     if valid.any():
-        # Slerp on the samples' quaternions (converted once), in blocks: the same
-        # angles as slerp-interpolated matrices to round-off, at a fraction of the cost.
-        q = rotation_quaternions(stream.poses)
+        # Slerp on the samples' quaternions (converted once, as rows), in blocks: the
+        # same angles as slerp-interpolated matrices to round-off, at a fraction of the
+        # cost.
+        q = quaternion_rows(stream.poses)
         where = np.flatnonzero(valid)
         for lo in range(0, where.size, _SPEED_BLOCK):
             k = where[lo : lo + _SPEED_BLOCK]
-            before = slerp_quaternions(stream.t, q, t_grid[k] - half_window)
-            after = slerp_quaternions(stream.t, q, t_grid[k] + half_window)
-            speed[k] = quaternion_angles(before, after) / (2.0 * half_window)
+            before = slerp_rows_at(stream.t, q, t_grid[k] - half_window)
+            after = slerp_rows_at(stream.t, q, t_grid[k] + half_window)
+            speed[k] = quaternion_angle_rows(before, after) / (2.0 * half_window)
     return speed, valid
 
 
 #: Grid points per block of :func:`angular_speed` (bounds its temporaries).
 _SPEED_BLOCK = 1 << 18
+#: Masks with at most this many runs of valid samples (together) are correlated by
+#: running sums instead of FFTs (:func:`masked_ncc`).
+MAX_MASK_RUNS = 8
+
+
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """[start, end) index ranges of the runs of True in ``mask``."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+
+
+def _clipped_range(values: np.ndarray, start: int, count: int, step: int) -> np.ndarray:
+    """values[clip(start + step * k, 0, len - 1)] for k = 0 .. count - 1, step +-1, by
+    slicing (no gather): the clipped part repeats the end values."""
+    if step < 0:  # the same indices in increasing order, read backwards
+        return _clipped_range(values, start - (count - 1), count, 1)[::-1]
+    last = values.shape[0] - 1
+    out = np.empty(count)
+    a = min(count, max(0, -start))  # indices below 0
+    b = max(a, min(count, last - start + 1))  # indices up to len - 1
+    out[:a] = values[0]
+    out[a:b] = values[start + a : start + b]
+    out[b:] = values[last]
+    return out
+
+
+def _run_sums(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, shifts: range) -> np.ndarray:
+    """sum of x[i] over i in [s + shift, e + shift) clipped to x's range, summed over the
+    runs [s, e), for every shift of ``shifts`` (a prefix-sum difference per run)."""
+    prefix = np.concatenate([[0.0], np.cumsum(x)])
+    step = shifts.step
+    out = np.zeros(len(shifts))
+    for s, e in zip(starts.tolist(), ends.tolist(), strict=True):
+        out += _clipped_range(prefix, e + shifts.start, len(shifts), step)
+        out -= _clipped_range(prefix, s + shifts.start, len(shifts), step)
+    return out
+
+
+def _mask_sums(
+    f: np.ndarray, mf: np.ndarray, g: np.ndarray, mg: np.ndarray, lags: np.ndarray
+) -> tuple[np.ndarray, ...] | None:
+    """(n, sf, sg, sff, sgg) of :func:`masked_ncc` by running sums when both masks are a
+    few runs of ones (the common case: a recording without gaps), else None.
+
+    With g's mask the runs [s, e): sum_n f[n + lag] mg[n] = sum over the runs of
+    f[s + lag .. e + lag); with f's runs [s', e'): sum_n mf[n + lag] g[n] = sum of
+    g[s' - lag .. e' - lag); the overlap count is the length of [s' - lag, e' - lag)
+    intersected with [s, e). The same sums as the FFT correlations, to round-off.
+    """
+    starts_f, ends_f = _runs(mf)
+    starts_g, ends_g = _runs(mg)
+    if starts_f.size + starts_g.size > MAX_MASK_RUNS:
+        return None
+    n = np.zeros(lags.shape[0])
+    for sf_, ef_ in zip(starts_f.tolist(), ends_f.tolist(), strict=True):
+        for sg_, eg_ in zip(starts_g.tolist(), ends_g.tolist(), strict=True):
+            n += np.maximum(0, np.minimum(eg_, ef_ - lags) - np.maximum(sg_, sf_ - lags))
+    up = range(int(lags[0]), int(lags[-1]) + 1)
+    down = range(-int(lags[0]), -int(lags[-1]) - 1, -1)
+    sf = _run_sums(f, starts_g, ends_g, up)
+    sff = _run_sums(f * f, starts_g, ends_g, up)
+    sg = _run_sums(g, starts_f, ends_f, down)
+    sgg = _run_sums(g * g, starts_f, ends_f, down)
+    return n, sf, sg, sff, sgg
 
 
 def masked_ncc(
@@ -174,7 +239,10 @@ def masked_ncc(
     """Masked normalised cross-correlation for every integer lag, by FFT.
 
     ``ncc[k]`` compares f[n + lag[k]] with g[n] over the samples where both masks hold.
-    Returns (lags, ncc, overlap counts).
+    The masks' correlations (overlap counts, masked sums and sums of squares) are
+    running sums when the masks are a few runs of ones (:func:`_mask_sums`), FFTs
+    otherwise; f against g is always one FFT correlation. Returns (lags, ncc, overlap
+    counts).
     """
     mf = mf.astype(np.float64)
     mg = mg.astype(np.float64)
@@ -183,6 +251,7 @@ def masked_ncc(
 
     size = f.shape[0] + g.shape[0] - 1
     n_fft = fft.next_fast_len(size, real=True)
+    lags = np.arange(-(g.shape[0] - 1), f.shape[0])
 
     spectra: dict[tuple[int, bool], np.ndarray] = {}
 
@@ -197,10 +266,14 @@ def masked_ncc(
         (each input's spectrum computed once)."""
         return fft.irfft(spectrum(x, False) * spectrum(y, True), n_fft)[:size]
 
-    ff, gg = f * f, g * g
-    n = np.rint(xc(mf, mg))
-    sf, sg = xc(f, mg), xc(mf, g)
-    sff, sgg = xc(ff, mg), xc(mf, gg)
+    sums = _mask_sums(f, mf > 0, g, mg > 0, lags)
+    if sums is None:
+        ff, gg = f * f, g * g
+        n = np.rint(xc(mf, mg))
+        sf, sg = xc(f, mg), xc(mf, g)
+        sff, sgg = xc(ff, mg), xc(mf, gg)
+    else:
+        n, sf, sg, sff, sgg = sums
     sfg = xc(f, g)
     spectra.clear()
     safe_n = np.maximum(n, 1.0)
@@ -209,7 +282,6 @@ def masked_ncc(
     var_g = np.maximum(sgg - sg * sg / safe_n, 0.0)
     denom = np.sqrt(var_f * var_g)
     ncc = np.where((n > 1) & (denom > 0), cov / np.where(denom > 0, denom, 1.0), 0.0)
-    lags = np.arange(-(g.shape[0] - 1), f.shape[0])
     return lags, np.clip(ncc, -1.0, 1.0), n
 
 
@@ -367,11 +439,24 @@ MIN_PAIRS = 10
 NO_PAIRS_COST = 10.0
 
 
-def pair_residual(a: PoseStream, b: PoseStream, offset: float, max_dt: float) -> float:
+def pair_residual(
+    a: PoseStream,
+    b: PoseStream,
+    offset: float,
+    max_dt: float,
+    max_pairs: int | None = MAX_FIT_PAIRS,
+) -> float:
     """kronecker's RMS rotation residual (rad) on the pairs after shifting B by ``offset``.
 
-    Infinite when fewer than MIN_PAIRS pairs form or kronecker refuses them.
+    Pairs are made at the sparser stream's stamps, thinned to at most ``max_pairs``
+    (every k-th sample, :func:`_thin_sparser`; None: all of them), the same pairs for
+    every offset and for every caller (the refinement, the residual without a shift, the
+    second peak's), so that their residuals compare like with like and the cost does not
+    grow with the recording. Infinite when fewer than MIN_PAIRS pairs form or kronecker
+    refuses them.
     """
+    if max_pairs is not None:
+        a, b = _thin_sparser(a, b, max_pairs)
     try:
         _, poses_a, poses_b, _ = aligned_pairs(a, b, offset, max_dt)
         if poses_a.shape[0] < MIN_PAIRS:
@@ -467,17 +552,36 @@ def trajectory_growth(stream: PoseStream) -> float:
     """
     if len(stream) < MIN_TRAJECTORY_SAMPLES:
         return float("nan")
-    rotations = stream.poses[:, :3, :3]
-    positions = stream.poses[:, :3, 3]
+    n = len(stream)
+    rows = np.ascontiguousarray(stream.poses[:, :3, :].reshape(n, 12).T)  # R[r, c]: 4 r + c
     ratios = []
     for distance in (
-        lambda k: se3.rotation_angle(np.swapaxes(rotations[:-k], 1, 2) @ rotations[k:]),
-        lambda k: np.linalg.norm(positions[k:] - positions[:-k], axis=1),
+        lambda k: _relative_angles(rows[:, :-k], rows[:, k:]),
+        lambda k: np.sqrt(sum((rows[c, k:] - rows[c, :-k]) ** 2 for c in TRANSLATION_ROWS)),
     ):
         step = float(np.median(distance(1)))
         if step > 0:
             ratios.append(float(np.median(distance(TRAJECTORY_LAG))) / step)
     return max(ratios) if ratios else float("nan")
+
+
+#: Rows of the translation in the (12, n) row layout of :func:`trajectory_growth`.
+TRANSLATION_ROWS = (3, 7, 11)
+
+
+def _relative_angles(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """Rotation angles of R1^T R2 for rotations given as rows (12, m), R[r, c] in row
+    4 r + c: theta = atan2(|vee(M - M^T)| / 2, (tr M - 1) / 2) with M = R1^T R2, as
+    :func:`axxb_cli.core.se3.rotation_angle`, from column dot products (elementwise)."""
+
+    def m(i: int, j: int) -> np.ndarray:  # M[i, j] = sum_r R1[r, i] R2[r, j]
+        return first[i] * second[j] + first[4 + i] * second[4 + j] + first[8 + i] * second[8 + j]
+
+    sx = 0.5 * (m(2, 1) - m(1, 2))
+    sy = 0.5 * (m(0, 2) - m(2, 0))
+    sz = 0.5 * (m(1, 0) - m(0, 1))
+    half_trace = 0.5 * (m(0, 0) + m(1, 1) + m(2, 2))
+    return np.arctan2(np.sqrt(sx * sx + sy * sy + sz * sz), half_trace - 0.5)
 
 
 def not_a_trajectory(stream: PoseStream) -> str | None:

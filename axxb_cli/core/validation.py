@@ -68,10 +68,16 @@ def all_rigid(arr: np.ndarray) -> bool:
 
 
 def validate_motions(motions: np.ndarray, label: str) -> np.ndarray:
-    """Check a motion set (n, 4, 4): finite, rigid, bottom row (0, 0, 0, 1)."""
+    """Check a motion set (n, 4, 4): finite, rigid, bottom row (0, 0, 0, 1).
+
+    The one-pass test :func:`all_rigid` first; only when it fails are the defects of
+    every matrix computed (:func:`rigid_defects`), to name the first bad one.
+    """
     arr = np.asarray(motions, dtype=np.float64)
     if arr.ndim != 3 or arr.shape[1:] != (4, 4):
         raise AxxbError(f"{label}: expected an array of shape (n, 4, 4), got {arr.shape}")
+    if arr.shape[0] == 0 or all_rigid(arr):
+        return arr
     if not np.isfinite(arr).all():
         finite = np.isfinite(arr).all(axis=(1, 2))
         i = int(np.argmin(finite))
