@@ -309,6 +309,17 @@ def prepare(streams: Prepared) -> Prepared:
     (:func:`motion_sets`). ``sync='auto'`` on motion files is an error: their rows have
     no time.
     """
+    from axxb_cli.core.interpolate import shared_quaternions
+
+    if streams.kind == "poses":
+        # the outlier test and the sync convert the same streams' rotations: once
+        with shared_quaternions():
+            return _prepare(streams)
+    return _prepare(streams)
+
+
+def _prepare(streams: Prepared) -> Prepared:
+    """The steps of :func:`prepare`."""
     from axxb_cli.core.sync import not_a_trajectory
 
     options = streams.options

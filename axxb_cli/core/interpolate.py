@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import numpy as np
 
 from axxb_cli.core import se3
@@ -93,8 +97,12 @@ def quaternion_rows(poses: np.ndarray) -> np.ndarray:
     from scipy.spatial.transform import Rotation
 
     poses = np.asarray(poses, dtype=np.float64)
+    cache = getattr(_SHARED, "quaternions", None)
+    key = _memory_key(poses)
+    if cache is not None and key in cache:
+        return cache[key][1]
     n = poses.shape[0]
-    e = np.ascontiguousarray(poses[:, :3, :3].reshape(n, 9).T)
+    e = np.ascontiguousarray(poses.reshape(n, 16).T)[ROTATION_ROWS]
     q = _matrix_quaternion_rows(e)
     r0, r1, r2 = e[0:3], e[3:6], e[6:9]
     # scipy's test: |R R^T - I| <= 1e-12 + 1e-5 |I| entrywise
@@ -122,7 +130,38 @@ def quaternion_rows(poses: np.ndarray) -> np.ndarray:
             sign = np.ones(n)
             sign[1:] = np.where(np.cumsum(flip) % 2 == 1, -1.0, 1.0)
             q *= sign
+    if cache is not None:
+        q.flags.writeable = False  # shared: read-only
+        cache[key] = (poses, q)  # the array held: its memory is not reused meanwhile
     return q
+
+
+def _memory_key(array: np.ndarray) -> tuple[int, tuple[int, ...], tuple[int, ...]]:
+    """Where an array's numbers are: views of the same memory (a stream's poses after
+    ``PoseStream.replace``) have the same key."""
+    return (array.__array_interface__["data"][0], array.shape, array.strides)
+
+
+#: Rows of R's entries in the (16, n) transposed layout of row-major 4 x 4 matrices.
+ROTATION_ROWS = np.array([0, 1, 2, 4, 5, 6, 8, 9, 10])
+_SHARED = threading.local()
+
+
+@contextmanager
+def shared_quaternions() -> Iterator[None]:
+    """Within the block, :func:`quaternion_rows` of one poses array is computed once and
+    shared (read-only): the outlier test and the clock sync of a pipeline run convert the
+    same stream (:func:`axxb_cli.pipeline.prepare`). Keyed by the array's memory (the
+    cache holds the array until the block ends, so the memory is not reused); the poses
+    must not change inside the block. Per thread."""
+    outer = getattr(_SHARED, "quaternions", None)
+    if outer is None:
+        _SHARED.quaternions = {}
+    try:
+        yield
+    finally:
+        if outer is None:
+            _SHARED.quaternions = None
 
 
 def rotation_quaternions(poses: np.ndarray) -> np.ndarray:

@@ -103,8 +103,16 @@ def invert_stream(stream: PoseStream) -> PoseStream:
 
 
 def _not_identity(motions: np.ndarray) -> np.ndarray:
-    dev = np.abs(motions - np.eye(4)).max(axis=(1, 2))
-    return dev > IDENTITY_TOLERANCE
+    """Motions farther than IDENTITY_TOLERANCE from the identity in some entry. A motion
+    that translates by more than that is one; only the others are compared in full."""
+    translation = np.abs(motions[:, :3, 3])
+    keep = (translation[:, 0] > IDENTITY_TOLERANCE) | (translation[:, 1] > IDENTITY_TOLERANCE)
+    keep |= translation[:, 2] > IDENTITY_TOLERANCE
+    rest = np.flatnonzero(~keep)
+    if rest.size:
+        dev = np.abs(motions[rest] - np.eye(4)).max(axis=(1, 2))
+        keep[rest] = dev > IDENTITY_TOLERANCE
+    return keep
 
 
 def median_period(stream: PoseStream) -> float:

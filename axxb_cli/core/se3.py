@@ -141,29 +141,44 @@ def _exp_coefficients(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
 
     Closed forms above t = 1e-2, Taylor series below (evaluated only where needed).
     """
+    a, b, c = _exp_coefficients_of(theta, with_c=True)
+    assert c is not None
+    return a, b, c
+
+
+def _exp_coefficients_of(
+    theta: np.ndarray, with_c: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """:func:`_exp_coefficients`, c only ``with_c`` (the rotation needs a and b only)."""
     shape = np.shape(theta)
     theta = np.asarray(theta, dtype=np.float64).reshape(-1)
     t = np.maximum(theta, _SMALL_ANGLE)
     sin_t = np.sin(t)
     a = sin_t / t
     b = 2.0 * np.sin(0.5 * t) ** 2 / (t * t)
-    c = (t - sin_t) / t**3
+    c = (t - sin_t) / t**3 if with_c else None
     small = theta < _SMALL_ANGLE
     if small.any():
         t2 = theta[small] ** 2
         a[small] = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
         b[small] = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
-        c[small] = 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0
-    return a.reshape(shape), b.reshape(shape), c.reshape(shape)
+        if c is not None:
+            c[small] = 1.0 / 6.0 - t2 / 120.0 + t2 * t2 / 5040.0
+    return a.reshape(shape), b.reshape(shape), None if c is None else c.reshape(shape)
 
 
 def so3_exp(omega: np.ndarray) -> np.ndarray:
-    """Rotation matrices ``(..., 3, 3)`` from rotation vectors (Rodrigues' formula)."""
+    """Rotation matrices ``(..., 3, 3)`` from rotation vectors (Rodrigues' formula)
+    I + a W + b W^2, W = hat(omega), a and b of :func:`_exp_coefficients` (summed in that
+    order, in place)."""
     omega = np.asarray(omega, dtype=np.float64)
     theta = np.linalg.norm(omega, axis=-1)
-    a, b, _ = _exp_coefficients(theta)
+    a, b, _ = _exp_coefficients_of(theta, with_c=False)
     W = so3_hat(omega)
-    return np.eye(3) + a[..., None, None] * W + b[..., None, None] * (W @ W)
+    out = a[..., None, None] * W
+    out += _EYE3  # I + a W (addition commutes exactly)
+    out += b[..., None, None] * (W @ W)
+    return out
 
 
 # ------------------------------------------------------------------------ logarithm
