@@ -166,7 +166,7 @@ def angular_speed(
 
 
 #: Grid points per block of :func:`angular_speed` (bounds its temporaries).
-_SPEED_BLOCK = 1 << 18
+_SPEED_BLOCK = 1 << 15
 #: Masks with at most this many runs of valid samples (together) are correlated by
 #: running sums instead of FFTs (:func:`masked_ncc`).
 MAX_MASK_RUNS = 8
