@@ -10,8 +10,9 @@ import numpy as np
 
 from axxb_cli.core import se3
 
-#: Queries interpolated per block (bounds the temporaries of the rotation logarithm).
-_BLOCK = 1 << 18
+#: Queries interpolated per block (the temporaries stay in the cache; the same numbers
+#: for any block size).
+_BLOCK = 1 << 13
 
 
 def interpolate_poses(t: np.ndarray, poses: np.ndarray, t_query: np.ndarray) -> np.ndarray:

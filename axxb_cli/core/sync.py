@@ -552,36 +552,19 @@ def trajectory_growth(stream: PoseStream) -> float:
     """
     if len(stream) < MIN_TRAJECTORY_SAMPLES:
         return float("nan")
-    n = len(stream)
-    rows = np.ascontiguousarray(stream.poses[:, :3, :].reshape(n, 12).T)  # R[r, c]: 4 r + c
+    # rotation angles from the quaternions (shared with the outlier test and the sync
+    # inside pipeline.prepare), equal to those of R_i^T R_i+k to round-off
+    q = quaternion_rows(stream.poses)
+    positions = stream.poses[:, :3, 3]
     ratios = []
     for distance in (
-        lambda k: _relative_angles(rows[:, :-k], rows[:, k:]),
-        lambda k: np.sqrt(sum((rows[c, k:] - rows[c, :-k]) ** 2 for c in TRANSLATION_ROWS)),
+        lambda k: quaternion_angle_rows(q[:, :-k], q[:, k:]),
+        lambda k: np.linalg.norm(positions[k:] - positions[:-k], axis=1),
     ):
         step = float(np.median(distance(1)))
         if step > 0:
             ratios.append(float(np.median(distance(TRAJECTORY_LAG))) / step)
     return max(ratios) if ratios else float("nan")
-
-
-#: Rows of the translation in the (12, n) row layout of :func:`trajectory_growth`.
-TRANSLATION_ROWS = (3, 7, 11)
-
-
-def _relative_angles(first: np.ndarray, second: np.ndarray) -> np.ndarray:
-    """Rotation angles of R1^T R2 for rotations given as rows (12, m), R[r, c] in row
-    4 r + c: theta = atan2(|vee(M - M^T)| / 2, (tr M - 1) / 2) with M = R1^T R2, as
-    :func:`axxb_cli.core.se3.rotation_angle`, from column dot products (elementwise)."""
-
-    def m(i: int, j: int) -> np.ndarray:  # M[i, j] = sum_r R1[r, i] R2[r, j]
-        return first[i] * second[j] + first[4 + i] * second[4 + j] + first[8 + i] * second[8 + j]
-
-    sx = 0.5 * (m(2, 1) - m(1, 2))
-    sy = 0.5 * (m(0, 2) - m(2, 0))
-    sz = 0.5 * (m(1, 0) - m(0, 1))
-    half_trace = 0.5 * (m(0, 0) + m(1, 1) + m(2, 2))
-    return np.arctan2(np.sqrt(sx * sx + sy * sy + sz * sz), half_trace - 0.5)
 
 
 def not_a_trajectory(stream: PoseStream) -> str | None:
