@@ -103,7 +103,7 @@ def quaternion_rows(poses: np.ndarray) -> np.ndarray:
     if cache is not None and key in cache:
         return cache[key][1]
     n = poses.shape[0]
-    e = np.ascontiguousarray(poses.reshape(n, 16).T)[ROTATION_ROWS]
+    e = entry_rows(poses, ROTATION_ROWS)
     q = _matrix_quaternion_rows(e)
     r0, r1, r2 = e[0:3], e[3:6], e[6:9]
     # scipy's test: |R R^T - I| <= 1e-12 + 1e-5 |I| entrywise
@@ -135,6 +135,24 @@ def quaternion_rows(poses: np.ndarray) -> np.ndarray:
         q.flags.writeable = False  # shared: read-only
         cache[key] = (poses, q)  # the array held: its memory is not reused meanwhile
     return q
+
+
+#: Matrices per block of :func:`entry_rows` (the block's transpose stays in the cache).
+_TRANSPOSE_BLOCK = 1 << 13
+
+
+def entry_rows(poses: np.ndarray, entries: np.ndarray) -> np.ndarray:
+    """(len(entries), n) rows of the given row-major entries (0 .. 15) of the (n, 4, 4)
+    ``poses``: entry_rows(P, [3, 7, 11]) are the translations as rows. Transposed in
+    blocks of :data:`_TRANSPOSE_BLOCK` matrices (a whole-array transposed copy of a long
+    stream misses the cache on every element)."""
+    n = poses.shape[0]
+    flat = poses.reshape(n, 16)
+    out = np.empty((len(entries), n))
+    for lo in range(0, n, _TRANSPOSE_BLOCK):
+        hi = lo + _TRANSPOSE_BLOCK
+        out[:, lo:hi] = flat[lo:hi, entries].T
+    return out
 
 
 def _memory_key(array: np.ndarray) -> tuple[int, tuple[int, ...], tuple[int, ...]]:

@@ -25,10 +25,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from axxb_cli.core import se3
-from axxb_cli.core.interpolate import quaternion_angle_rows, quaternion_rows, slerp_rows
+from axxb_cli.core.interpolate import (
+    entry_rows,
+    quaternion_angle_rows,
+    quaternion_rows,
+    slerp_rows,
+)
 from axxb_cli.core.means import batch_mean
 from axxb_cli.core.motions import MotionSets
 from axxb_cli.core.stream import PoseStream
+
+#: Row-major entries of the translation in a flattened 4 x 4 transform.
+TRANSLATION_ENTRIES = se3.TRANSLATION_ENTRIES
 
 #: Default rejection threshold of :func:`temporal_outliers`, in multiples of the median
 #: neighbour deviation (rotation and translation separately).
@@ -115,7 +123,7 @@ def _predictor_deviation(
     # deviations as scipy's Rotation products to round-off, several times faster.
     q = quaternions if quaternions is not None else quaternion_rows(poses)
     rot[i] = quaternion_angle_rows(slerp_rows(q[:, lo], q[:, hi], alpha), q[:, i])
-    p = positions if positions is not None else np.ascontiguousarray(poses[:, :3, 3].T)
+    p = positions if positions is not None else entry_rows(poses, TRANSLATION_ENTRIES)
     d = p[:, i] - ((1.0 - alpha) * p[:, lo] + alpha * p[:, hi])
     trans[i] = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
     return rot, trans, valid
@@ -140,7 +148,7 @@ def neighbour_deviation(
     if n == 0:
         return rot, trans, judged
     quaternions = quaternion_rows(poses)
-    positions = np.ascontiguousarray(poses[:, :3, 3].T)
+    positions = entry_rows(poses, TRANSLATION_ENTRIES)
     gaps = np.concatenate([[0], np.cumsum(np.diff(t) > max_gap)])
     for offsets, factor in PREDICTORS:
         r, tr, valid = _predictor_deviation(
