@@ -144,8 +144,8 @@ def _is_stream_target(output: str, resolve: Any) -> bool:
         return False
 
 
-def emit(text: str, output: str | None) -> None:
-    """Write ``text`` atomically to ``output``, or to stdout when it is None or '-'."""
+def emit(text: str | bytes, output: str | None) -> None:
+    """Write ``text`` (or bytes) atomically to ``output``, or to stdout when it is None or '-'."""
     if output and output != "-":
         from axxb_cli.io.writers import write_atomic
 

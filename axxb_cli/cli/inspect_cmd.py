@@ -427,7 +427,7 @@ def export(
     from axxb_cli.cli.console import emit, warn
     from axxb_cli.core.motions import invert_stream
     from axxb_cli.io.reader import read_stream
-    from axxb_cli.io.writers import check_output_not_input, stream_csv_text
+    from axxb_cli.io.writers import check_output_not_input, stream_csv_bytes
 
     if topic and frames:
         raise click.UsageError("give either --topic or --frames, not both")
@@ -447,4 +447,4 @@ def export(
     if len(stream) == 0:
         raise AxxbError(f"{stream.name}: no poses to export between --start and --end")
     warn(stream.warnings)
-    emit(stream_csv_text(stream), output)
+    emit(stream_csv_bytes(stream), output)

@@ -38,6 +38,7 @@ from scipy.spatial.transform import Rotation
 from axxb_cli.core.stream import PoseStream
 from axxb_cli.errors import AxxbError
 from axxb_cli.io import stdstreams
+from axxb_cli.io.floattext import format_rows
 from axxb_cli.io.report import plain
 
 #: Output formats and the file extensions that select them.
@@ -362,7 +363,7 @@ def write_atomic(path: str | os.PathLike[str], data: str | bytes) -> Path:
             line naming ``path``).
     """
     given = Path(path)
-    payload = data.encode("utf-8") if isinstance(data, str) else bytes(data)
+    payload = data.encode("utf-8") if isinstance(data, str) else data
     target = resolve_output(given)
     if target.kind != "file":
         return _write_through(given, target, payload)
@@ -431,12 +432,14 @@ def _fsync_directory(directory: Path) -> None:
 # --------------------------------------------------------------------------- pose CSV
 
 
-def stream_csv_text(stream: PoseStream, kind_line: bool | None = None) -> str:
-    """The CSV text of a stream: ``t,x,y,z,qx,qy,qz,qw`` rows at ``%.17g`` precision.
+def stream_csv_bytes(stream: PoseStream, kind_line: bool | None = None) -> bytes:
+    """The CSV of a stream as ASCII bytes: ``t,x,y,z,qx,qy,qz,qw`` rows at ``%.17g``.
 
     ``kind_line``: write ``# axxb kind: <stream.kind>`` as the first line; by default
     only for motion streams (a pose CSV then starts with its header, as other tools
-    expect; the reader's default kind is poses).
+    expect; the reader's default kind is poses). The quaternions are scipy's
+    ``Rotation.from_matrix``; the rows are formatted by :func:`.floattext.format_rows`
+    (vectorised, byte for byte Python's ``"%.17g" % v``).
     """
     poses = np.asarray(stream.poses, dtype=np.float64)
     t = np.asarray(stream.t, dtype=np.float64)
@@ -448,15 +451,20 @@ def stream_csv_text(stream: PoseStream, kind_line: bool | None = None) -> str:
         kind_line = stream.kind == "motions"
     lines = [KIND_LINE.format(kind=stream.kind)] if kind_line else []
     lines.append(CSV_HEADER)
-    lines.extend(",".join(f"{v:.17g}" for v in row) for row in table)
-    return "\n".join(lines) + "\n"
+    head = ("\n".join(lines) + "\n").encode("utf-8")
+    return head + format_rows(table)
+
+
+def stream_csv_text(stream: PoseStream, kind_line: bool | None = None) -> str:
+    """The CSV text of a stream (:func:`stream_csv_bytes` as a string)."""
+    return stream_csv_bytes(stream, kind_line).decode("utf-8")
 
 
 def write_stream_csv(
     path: str | os.PathLike[str], stream: PoseStream, kind_line: bool | None = None
 ) -> Path:
     """Write ``stream`` atomically as CSV (see :func:`stream_csv_text`)."""
-    return write_atomic(path, stream_csv_text(stream, kind_line))
+    return write_atomic(path, stream_csv_bytes(stream, kind_line))
 
 
 # --------------------------------------------------------------------------- truth
