@@ -119,6 +119,15 @@ class _Lines:
     header_is_comment: bool
     file_kind: str | None  # from "# axxb kind: ..."
     raw: bytes = b""  # the file's bytes, parsed directly when the data lines are contiguous
+    #: values per data line, counted on the bytes by :func:`_split_lines_plain`; ``data``
+    #: then holds only the data lines of the file's head (None: ``data`` is complete)
+    counts: np.ndarray | None = None
+    text: str = ""  # the file's text (the complete data lines are split from it if needed)
+
+    @property
+    def n(self) -> int:
+        """The number of data lines."""
+        return int(self.numbers.size)
 
 
 @dataclass
@@ -167,7 +176,9 @@ def read_csv_stream(
     _check_counts(lines, layout.n_columns, name)
     table = _parse_table(lines, layout, name)
     t_raw = table[layout.t_column]
-    values = np.column_stack([table[c] for c in layout.value_columns]).astype(np.float64)
+    values = np.column_stack([table[c] for c in layout.value_columns]).astype(
+        np.float64, copy=False
+    )
     t = _seconds(t_raw, layout.t_scale, layout.t_column, name, warnings)
     _check_magnitudes(t, values, layout, lines.numbers, name)
     if layout.matrix:
@@ -379,7 +390,104 @@ def _is_number(token: str) -> bool:
     return True
 
 
+#: Files from this size on are split by :func:`_split_lines_plain` when they qualify.
+PLAIN_MIN_BYTES = 1 << 20
+#: The head (comments, header, first data line) it hands to the line-by-line split.
+PLAIN_HEAD_LINES = 1000
+
+
 def _split_lines(raw: bytes, text: str, name: str) -> _Lines:
+    """Separate comments, the header and the data lines, keeping file line numbers.
+
+    Large files whose data lines follow one another to the end (the common case) are
+    split on the bytes (:func:`_split_lines_plain`); any other file line by line
+    (:func:`_split_all_lines`). Both give the same header, data line numbers and value
+    counts per line.
+    """
+    plain = _split_lines_plain(raw, text, name)
+    return plain if plain is not None else _split_all_lines(raw, text, name)
+
+
+def _positions(buffer: np.ndarray, byte: int, block: int = 1 << 20) -> np.ndarray:
+    """Offsets of ``byte`` in ``buffer``, a block at a time (no buffer-sized temporary)."""
+    mask = np.empty(min(block, buffer.size), dtype=bool)
+    found = [np.zeros(0, dtype=np.int64)]
+    for begin in range(0, buffer.size, block):
+        part = buffer[begin : begin + block]
+        np.equal(part, byte, out=mask[: part.size])
+        found.append(np.flatnonzero(mask[: part.size]) + begin)
+    return np.concatenate(found)
+
+
+def _line_starts(buffer: np.ndarray) -> np.ndarray:
+    """Byte offset of each line's first byte (the lines of ``text.split("\n")``, the
+    empty one after a final newline left out)."""
+    newlines = _positions(buffer, ord("\n"))
+    starts = np.empty(newlines.size + 1, dtype=np.int64)
+    starts[0] = 0
+    starts[1:] = newlines + 1
+    return starts[:-1] if starts[-1] == buffer.size else starts
+
+
+def _values_per_line(buffer: np.ndarray, starts: np.ndarray, comma: bool) -> np.ndarray:
+    """Values on each line from ``starts`` (lines without leading blanks): separators + 1
+    (commas), or the number of fields (runs of non-blanks: spaces and tabs)."""
+    if comma:
+        marks = _positions(buffer, ord(","))
+    else:
+        blank = (buffer == ord(" ")) | (buffer == ord("\t"))
+        field = ~blank & (buffer != ord("\n"))
+        marks = np.flatnonzero(field[1:] & blank[:-1]) + 1  # a field after a blank
+        del blank, field
+    bounds = np.empty(starts.size + 1, dtype=np.int64)
+    bounds[:-1] = starts
+    bounds[-1] = buffer.size
+    return np.diff(np.searchsorted(marks, bounds)) + 1
+
+
+def _split_lines_plain(raw: bytes, text: str, name: str) -> _Lines | None:
+    """The line split of a large file whose data lines run to its end, on the bytes.
+
+    Qualifies: at least :data:`PLAIN_MIN_BYTES`, no carriage return, and every line
+    after the first :data:`PLAIN_HEAD_LINES` starting with neither a blank, a ``#`` nor
+    the end of the line (no comments, blank or indented lines among the data). The head
+    up to the last line that does not qualify, plus two lines (the header and the first
+    data line), is split line by line (:func:`_split_all_lines`: header, comments, the
+    ``# axxb kind:`` line); the values per data line are counted on the bytes. None when
+    the file does not qualify (the caller splits it line by line).
+    """
+    if len(raw) < PLAIN_MIN_BYTES or b"\r" in raw:
+        return None
+    buffer = np.frombuffer(raw, dtype=np.uint8)
+    starts = _line_starts(buffer)
+    first = buffer[starts]
+    odd = np.flatnonzero(
+        (first == ord("#")) | (first == ord(" ")) | (first == ord("\t")) | (first == ord("\n"))
+    )
+    head_lines = (int(odd[-1]) + 1 if odd.size else 0) + 2
+    if head_lines > PLAIN_HEAD_LINES or head_lines >= starts.size:
+        return None
+    head_bytes = raw[: starts[head_lines]]
+    head = _split_all_lines(head_bytes, head_bytes.decode("utf-8-sig"), name)
+    first_data = int(head.numbers[0])  # 1-based
+    if head.numbers[-1] != head_lines or head.numbers.size != head_lines - first_data + 1:
+        return None  # data lines of the head not contiguous up to its end
+    counts = _values_per_line(buffer, starts[first_data - 1 :], head.comma)
+    return _Lines(
+        data=head.data,
+        numbers=np.arange(first_data, starts.size + 1, dtype=np.int64),
+        comma=head.comma,
+        header=head.header,
+        header_line=head.header_line,
+        header_is_comment=head.header_is_comment,
+        file_kind=head.file_kind,
+        raw=raw,
+        counts=counts,
+        text=text,
+    )
+
+
+def _split_all_lines(raw: bytes, text: str, name: str) -> _Lines:
     """Separate comments, the header and the data lines, keeping file line numbers."""
     if "\r" in text:  # CR LF and lone CR end lines too, as for pandas
         text = text.replace("\r\n", "\n").replace("\r", "\n")
@@ -423,6 +531,7 @@ def _split_lines(raw: bytes, text: str, name: str) -> _Lines:
         header_is_comment=header_is_comment,
         file_kind=file_kind,
         raw=raw,
+        text=text,
     )
 
 
@@ -633,7 +742,9 @@ def _check_magnitudes(
 
 def _check_counts(lines: _Lines, expected: int, name: str) -> None:
     """Every data line has ``expected`` values, or an error naming the first line that has not."""
-    if lines.comma:
+    if lines.counts is not None:
+        counts = lines.counts
+    elif lines.comma:
         counts = np.fromiter(
             (line.count(",") + 1 for line in lines.data), np.int64, len(lines.data)
         )
@@ -661,13 +772,14 @@ def _check_counts(lines: _Lines, expected: int, name: str) -> None:
 def _parse_table(lines: _Lines, layout: _Layout, name: str) -> dict[int, np.ndarray]:
     """The used columns as numeric arrays (time column may stay integer)."""
     used = sorted({layout.t_column, *layout.value_columns})
-    n = len(lines.data)
+    n = lines.n
     first, last = int(lines.numbers[0]), int(lines.numbers[-1])
     frame = None
     if last - first + 1 == n:  # no comment or blank line among the data: parse the file itself
         frame = _read_frame(io.BytesIO(lines.raw), lines.comma, used, first - 1, n, name)
     if frame is None or frame.shape[0] != n:
-        joined = io.BytesIO("\n".join(lines.data).encode("utf-8"))
+        data = lines.data if lines.counts is None else _split_all_lines(b"", lines.text, name).data
+        joined = io.BytesIO("\n".join(data).encode("utf-8"))
         frame = _read_frame(joined, lines.comma, used, 0, n, name)
     if frame.shape[0] != n:  # pragma: no cover - guarded by the line checks
         raise AxxbError(f"{name}: cannot parse the rows (read {frame.shape[0]} of {n})")
