@@ -12,12 +12,17 @@ runs in a fresh process (wall time, CPU time and peak RSS of that process):
 * ``read_stream topic``: ``read_stream(path, topic=...)`` on 300k PoseStamped against
   rosbags ``AnyReader`` + ``deserialize`` per message and evo's
   ``file_interface.read_bag_trajectory`` where evo is installed and reads the format;
-* the CLI: ``axxb inspect``, ``axxb export --frames base:tool``, ``axxb solve A A
+* the CLI: ``axxb inspect``, ``axxb export --frames base:tool`` (against the rosbags
+  loop above writing the same CSV with ``numpy.savetxt``), ``axxb solve A A
   --a-frames base:tool --b-topic /cam`` with every default (sync, robust, 200 bootstrap
-  resamples).
+  resamples);
+* CSV: ``read_stream`` on a 10^6-row CSV (``recordings.make_csv_pair``) against
+  ``pandas.read_csv`` + scipy's ``Rotation.from_quat`` (the poses compared), and ``axxb
+  solve`` on the 10^6 + 3 x 10^5-row CSV pair with every default.
 
 Run: ``python -m benchmarks.bench_reallogs [--minutes 10 60] [--formats bag db3 mcap]
-[--repeat 1] [--skip-obvious]``. evo cannot compose TF without ROS's tf2_py, which is not
+[--repeat 1] [--skip-obvious] [--skip-csv]`` (``--minutes`` with no value: no recording
+rows). evo cannot compose TF without ROS's tf2_py, which is not
 installable from PyPI, so it has no TF row.
 """
 
@@ -142,6 +147,35 @@ poses[:, :3, :3] = Rotation.from_quat(rows[:, 4:]).as_matrix(); poses[:, :3, 3] 
 EXTRA = len(rows)
 """
 
+OBVIOUS_EXPORT = OBVIOUS_FRAMES.replace(
+    "np.save(OUT, result[::997])",
+    "table = np.column_stack([stamps, result[:, :3, 3], "
+    "Rotation.from_matrix(result[:, :3, :3]).as_quat()])\n"
+    "np.savetxt(OUT, table, fmt='%.17g', delimiter=',', header='t,x,y,z,qx,qy,qz,qw', "
+    "comments='')",
+)
+
+OURS_CSV = """
+import numpy as np
+from axxb_cli.io.reader import read_stream
+#--
+s = read_stream(PATH)
+np.save(OUT, s.poses[::997])
+EXTRA = len(s)
+"""
+
+OBVIOUS_CSV = """
+import numpy as np
+import pandas as pd
+from scipy.spatial.transform import Rotation
+#--
+rows = pd.read_csv(PATH).to_numpy(dtype=np.float64)
+poses = np.zeros((len(rows), 4, 4)); poses[:, 3, 3] = 1
+poses[:, :3, :3] = Rotation.from_quat(rows[:, 4:8]).as_matrix(); poses[:, :3, 3] = rows[:, 1:4]
+np.save(OUT, poses[::997])
+EXTRA = len(rows)
+"""
+
 EVO_TOPIC = """
 from pathlib import Path
 from evo.tools import file_interface
@@ -225,10 +259,11 @@ def _ratio(slow: dict, fast: dict) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--minutes", type=float, nargs="+", default=[10.0, 60.0])
+    parser.add_argument("--minutes", type=float, nargs="*", default=[10.0, 60.0])
     parser.add_argument("--formats", nargs="+", default=list(recordings.FORMATS))
     parser.add_argument("--repeat", type=int, default=1)
     parser.add_argument("--skip-obvious", action="store_true")
+    parser.add_argument("--skip-csv", action="store_true", help="no 10^6-row CSV rows")
     args = parser.parse_args()
     try:
         import evo  # noqa: F401
@@ -292,10 +327,17 @@ def main() -> None:
                     )
             measure(f"{tag}: axxb inspect", partial(_run_cli, "inspect", path))
             csv = str(out / "export.csv")
-            measure(
+            exported = measure(
                 f"{tag}: axxb export --frames",
                 partial(_run_cli, "export", path, "--frames", "base:tool", "-o", csv),
             )
+            if not args.skip_obvious:
+                obvious_csv = str(out / "export_obvious.csv")
+                obvious = measure(
+                    f"{tag}: rosbags + TF buffer + numpy.savetxt",
+                    partial(_run_code, OBVIOUS_EXPORT, PATH=path, OUT=obvious_csv),
+                )
+                print(f"  ratio obvious / axxb export: {_ratio(obvious, exported)}")
             result = str(out / "X.yaml")
             solve = measure(
                 f"{tag}: axxb solve (defaults)",
@@ -314,6 +356,29 @@ def main() -> None:
             )
             if solve.get("rc"):
                 print("  solve failed:", solve.get("stderr"))
+    if not args.skip_csv:
+        hand, camera = (str(p) for p in recordings.make_csv_pair())
+        ours_out = str(out / "ours_csv.npy")
+        ours = measure(
+            "CSV 10^6 rows: read_stream", partial(_run_code, OURS_CSV, PATH=hand, OUT=ours_out)
+        )
+        if not args.skip_obvious:
+            obvious_out = str(out / "obvious_csv.npy")
+            obvious = measure(
+                "CSV 10^6 rows: pandas.read_csv + Rotation.from_quat",
+                partial(_run_code, OBVIOUS_CSV, PATH=hand, OUT=obvious_out),
+            )
+            if "wall" in ours and "wall" in obvious:
+                import numpy as np
+
+                diff = float(np.abs(np.load(ours_out) - np.load(obvious_out)).max())
+                print(f"  ratio pandas / ours: {_ratio(obvious, ours)}; max |dposes| {diff:.1e}")
+        solve = measure(
+            "CSV 10^6 + 3x10^5 rows: axxb solve (defaults)",
+            partial(_run_cli, "solve", hand, camera, "-o", str(out / "X_csv.yaml")),
+        )
+        if solve.get("rc"):
+            print("  solve failed:", solve.get("stderr"))
     print(f"\n(load at the end {os.getloadavg()[0]:.1f}; {time.strftime('%Y-%m-%d %H:%M')})")
 
 

@@ -9,6 +9,11 @@ with small noise. The joint motions are sums of incommensurate sines (not period
 ``python -m benchmarks.recordings --minutes 10 60`` writes every format into the cache
 directory (``$AXXB_BENCH_CACHE`` or ``/tmp/axxb-bench-recordings``); existing files are
 reused.
+
+:func:`make_csv_pair` writes the CSV pair of the 10^6 + 3 x 10^5-row target: the same
+rig, the hand ``P(t)`` (base -> tool) at 1000 Hz as ``hand_1000k.csv`` and the camera
+at 300 Hz as ``camera_300k.csv`` (same clock offset and noise), in the CSV layout of
+``axxb export``.
 """
 
 from __future__ import annotations
@@ -113,11 +118,38 @@ def make_recording(minutes: float, fmt: str) -> Path:
     return path
 
 
+def make_csv_pair(hand_rows: int = 1_000_000, camera_rows: int = 300_000) -> tuple[Path, Path]:
+    """``hand_<k>k.csv`` (1000 Hz) and ``camera_<k>k.csv`` (300 Hz), written once."""
+    from axxb_cli.io.writers import write_stream_csv
+
+    hand_path = cache_dir() / f"hand_{hand_rows // 1000}k.csv"
+    camera_path = cache_dir() / f"camera_{camera_rows // 1000}k.csv"
+    if hand_path.exists() and camera_path.exists():
+        return hand_path, camera_path
+    t_hand = np.arange(hand_rows) / 1000.0
+    chain = link_poses(t_hand)
+    write_stream_csv(hand_path, PoseStream(START + t_hand, chain[0] @ chain[1] @ chain[2] @ TOOL))
+    del chain
+    t_cam = np.arange(camera_rows) / 300.0 + 0.0005
+    chain = link_poses(t_cam)
+    cam = np.linalg.inv(W_TARGET) @ chain[0] @ chain[1] @ chain[2] @ TOOL @ X_TRUE
+    rng = np.random.default_rng(6)
+    noise = _pose(
+        rng.normal(scale=2e-4, size=(t_cam.size, 3)), rng.normal(scale=2e-4, size=(t_cam.size, 3))
+    )
+    write_stream_csv(camera_path, PoseStream(START + t_cam - CLOCK_OFFSET, cam @ noise))
+    return hand_path, camera_path
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--minutes", type=float, nargs="+", default=[10.0, 60.0])
+    parser.add_argument("--minutes", type=float, nargs="*", default=[10.0, 60.0])
     parser.add_argument("--formats", nargs="+", default=list(FORMATS))
+    parser.add_argument("--csv", action="store_true", help="also the 10^6-row CSV pair")
     args = parser.parse_args()
+    if args.csv:
+        for path in make_csv_pair():
+            print(path, flush=True)
     for minutes in args.minutes:
         for fmt in args.formats:
             started = time.perf_counter()
