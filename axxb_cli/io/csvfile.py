@@ -68,6 +68,7 @@ from axxb_cli.core import stream as stream_bounds
 from axxb_cli.core.stream import PoseStream, sort_and_deduplicate
 from axxb_cli.errors import AxxbError
 from axxb_cli.io import signatures
+from axxb_cli.io.bulk.payloads import _allocate_populated
 
 QUAT_SILENT_TOL = 1e-3
 QUAT_REJECT_TOL = 1e-2
@@ -903,9 +904,12 @@ def _poses_from_quaternions(
             f"{name}: {off.size} quaternion(s) with | |q| - 1 | > {QUAT_SILENT_TOL:g} normalised "
             f"(worst norm {norms[worst]:.6g} on line {numbers[worst]})"
         )
-    poses = np.zeros((values.shape[0], 4, 4))
+    # Mapped in one go (a fresh 128 MB array faulted in page by page costs more than the
+    # rotations), every entry written below.
+    poses = _allocate_populated((values.shape[0], 4, 4))
     poses[:, :3, :3] = Rotation.from_quat(quaternions / norms[:, None]).as_matrix()
     poses[:, :3, 3] = values[:, :3]
+    poses[:, 3, :3] = 0.0
     poses[:, 3, 3] = 1.0
     return poses
 
