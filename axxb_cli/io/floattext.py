@@ -236,18 +236,17 @@ def _text(values: np.ndarray) -> bytes:
     return flat[flat != 0].tobytes()
 
 
-def format_rows(table: np.ndarray, chunk_rows: int = CHUNK_ROWS) -> bytes:
+def format_rows(table: np.ndarray, chunk_rows: int = CHUNK_ROWS, prefix: bytes = b"") -> bytes:
     """``table`` (n, k) float64 as text: each row its values at ``%.17g`` joined by ``,``,
     ended by a newline; byte for byte ``"".join(",".join("%.17g" % v for v in row) + "\\n"
-    for row in table)``.
+    for row in table)``, after ``prefix`` (a header: joined once, no extra copy).
     """
     table = np.ascontiguousarray(table, dtype=np.float64)
     if table.ndim != 2:
         raise ValueError("format_rows takes a 2-D array")
     if table.shape[0] == 0 or table.shape[1] == 0:
-        return b"\n" * table.shape[0]
-    parts = []
+        return prefix + b"\n" * table.shape[0]
+    parts = [prefix]
     for begin in range(0, table.shape[0], chunk_rows):
-        chunk = table[begin : begin + chunk_rows]
-        parts.append(_text(chunk))
+        parts.append(_text(table[begin : begin + chunk_rows]))
     return b"".join(parts)

@@ -452,7 +452,7 @@ def stream_csv_bytes(stream: PoseStream, kind_line: bool | None = None) -> bytes
     lines = [KIND_LINE.format(kind=stream.kind)] if kind_line else []
     lines.append(CSV_HEADER)
     head = ("\n".join(lines) + "\n").encode("utf-8")
-    return head + format_rows(table)
+    return format_rows(table, prefix=head)
 
 
 def stream_csv_text(stream: PoseStream, kind_line: bool | None = None) -> str:
