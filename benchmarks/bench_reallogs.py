@@ -157,6 +157,7 @@ OBVIOUS_EXPORT = OBVIOUS_FRAMES.replace(
 
 OURS_CSV = """
 import numpy as np
+from axxb_cli.io import csvfile
 from axxb_cli.io.reader import read_stream
 #--
 s = read_stream(PATH)
