@@ -30,7 +30,7 @@ A value this path does not decide exactly (a near tie, a magnitude outside
 own, so the output is always exactly Python's. The tests compare both on random bit
 patterns (every magnitude), ties, powers of ten and their neighbours.
 
-Measured (2-core VM, in one process): 720k rows of eight values in 0.9 s CPU against
+Measured (2-core VM, in one process): 720k rows of eight values in 0.9-1.0 s CPU against
 4.3 s for ``",".join(f"{v:.17g}" ...)`` per row.
 """
 
