@@ -74,7 +74,12 @@ def solve_streams(streams: Any, method: str) -> Answer:
     choice = None
     if method == AUTO:
         choice = choose(
-            streams, pairs, pair_error, None if batch is None else batch[0].X, keep=keep
+            streams,
+            pairs,
+            pair_error,
+            None if batch is None else batch[0].X,
+            keep=keep,
+            batch_sets=None if batch is None else batch[1],
         )
         method = choice.method
         if method == "batch" and batch is None:

@@ -46,6 +46,9 @@ FREE_CANDIDATE = "batch"
 FOLDS = 5
 #: At most this many training pairs per fold (evenly thinned; long recordings).
 CV_MAX_TRAIN = 200
+#: At most this many motions per set in a fold's batch answer (long recordings: the full
+#: data's motions outside the fold, evenly thinned; see :func:`_batch_without`).
+CV_MAX_MOTIONS = 50_000
 
 
 @dataclass
@@ -115,11 +118,25 @@ def fit_paired(
     return X, Y
 
 
-def _batch_without(streams: Any, pairs: Any, test: np.ndarray) -> np.ndarray:
+def _thin(keep: np.ndarray, limit: int) -> np.ndarray:
+    """Indices of the kept motions, evenly thinned to at most ``limit``."""
+    index = np.flatnonzero(keep)
+    if index.shape[0] > limit:
+        index = index[np.linspace(0, index.shape[0] - 1, limit).round().astype(np.int64)]
+    return index
+
+
+def _batch_without(streams: Any, pairs: Any, test: np.ndarray, sets: Any = None) -> np.ndarray:
     """batch's X from the streams without the held-out pairs' samples.
 
     Trajectories: the held-out block's time span is cut out of both streams (the motion
-    construction skips the gap); stations: the held-out stamps are dropped.
+    construction skips the gap); stations: the held-out stamps are dropped. Long
+    trajectories (``sets``, the full data's motion sets with their times, holding more
+    than :data:`CV_MAX_MOTIONS` motions in a set): the full data's motions outside the
+    held-out span, evenly thinned to :data:`CV_MAX_MOTIONS` per set, instead of motions
+    built again from the cut streams (the same construction but for the reference pose
+    and the grid's phase after the gap; a fold's answer moves by a fraction of its own
+    spread, and the cost no longer grows with the recording).
     """
     from axxb_cli.core.motions import build_motions
     from axxb_cli.core.solvers import solve
@@ -128,6 +145,15 @@ def _batch_without(streams: Any, pairs: Any, test: np.ndarray) -> np.ndarray:
     stamps = pairs.t[test]
     if pairs.trajectories:
         lo, hi = float(stamps.min()), float(stamps.max())
+        if (
+            sets is not None
+            and sets.t_a is not None
+            and sets.t_b is not None
+            and max(len(sets.A), len(sets.B)) > CV_MAX_MOTIONS
+        ):
+            index_a = _thin((sets.t_a < lo) | (sets.t_a > hi), CV_MAX_MOTIONS)
+            index_b = _thin((sets.t_b < lo) | (sets.t_b > hi), CV_MAX_MOTIONS)
+            return solve(sets.A[index_a], sets.B[index_b], FREE_CANDIDATE, streams.options.fit).X
 
         def keep_of(t: np.ndarray) -> np.ndarray:
             return (t < lo) | (t > hi)
@@ -164,12 +190,14 @@ def choose(
     pair_error: str | None,
     batch_X: np.ndarray | None,
     keep: np.ndarray | None = None,
+    batch_sets: Any = None,
 ) -> Choice:
     """The automatic choice on prepared streams (see the module docstring).
 
     ``pairs``: :class:`axxb_cli.pairs.PosePairs` or None with ``pair_error`` saying why;
     ``batch_X``: the correspondence-free answer on all the data (None when it failed);
-    ``keep``: the consensus inliers of the pairs, when already known.
+    ``keep``: the consensus inliers of the pairs, when already known; ``batch_sets``:
+    the motion sets of ``batch_X`` (long recordings: the folds' batch answers reuse them).
     """
     from axxb_cli.core.robotworld import pose_residuals, y_from_x
 
@@ -222,7 +250,7 @@ def choose(
                 errors[PAIRED_CANDIDATE] = " ".join(str(err).split())
         if FREE_CANDIDATE not in errors:
             try:
-                X = _batch_without(streams, pairs, test)
+                X = _batch_without(streams, pairs, test, batch_sets)
             except AxxbError as err:
                 errors[FREE_CANDIDATE] = " ".join(str(err).split())
             else:

@@ -44,6 +44,8 @@ CONSENSUS_MAX_POSES = 120
 REFINE_MAX_SAMPLES = 1000
 #: Worst samples listed in the residual summary.
 WORST_SAMPLES = 5
+#: Time blocks of the pose-pair bootstrap of a trajectory (fewer for short ones).
+PAIR_BLOCKS = 20
 
 
 @dataclass
@@ -360,17 +362,27 @@ def best_y(pairs: PosePairs, X: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------- uncertainty
 
 
-def _quick_closed_form(method: str, P: np.ndarray, Q: np.ndarray) -> np.ndarray:
-    """X of a method's closed form without the registry's checks (bootstrap replicates)."""
-    from axxb_cli.core import handeye, robotworld
-    from axxb_cli.core.paired import poses_to_motions
+def _unit_weights(
+    pairs: PosePairs, n_resamples: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float | None]:
+    """(unit of each pair, (N, K) unit multiplicities, (N, K) weights, block length s).
 
-    if method in robotworld.METHODS:
-        return robotworld.METHODS[method](P, Q)[0]
-    X = handeye.METHODS.get(method, handeye.park)(*poses_to_motions(P, Q))
-    if not np.isfinite(X).all():
-        raise ValueError("not finite")
-    return X
+    Trajectories: :data:`PAIR_BLOCKS` blocks of equal time, drawn with replacement
+    (multinomial), weight = multiplicity. Stations: every pair is a unit, n draws with
+    replacement, weight = drawn or not (a pose drawn twice adds only identity motions).
+    """
+    n = len(pairs)
+    if pairs.trajectories:
+        k = max(1, min(PAIR_BLOCKS, n // MIN_PAIRS))
+        start, span = float(pairs.t[0]), float(pairs.t[-1] - pairs.t[0])
+        length = max(span, 1e-12) / k
+        unit = np.clip(((pairs.t - start) / length).astype(np.int64), 0, k - 1)
+        counts = rng.multinomial(k, np.full(k, 1.0 / k), size=n_resamples).astype(np.float64)
+        return unit, counts, counts, length
+    counts = np.stack(
+        [np.bincount(rng.integers(0, n, size=n), minlength=n) for _ in range(n_resamples)]
+    ).astype(np.float64)
+    return np.arange(n), counts, (counts > 0).astype(np.float64), None
 
 
 def pair_bootstrap(
@@ -382,31 +394,44 @@ def pair_bootstrap(
 ) -> Any:
     """Uncertainty of a paired answer: resample the pose pairs, closed form per replicate.
 
-    Trajectories: blocks of about sqrt(n) consecutive pairs (:func:`block_weights`);
-    stations: independent draws. A replicate the solver refuses is counted as failed.
+    Trajectories: :data:`PAIR_BLOCKS` time blocks drawn with replacement; stations:
+    independent draws of the pairs. The motion set is the full data's
+    (:func:`axxb_cli.core.paired.motion_indices`: all pairs up to 60 poses, else each pose
+    with the poses n/2 and n/3 later); a replicate weighs each motion by the product of its
+    two poses' weights (:func:`_unit_weights`) and solves the method's closed form on the
+    weighted motions. That closed form depends on the motions only through sums of
+    per-motion terms (:mod:`axxb_cli.core.pairstats`), summed once per pair of units, so
+    the replicates cost one small matrix product and N small solves whatever n. A
+    replicate with fewer than :data:`MIN_PAIRS` distinct poses, or that the closed form
+    cannot solve, is counted as failed.
     """
-    from axxb_cli.core import uncertainty
+    from axxb_cli.core import pairstats, robotworld, uncertainty
+    from axxb_cli.core.paired import motion_indices
 
     n = len(pairs)
     rng = np.random.default_rng(seed)
-    scheme = "blocks" if pairs.trajectories else "independent"
+    name = method if method in pairstats.SOLVERS else "park"
+    unit, counts, weights, block = _unit_weights(pairs, n_resamples, rng)
+    first = second = None
+    if name not in robotworld.METHODS:
+        first, second = motion_indices(n)
+    cells = pairstats.cell_sums(name, pairs.P, pairs.Q, unit, first, second)
+    sums = pairstats.replicate_sums(cells, weights)
+    distinct = (counts > 0).astype(np.float64) @ np.bincount(unit, minlength=counts.shape[1])
     samples = []
     failed = 0
-    block = max(1, round(math.sqrt(n))) if pairs.trajectories else 1
-    for _ in range(n_resamples):
-        if block > 1:
-            starts = rng.integers(0, n, size=math.ceil(n / block))
-            index = (starts[:, None] + np.arange(block)[None, :]).ravel() % n
-            index = np.sort(index[:n])
-        else:
-            index = np.sort(rng.integers(0, n, size=n))
-        index = np.unique(index)  # repeated poses add only identity motions
-        if index.shape[0] < MIN_PAIRS:
+    for r in range(n_resamples):
+        if distinct[r] < MIN_PAIRS:
             failed += 1
             continue
         try:
-            samples.append(_quick_closed_form(method, pairs.P[index], pairs.Q[index]))
-        except (AxxbError, ValueError, np.linalg.LinAlgError):
+            X_r = pairstats.solve_sums(name, sums[r])
+        except (ValueError, np.linalg.LinAlgError):
+            failed += 1
+            continue
+        if np.isfinite(X_r).all():
+            samples.append(X_r)
+        else:
             failed += 1
     if len(samples) < 2:
         raise DegenerateMotionError(
@@ -416,7 +441,7 @@ def pair_bootstrap(
     rot, rot_axis, trans, trans_axis, rot_p, trans_p = uncertainty._summary(X, stack)
     return uncertainty.Uncertainty(
         method=method,
-        scheme=f"pairs-{scheme}",
+        scheme="pairs-blocks" if pairs.trajectories else "pairs-independent",
         n_resamples=n_resamples,
         seed=seed,
         rotation_std_deg=rot,
@@ -427,6 +452,7 @@ def pair_bootstrap(
         translation_percentiles=trans_p,
         failed=failed,
         samples=stack,
+        block_s=block,
     )
 
 

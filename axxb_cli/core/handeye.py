@@ -53,6 +53,7 @@ __all__ = [
     "andreff",
     "axis_spread",
     "daniilidis",
+    "daniilidis_from_gram",
     "horaud",
     "lstsq_stacked",
     "park",
@@ -411,6 +412,12 @@ def daniilidis(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     G[:4, 4:] = V.T @ U
     G[4:, :4] = G[:4, 4:].T
     G[4:, 4:] = UU
+    return daniilidis_from_gram(G)
+
+
+def daniilidis_from_gram(G: np.ndarray) -> np.ndarray:
+    """X of :func:`daniilidis` from the 8x8 Gram matrix ``T^T T`` of its stacked system
+    (Eqs. 34-35 on the two eigenvectors of the smallest eigenvalues)."""
     _, vectors = np.linalg.eigh(G)
     v1, v2 = vectors[:, 1], vectors[:, 0]  # second-smallest and smallest (OpenCV's v7, v8)
     u1, w1, u2, w2 = v1[:4], v1[4:], v2[:4], v2[4:]

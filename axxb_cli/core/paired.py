@@ -35,6 +35,7 @@ __all__ = [
     "ROBOTWORLD_METHODS",
     "check_spread",
     "motion_fit",
+    "motion_indices",
     "poses_to_motions",
     "solve_handeye",
     "solve_robotworld",
@@ -55,7 +56,18 @@ def poses_to_motions(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarr
     from axxb_cli.core.motions import spread_pair_indices
 
     i, j = spread_pair_indices(P.shape[0])
-    return se3.inverse(P[i]) @ P[j], se3.inverse(Q[i]) @ Q[j]
+    return se3.inverse(P)[i] @ P[j], se3.inverse(Q)[i] @ Q[j]
+
+
+def motion_indices(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The index pairs (f, s) of :func:`poses_to_motions`' motions ``P_f^-1 P_s`` on n poses,
+    in its order (all pairs: f = j, s = i of :func:`axxb_cli.core.handeye.all_pairs`)."""
+    if n <= ALL_PAIRS_MAX:
+        i, j = np.triu_indices(n, k=1)
+        return j, i
+    from axxb_cli.core.motions import spread_pair_indices
+
+    return spread_pair_indices(n)
 
 
 def motion_fit(A: np.ndarray, B: np.ndarray, X: np.ndarray) -> dict[str, float]:

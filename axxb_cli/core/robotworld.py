@@ -26,6 +26,8 @@ from axxb_cli.core.handeye import lstsq_stacked
 __all__ = [
     "METHODS",
     "li",
+    "li_from_solution",
+    "li_system",
     "pose_residuals",
     "shah",
     "summarize_residuals",
@@ -104,6 +106,11 @@ def li(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         (X, Y) as :func:`shah`.
     """
     P, Q = _check(P, Q)
+    return li_from_solution(lstsq_stacked(*li_system(P, Q)))
+
+
+def li_system(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The stacked system ``M_i x = b_i`` of :func:`li` ((n, 12, 24) and (n, 12))."""
     A = se3.inverse(Q)
     B = se3.inverse(P)
     R_a, R_b = A[:, :3, :3], B[:, :3, :3]
@@ -120,7 +127,11 @@ def li(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     M[:, 9:, 21:24] = _EYE3
     b = np.zeros((n, 12))
     b[:, 9:] = A[:, :3, 3]
-    x = lstsq_stacked(M, b)
+    return M, b
+
+
+def li_from_solution(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(X, Y) of :func:`li` from the least-squares solution x (24,) of its system."""
     R_xp = _normalise_rotation(x[:9].reshape(3, 3))
     R_z = _normalise_rotation(x[9:18].reshape(3, 3))
     return _invert_pair(se3.make_transform(R_xp, x[18:21]), se3.make_transform(R_z, x[21:24]))
