@@ -48,7 +48,7 @@ FOLDS = 5
 CV_MAX_TRAIN = 200
 #: At most this many motions per set in a fold's batch answer (long recordings: the full
 #: data's motions outside the fold, evenly thinned; see :func:`_batch_without`).
-CV_MAX_MOTIONS = 50_000
+CV_MAX_MOTIONS = 100_000
 
 
 @dataclass

@@ -373,7 +373,7 @@ def _unit_weights(
     """
     n = len(pairs)
     if pairs.trajectories:
-        k = max(1, min(PAIR_BLOCKS, n // MIN_PAIRS))
+        k = max(2, min(PAIR_BLOCKS, n // MIN_PAIRS))
         start, span = float(pairs.t[0]), float(pairs.t[-1] - pairs.t[0])
         length = max(span, 1e-12) / k
         unit = np.clip(((pairs.t - start) / length).astype(np.int64), 0, k - 1)

@@ -52,6 +52,8 @@ __all__ = [
 _EYE3 = np.eye(3)
 #: Motions (or poses) per chunk of the feature computation (bounds the memory).
 CHUNK = 8192
+#: Replicates x cells per chunk of :func:`replicate_sums`.
+CHUNK_ELEMENTS = 1 << 22
 
 
 def _outer(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -358,7 +360,12 @@ def cell_sums(
 def replicate_sums(cells: Cells, unit_weights: np.ndarray) -> np.ndarray:
     """(N, d) summed terms of N replicates that weight the units by ``unit_weights``
     (N, K): a cell weighs the product of its two units' weights (one unit's for poses)."""
-    w = unit_weights[:, cells.first]
-    if cells.second is not None:
-        w = w * unit_weights[:, cells.second]
-    return w @ cells.sums
+    out = np.empty((unit_weights.shape[0], cells.sums.shape[1]))
+    step = max(1, CHUNK_ELEMENTS // max(1, cells.first.shape[0]))
+    for lo in range(0, unit_weights.shape[0], step):
+        rows = unit_weights[lo : lo + step]
+        w = rows[:, cells.first]
+        if cells.second is not None:
+            w = w * rows[:, cells.second]
+        out[lo : lo + step] = w @ cells.sums
+    return out
