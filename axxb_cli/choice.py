@@ -96,19 +96,24 @@ def fit_paired(
     refine: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The paired answer (X, Y) on pose pairs: consensus on stations (``robust``), the
-    closed form, and with ``refine`` the least-squares refinement of X and Y."""
+    closed form, and with ``refine`` the least-squares refinement of X and Y (a
+    trajectory's on at most :data:`axxb_cli.pairs.REFINE_MAX_SAMPLES` evenly spread pairs,
+    as :func:`axxb_cli.pairs.solve_pairs` refines a recording)."""
     from axxb_cli.core.paired import refine_station_poses
     from axxb_cli.core.refine import refine_poses
-    from axxb_cli.pairs import closed_form
+    from axxb_cli.pairs import REFINE_MAX_SAMPLES, closed_form
 
     keep = np.ones(P.shape[0], dtype=bool)
     if robust and not trajectories:
         keep = consensus_keep(P, Q, seed)
-    result = closed_form(PAIRED_CANDIDATE, P[keep], Q[keep])
+    used = np.flatnonzero(keep)
+    if refine and trajectories:  # the closed form only starts the refinement
+        used = _thin(keep, REFINE_MAX_SAMPLES)
+    result = closed_form(PAIRED_CANDIDATE, P[used], Q[used])
     X, Y = result.X, result.Y
-    if refine and P[keep].shape[0] >= 3:
+    if refine and used.shape[0] >= 3:
         if trajectories:
-            refined = refine_poses(P[keep], Q[keep], X, Y)
+            refined = refine_poses(P[used], Q[used], X, Y)
             if refined.success and np.isfinite(refined.X).all():
                 X, Y = refined.X, refined.Y
         else:
