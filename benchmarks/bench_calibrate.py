@@ -5,7 +5,8 @@ sampled at ``--rate-a`` Hz for ``--seconds`` s (A, with small noise) and the eye
 ``--rate-b`` Hz (B, camera-like noise, its clock ``--offset`` s behind). The defaults are
 the 10^6 + 3 x 10^5-row pair of docs/performance.md. Stages (CPU seconds of this process,
 ``time.process_time``): prepare (outliers, sync), solve (batch, the automatic choice, the
-paired answer with its refinement, Y, residuals), the pose-pair bootstrap, and the whole
+paired answer with its refinement, Y, residuals; without ``_second_look``), the pose-pair
+bootstrap of Park's closed form on all the time-aligned pairs, and the whole
 ``calibrate()`` call with defaults; then the truth's error and the reported p95.
 
 ``--write-csv DIR`` also writes the pair as ``DIR/hand.csv``, ``DIR/eye.csv`` (TUM rows) for
@@ -88,25 +89,17 @@ def main() -> None:
         print(f"wrote {args.write_csv}/hand.csv, eye.csv")
     options = resolve_options(None, {})
     prepared, t_prepare = _cpu(prepare_streams, a, b, options)
-    answer, t_solve = _cpu(solve_streams, prepared, options.method)
-    t_boot = float("nan")
-    if answer.paired is not None:
-        paired = answer.paired
-        _, t_boot = _cpu(
-            pairs.pair_bootstrap,
-            paired.pairs.subset(paired.inliers),
-            answer.result.X,
-            answer.result.method,
-            200,
-            0,
-        )
+    _, t_solve = _cpu(solve_streams, prepared, options.method)
+    pose_pairs = pairs.pose_pairs(prepared)
+    X_park = pairs.closed_form("park", pose_pairs.P, pose_pairs.Q).X
+    _, t_boot = _cpu(pairs.pair_bootstrap, pose_pairs, X_park, "park", 200, 0)
     cal, t_total = _cpu(calibrate, a, b)
     rot, trans = transform_difference(cal.X, X_TRUE)
     print("| stage | CPU s |\n| --- | --- |")
     for name, value in (
         ("prepare (outliers, sync)", t_prepare),
         ("solve (batch, choice, paired answer, Y, residuals)", t_solve),
-        ("pose-pair bootstrap (200)", t_boot),
+        (f"pose-pair bootstrap (park, 200 resamples of {len(pose_pairs)} pairs)", t_boot),
         ("calibrate() with defaults, total", t_total),
     ):
         print(f"| {name} | {value:.2f} |")
