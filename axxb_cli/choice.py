@@ -46,6 +46,9 @@ FREE_CANDIDATE = "batch"
 FOLDS = 5
 #: At most this many training pairs per fold (evenly thinned; long recordings).
 CV_MAX_TRAIN = 200
+#: At most this many motions per set in a fold's batch answer (long recordings: the full
+#: data's motions outside the fold, evenly thinned; see :func:`_batch_without`).
+CV_MAX_MOTIONS = 100_000
 
 
 @dataclass
@@ -93,19 +96,24 @@ def fit_paired(
     refine: bool = True,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The paired answer (X, Y) on pose pairs: consensus on stations (``robust``), the
-    closed form, and with ``refine`` the least-squares refinement of X and Y."""
+    closed form, and with ``refine`` the least-squares refinement of X and Y (a
+    trajectory's on at most :data:`axxb_cli.pairs.REFINE_MAX_SAMPLES` evenly spread pairs,
+    as :func:`axxb_cli.pairs.solve_pairs` refines a recording)."""
     from axxb_cli.core.paired import refine_station_poses
     from axxb_cli.core.refine import refine_poses
-    from axxb_cli.pairs import closed_form
+    from axxb_cli.pairs import REFINE_MAX_SAMPLES, closed_form
 
     keep = np.ones(P.shape[0], dtype=bool)
     if robust and not trajectories:
         keep = consensus_keep(P, Q, seed)
-    result = closed_form(PAIRED_CANDIDATE, P[keep], Q[keep])
+    used = np.flatnonzero(keep)
+    if refine and trajectories:  # the closed form only starts the refinement
+        used = _thin(keep, REFINE_MAX_SAMPLES)
+    result = closed_form(PAIRED_CANDIDATE, P[used], Q[used])
     X, Y = result.X, result.Y
-    if refine and P[keep].shape[0] >= 3:
+    if refine and used.shape[0] >= 3:
         if trajectories:
-            refined = refine_poses(P[keep], Q[keep], X, Y)
+            refined = refine_poses(P[used], Q[used], X, Y)
             if refined.success and np.isfinite(refined.X).all():
                 X, Y = refined.X, refined.Y
         else:
@@ -115,11 +123,25 @@ def fit_paired(
     return X, Y
 
 
-def _batch_without(streams: Any, pairs: Any, test: np.ndarray) -> np.ndarray:
+def _thin(keep: np.ndarray, limit: int) -> np.ndarray:
+    """Indices of the kept motions, evenly thinned to at most ``limit``."""
+    index = np.flatnonzero(keep)
+    if index.shape[0] > limit:
+        index = index[np.linspace(0, index.shape[0] - 1, limit).round().astype(np.int64)]
+    return index
+
+
+def _batch_without(streams: Any, pairs: Any, test: np.ndarray, sets: Any = None) -> np.ndarray:
     """batch's X from the streams without the held-out pairs' samples.
 
     Trajectories: the held-out block's time span is cut out of both streams (the motion
-    construction skips the gap); stations: the held-out stamps are dropped.
+    construction skips the gap); stations: the held-out stamps are dropped. Long
+    trajectories (``sets``, the full data's motion sets with their times, holding more
+    than :data:`CV_MAX_MOTIONS` motions in a set): the full data's motions outside the
+    held-out span, evenly thinned to :data:`CV_MAX_MOTIONS` per set, instead of motions
+    built again from the cut streams (the same construction but for the reference pose
+    and the grid's phase after the gap; a fold's answer moves by a fraction of its own
+    spread, and the cost no longer grows with the recording).
     """
     from axxb_cli.core.motions import build_motions
     from axxb_cli.core.solvers import solve
@@ -128,6 +150,15 @@ def _batch_without(streams: Any, pairs: Any, test: np.ndarray) -> np.ndarray:
     stamps = pairs.t[test]
     if pairs.trajectories:
         lo, hi = float(stamps.min()), float(stamps.max())
+        if (
+            sets is not None
+            and sets.t_a is not None
+            and sets.t_b is not None
+            and max(len(sets.A), len(sets.B)) > CV_MAX_MOTIONS
+        ):
+            index_a = _thin((sets.t_a < lo) | (sets.t_a > hi), CV_MAX_MOTIONS)
+            index_b = _thin((sets.t_b < lo) | (sets.t_b > hi), CV_MAX_MOTIONS)
+            return solve(sets.A[index_a], sets.B[index_b], FREE_CANDIDATE, streams.options.fit).X
 
         def keep_of(t: np.ndarray) -> np.ndarray:
             return (t < lo) | (t > hi)
@@ -164,12 +195,14 @@ def choose(
     pair_error: str | None,
     batch_X: np.ndarray | None,
     keep: np.ndarray | None = None,
+    batch_sets: Any = None,
 ) -> Choice:
     """The automatic choice on prepared streams (see the module docstring).
 
     ``pairs``: :class:`axxb_cli.pairs.PosePairs` or None with ``pair_error`` saying why;
     ``batch_X``: the correspondence-free answer on all the data (None when it failed);
-    ``keep``: the consensus inliers of the pairs, when already known.
+    ``keep``: the consensus inliers of the pairs, when already known; ``batch_sets``:
+    the motion sets of ``batch_X`` (long recordings: the folds' batch answers reuse them).
     """
     from axxb_cli.core.robotworld import pose_residuals, y_from_x
 
@@ -222,7 +255,7 @@ def choose(
                 errors[PAIRED_CANDIDATE] = " ".join(str(err).split())
         if FREE_CANDIDATE not in errors:
             try:
-                X = _batch_without(streams, pairs, test)
+                X = _batch_without(streams, pairs, test, batch_sets)
             except AxxbError as err:
                 errors[FREE_CANDIDATE] = " ".join(str(err).split())
             else:
