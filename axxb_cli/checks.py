@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from axxb_cli.core.stream import PoseStream
-from axxb_cli.errors import AxxbError, UsageError, both_spellings
+from axxb_cli.errors import AxxbError, UsageError, both_spellings, flag_option
 from axxb_cli.pipeline import Prepared
 from axxb_cli.verdict import Finding
 
@@ -105,6 +105,9 @@ def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None =
         fit=options.fit,
     )
     section = _section(test, given, options.orient)
+    misread = _quat_order_step(streams, given, max_dt, section)
+    if misread is not None:
+        return misread
     if not test.mistaken:
         warnings = list(streams.warnings)
         reference = _reference_frame(streams.b)
@@ -156,6 +159,82 @@ def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None =
         f"better ({numbers}), so X as given is wrong; {alternative}; --orient auto "
         "(orient='auto') applies the first"
     )
+    finding = Finding(check="orientation", level="unusable", reason=message)
+    return dataclasses.replace(
+        streams,
+        warnings=[*streams.warnings, message],
+        findings=[*streams.findings, finding],
+        sections={**streams.sections, SECTION: section},
+    )
+
+
+def _is_quaternion_csv(stream: PoseStream) -> bool:
+    """A CSV stream of quaternion rows (EuRoC and matrix rows name their components)."""
+    return stream.msgtype == "csv"
+
+
+def _order_words(order: str) -> str:
+    return " ".join(order)
+
+
+def _quat_order_step(
+    streams: Prepared, given: tuple[bool, bool], max_dt: float, section: dict[str, Any]
+) -> Prepared | None:
+    """The quaternion-order check (:func:`axxb_cli.core.orientation.check_quat_order`) on
+    CSV streams: the prepared streams with a warning and an ``unusable`` finding when
+    another component order fits far better, else None."""
+    from axxb_cli.core import orientation
+
+    csv = (_is_quaternion_csv(streams.a), _is_quaternion_csv(streams.b))
+    if not any(csv) or not streams.trajectories:
+        return None
+    try:
+        test = orientation.check_quat_order(streams.a, streams.b, max_dt, given, csv)
+    except AxxbError:
+        return None
+    if not test.mistaken:
+        return None
+    best, as_read = test.best, test.given
+    fixes: list[tuple[str, str]] = []
+    what: list[str] = []
+    for label, stream, order in zip("AB", (streams.a, streams.b), best.orders, strict=True):
+        if order is None:
+            continue
+        other = "xyzw" if order == "wxyz" else "wxyz"
+        what.append(
+            f"{label} ({stream.source}) looks stored {_order_words(order)} but was read as "
+            f"{_order_words(other)}"
+        )
+        # --quat-order applies to every CSV input: per stream when only one is misread
+        per_stream = all(csv) and best.orders[0] != best.orders[1]
+        flag = flag_option(f"{label.lower()}_quat_order" if per_stream else "quat_order", order)
+        keyword = f"read_stream(..., quat_order='{order}')"
+        if fixes and fixes[-1][0] == flag:  # both streams misread alike: one flag
+            fixes[-1] = (flag, f"{keyword} for A and B")
+        else:
+            fixes.append((flag, f"{keyword} for {label}"))
+    numbers = (
+        f"median time-aligned translation residual {100 * best.translation:.1f} % of the "
+        f"motions' translation against {100 * as_read.translation:.1f} % as read, rotation "
+        f"{_deg(best.rotation)} against {_deg(as_read.rotation)}; threshold "
+        f"{orientation.QUAT_MISTAKE_RATIO:g} x"
+    )
+    also = ""
+    if best.flip[0] != best.flip[1]:
+        flip = orientation.preferred_fix(given, _reference_frame(streams.b))
+        also = f"; then also {_fix_text(flip, given)}"
+    read_with = " and ".join(f"{flag} ({keyword})" for flag, keyword in fixes)
+    message = (
+        f"the quaternions are read in the wrong component order: {' and '.join(what)}; read "
+        f"that way the pairs fit AX = XB far better ({numbers}), so X as given is wrong "
+        f"(an inversion cannot fix it, nor --orient auto); read with {read_with}{also}"
+    )
+    section["quat_order"] = {
+        "mistaken": True,
+        "best": {"a": best.orders[0], "b": best.orders[1]},
+        "translation_residual": orientation.finite_or_none(best.translation),
+        "translation_residual_as_read": orientation.finite_or_none(as_read.translation),
+    }
     finding = Finding(check="orientation", level="unusable", reason=message)
     return dataclasses.replace(
         streams,

@@ -4,12 +4,16 @@ Not a test (pytest does not collect it); run from the repository root:
 
     python tests/measure_silent_mistakes.py orientation 0 10   # MISTAKE_RATIO
     python tests/measure_silent_mistakes.py ambiguity 0 6      # AMBIGUITY_RESIDUAL_RATIO
+    python tests/measure_silent_mistakes.py quat 0 6           # QUAT_MISTAKE_RATIO
 
 ``orientation``: per seed and setup of :mod:`recordings` (45 s, outliers kept, B put on A's
 clock by the true offset), the four choices' median pair residuals with the correct flags
 and with ``--invert-b`` forgotten, and the given/best-other ratio of each.
 ``ambiguity``: ``calibrate()`` with the correct flags; the correlation's peak and second
 peak, and how much worse the second pairs the streams.
+``quat``: ``calibrate()`` with the correct flags on CSV-like streams, as recorded and with A's
+or B's quaternions stored w x y z but read x y z w; the readings' relative translation
+residuals (as read, best other) and their ratio.
 """
 
 from __future__ import annotations
@@ -67,6 +71,37 @@ def ambiguity(seeds: range) -> None:
             )
 
 
+def quat(seeds: range) -> None:
+    import numpy as np
+    from scipy.spatial.transform import Rotation
+
+    from axxb_cli.core.orientation import check_quat_order
+
+    def misread(stream: PoseStream) -> PoseStream:
+        q = Rotation.from_matrix(stream.poses[:, :3, :3]).as_quat()
+        poses = stream.poses.copy()
+        poses[:, :3, :3] = Rotation.from_quat(np.roll(q, 1, axis=1)).as_matrix()
+        return stream.replace(poses=poses)
+
+    for seed in seeds:
+        data = simulate(seed)
+        hand = data.hand.replace(msgtype="csv", source="hand.csv")
+        for setup in SETUPS:
+            eye = data.cameras[setup].detections.replace(msgtype="csv", source="eye.csv")
+            given = (setup == "eye_to_hand", True)
+            cases = [("right", hand, eye), ("B misread", hand, misread(eye))]
+            for label, a, b in [*cases, ("A misread", misread(hand), eye)]:
+                cal = calibrate(a, b, invert_a=given[0], invert_b=given[1], bootstrap=0,
+                                method="kronecker")  # fmt: skip
+                test = check_quat_order(cal.a, cal.b, 0.05, given, (True, True))
+                read, best = test.given.translation, test.best.translation
+                print(
+                    f"seed {seed} {setup:11s} {label:9s} as read {read:.3f}, best other "
+                    f"{best:.3f} {test.best.orders}, ratio {read / best:.2f}, "
+                    f"flagged {test.mistaken}"
+                )
+
+
 if __name__ == "__main__":
     what, first, last = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-    {"orientation": orientation, "ambiguity": ambiguity}[what](range(first, last))
+    {"orientation": orientation, "ambiguity": ambiguity, "quat": quat}[what](range(first, last))

@@ -298,6 +298,13 @@ class ReadOptions:
     kind: str | None = None
     columns: str | None = None
     quat_order: str | None = None
+    a_quat_order: str | None = None
+    b_quat_order: str | None = None
+
+    def quat_order_of(self, label: str) -> str | None:
+        """Stream ``label``'s (``a`` / ``b``) quaternion order: its own, else --quat-order."""
+        own = self.a_quat_order if label == "a" else self.b_quat_order
+        return own or self.quat_order
 
 
 READ_OPTION_NAMES = tuple(ReadOptions.__dataclass_fields__)
@@ -508,6 +515,18 @@ def stream_options(func: F) -> F:
             type=click.Choice(QUAT_ORDERS),
             default=None,
             help="CSV: quaternion component order (default xyzw; EuRoC files are detected).",
+        ),
+        click.option(
+            "--a-quat-order",
+            type=click.Choice(QUAT_ORDERS),
+            default=None,
+            help="CSV: A's quaternion order only (overrides --quat-order for A).",
+        ),
+        click.option(
+            "--b-quat-order",
+            type=click.Choice(QUAT_ORDERS),
+            default=None,
+            help="CSV: B's quaternion order only (overrides --quat-order for B).",
         ),
         click.option(
             "--refine/--no-refine",

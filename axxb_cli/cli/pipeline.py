@@ -37,7 +37,9 @@ def read_streams(a_path: str, b_path: str, options: ReadOptions) -> tuple[Any, A
 
     # --columns / --quat-order describe the CSV input(s); a log given for the other stream
     # does not take them (when neither file is CSV, the reader says they do not apply).
-    csv_options = options.columns is not None or options.quat_order is not None
+    csv_options = options.columns is not None or any(
+        options.quat_order_of(label) is not None for label in "ab"
+    )
     is_csv = [detect_format(p) == "csv" if csv_options else True for p in (a_path, b_path)]
     streams = []
     for label, path, topic, frames, csv_file in (
@@ -52,7 +54,7 @@ def read_streams(a_path: str, b_path: str, options: ReadOptions) -> tuple[Any, A
                 frames=frames,
                 time_source=options.time_source,
                 columns=options.columns if pass_csv_options else None,
-                quat_order=options.quat_order if pass_csv_options else None,
+                quat_order=options.quat_order_of(label.lower()) if pass_csv_options else None,
                 kind=options.kind,
             )
         except AxxbError as err:

@@ -14,6 +14,11 @@ from axxb_cli.cli.options import (
     stream_options,
 )
 
+#: --fail-on's choices: the verdict from which on the exit status is :data:`EXIT_VERDICT`.
+FAIL_ON = ("unusable", "doubtful", "never")
+#: Exit status of an answer whose verdict --fail-on refuses (the result is still written).
+EXIT_VERDICT = 3
+
 
 @click.command(short_help="Solve AX = XB for X from two streams.")
 @click.argument("a_file", metavar="A")
@@ -66,6 +71,14 @@ from axxb_cli.cli.options import (
     "eye stream mapped to hand poses) and eye.tum (Y Q), on A's clock after the offset.",
 )
 @click.option("--quiet", "-q", is_flag=True, help="No notes or progress on stderr (warnings stay).")
+@click.option(
+    "--fail-on",
+    type=click.Choice(FAIL_ON),
+    default="unusable",
+    show_default=True,
+    help="Exit with status 3 (after writing the full result) when the verdict is this bad: "
+    "unusable, doubtful (doubtful or unusable) or never (always 0 for an answer).",
+)
 @stream_options
 @bootstrap_options
 def solve(
@@ -83,8 +96,9 @@ def solve(
     plot: str | None,
     save_trajectories: str | None,
     quiet: bool,
+    fail_on: str,
     **stream_kwargs: Any,
-) -> None:
+) -> int:
     """Solve AX = XB for X, the pose of the eye (B's body) in the hand (A's body) frame.
 
     A and B are files holding the hand and the eye streams: CSV (t x y z qx qy qz qw and
@@ -180,3 +194,19 @@ def solve(
         write_atomic(output, text)  # as emit, without its note
     else:
         emit(text, output)
+    return verdict_status(calibration.verdict, fail_on)
+
+
+def verdict_status(verdict: str, fail_on: str) -> int:
+    """The exit status for a written answer: :data:`EXIT_VERDICT` when ``verdict`` is at
+    least as bad as ``fail_on`` (with a line on stderr saying so and how to get 0), else 0."""
+    from axxb_cli.cli.console import note
+
+    refused = {"unusable": ("unusable",), "doubtful": ("doubtful", "unusable"), "never": ()}
+    if verdict not in refused[fail_on]:
+        return 0
+    note(
+        f"verdict {verdict}: exit status {EXIT_VERDICT} (the result is written in full; "
+        "--fail-on never exits 0)"
+    )
+    return EXIT_VERDICT

@@ -245,3 +245,152 @@ def residuals_as_choices(
 
 def finite_or_none(value: float) -> float | None:
     return float(value) if np.isfinite(value) else None
+
+
+# --------------------------------------------------------------------------- quaternion order
+
+#: The component orders a CSV quaternion may be stored in, and the roll (``numpy.roll`` of
+#: the x y z w components) that turns a quaternion read in the other order into one read in
+#: this order: a file holding w x y z read as x y z w gives q_read = roll(q, +1), undone by
+#: roll -1; a file holding x y z w read as w x y z the reverse.
+QUAT_ORDER_ROLLS: dict[str, int] = {"wxyz": -1, "xyzw": 1}
+#: The quaternions as read are called misread when the best inversion choice of another
+#: component order fits the translations of A X = X B (median |residual| over the motions'
+#: median translation) this many times better. A permuted quaternion is an odd permutation
+#: of its components: its rotation is c1 R^T c2 for constant c1, c2, so on rotations alone it
+#: looks exactly like a forgotten inversion; only the translations tell. Measured on the
+#: realistic recordings (tests/recordings.py, seeds 0-5, both setups, one stream misread;
+#: ``python tests/measure_silent_mistakes.py quat 0 6``): the right reading's relative
+#: translation residual is 0.014-0.074, every wrong reading's 0.25 or more; the ratio as
+#: read / best other is <= 0.17 when read right and >= 4.9 when misread. 3 sits between.
+QUAT_MISTAKE_RATIO = 3.0
+#: ... and worse by at least this much (relative translation residual).
+QUAT_MIN_DIFFERENCE = 0.1
+
+
+def _roll_rotations(poses: np.ndarray, shift: int) -> np.ndarray:
+    """The poses with each rotation's x y z w quaternion rolled by ``shift``."""
+    from scipy.spatial.transform import Rotation
+
+    if shift == 0:
+        return poses
+    q = Rotation.from_matrix(poses[:, :3, :3]).as_quat()
+    out = poses.copy()
+    out[:, :3, :3] = Rotation.from_quat(np.roll(q, shift, axis=1)).as_matrix()
+    return out
+
+
+def pair_fit(poses_a: np.ndarray, poses_b: np.ndarray) -> tuple[float, float]:
+    """(median rotation residual (rad), median relative translation residual) of
+    A_k X = X B_k over spread motions of aligned poses, X from kronecker. The translation
+    residual |R_A t_X + t_A - R_X t_B - t_X| is divided by the median |t_A|."""
+    from axxb_cli.core import se3
+    from axxb_cli.core.solvers import solve
+    from axxb_cli.core.sync import paired_spread_motions
+
+    A, B = paired_spread_motions(poses_a, poses_b)
+    X = solve(A, B, "kronecker").X
+    R, t = X[:3, :3], X[:3, 3]
+    left = A[:, :3, :3] @ R
+    right = R @ B[:, :3, :3]
+    rotation = float(np.median(se3.rotation_angle(np.swapaxes(left, 1, 2) @ right)))
+    residual = A[:, :3, :3] @ t + A[:, :3, 3] - B[:, :3, 3] @ R.T - t
+    scale = float(np.median(np.linalg.norm(A[:, :3, 3], axis=1)))
+    if not (scale > 0.0 and math.isfinite(scale)):
+        return rotation, math.inf
+    return rotation, float(np.median(np.linalg.norm(residual, axis=1))) / scale
+
+
+@dataclass
+class QuatReading:
+    """One reading of the quaternions: its best inversion flip and that flip's fit."""
+
+    orders: tuple[str | None, str | None]
+    flip: tuple[bool, bool]
+    rotation: float
+    translation: float
+
+
+@dataclass
+class QuatOrderTest:
+    """The outcome of :func:`check_quat_order`: the readings tried, the one as read first."""
+
+    readings: list[QuatReading]
+
+    @property
+    def given(self) -> QuatReading:
+        return self.readings[0]
+
+    @property
+    def best(self) -> QuatReading:
+        return min(self.readings[1:], key=lambda r: r.translation)
+
+    @property
+    def mistaken(self) -> bool:
+        """True when another component order fits the translations far better (and the
+        rotations no worse than noise)."""
+        if len(self.readings) < 2:
+            return False
+        given, best = self.given, self.best
+        if not math.isfinite(best.translation):
+            return False
+        rotation_ok = best.rotation <= MISTAKE_RATIO * given.rotation + MISTAKE_MIN_DIFFERENCE
+        if not math.isfinite(given.translation):
+            return rotation_ok
+        return (
+            rotation_ok
+            and given.translation > QUAT_MISTAKE_RATIO * best.translation
+            and given.translation - best.translation > QUAT_MIN_DIFFERENCE
+        )
+
+
+def check_quat_order(
+    a: PoseStream,
+    b: PoseStream,
+    max_dt: float,
+    inverted: tuple[bool, bool],
+    csv: tuple[bool, bool],
+) -> QuatOrderTest:
+    """The time-aligned pairs' fit with each stream's quaternions read in another order.
+
+    ``a``, ``b``: the streams as the pipeline has them (the inversions ``inverted`` applied,
+    B on A's clock); ``csv``: which streams are CSV quaternion rows (only those are
+    reinterpreted). Each reading undoes the given inversion, rolls the quaternions
+    (:data:`QUAT_ORDER_ROLLS`), applies the inversion again and takes the best of the four
+    flips by rotation, then scores it by translation (:func:`pair_fit`). Raises AxxbError
+    when fewer than :data:`MIN_PAIRS` pairs form.
+    """
+    from axxb_cli.core import se3
+    from axxb_cli.core.motions import pair_by_time
+    from axxb_cli.core.sync import _thin_sparser
+
+    fit_a, fit_b = _thin_sparser(a, b, MAX_PAIRS)
+    _, poses_a, poses_b, _ = pair_by_time(fit_a, fit_b, max_dt)
+    if int(poses_a.shape[0]) < MIN_PAIRS:
+        raise AxxbError(f"only {poses_a.shape[0]} time-aligned pairs within {max_dt:g} s")
+    raw = [
+        se3.inverse(p) if inv else p for p, inv in zip((poses_a, poses_b), inverted, strict=True)
+    ]
+    options: list[list[str | None]] = [
+        [None, *(QUAT_ORDER_ROLLS if is_csv else ())] for is_csv in csv
+    ]
+    readings = []
+    for order_a in options[0]:
+        for order_b in options[1]:
+            streams = []
+            for poses, order, inv in zip(raw, (order_a, order_b), inverted, strict=True):
+                rolled = _roll_rotations(poses, QUAT_ORDER_ROLLS[order] if order else 0)
+                streams.append(se3.inverse(rolled) if inv else rolled)
+            best: QuatReading | None = None
+            for flip in FLIPS:
+                pa = se3.inverse(streams[0]) if flip[0] else streams[0]
+                pb = se3.inverse(streams[1]) if flip[1] else streams[1]
+                try:
+                    rotation, translation = pair_fit(pa, pb)
+                except AxxbError:
+                    continue
+                if best is None or rotation < best.rotation:
+                    best = QuatReading((order_a, order_b), flip, rotation, translation)
+            none = QuatReading((order_a, order_b), (False, False), math.inf, math.inf)
+            readings.append(best or none)
+    return QuatOrderTest(readings)

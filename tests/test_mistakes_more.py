@@ -1,0 +1,170 @@
+"""The remaining silent mistakes and bad-input defects of issue 14 (the adversarial pass).
+
+Quaternions read in the wrong component order, the exit status of an unusable answer, a
+stream that does not move, a NaN position in TF, absurd magnitudes in logs, Ctrl-C during
+start-up, option names in core messages, two camera topics in ``inspect``, and orientation
+hints that name the setup-level options the user gave. Realistic recordings from
+:mod:`recordings` (fixtures ``realistic_logs`` / ``realistic_streams``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from reliability_common import run_cli
+from scipy.spatial.transform import Rotation
+
+from axxb_cli import calibrate
+from axxb_cli.core import se3
+from axxb_cli.core.orientation import QUAT_MISTAKE_RATIO
+from axxb_cli.core.stream import PoseStream
+from axxb_cli.io.writers import write_stream_csv
+
+
+def x_error_deg(X: np.ndarray, truth: np.ndarray) -> float:
+    E = se3.inverse(truth) @ X
+    return math.degrees(float(se3.rotation_angle(E[None, :3, :3])[0]))
+
+
+def write_wxyz_csv(path: Path, stream: PoseStream) -> Path:
+    """``t x y z qw qx qy qz`` rows without a header (a scalar-first exporter)."""
+    q = Rotation.from_matrix(stream.poses[:, :3, :3]).as_quat()  # x y z w
+    table = np.column_stack([stream.t, stream.poses[:, :3, 3], q[:, 3], q[:, :3]])
+    path.write_text("\n".join(" ".join(f"{v:.17g}" for v in row) for row in table) + "\n")
+    return path
+
+
+# --------------------------------------------------------------------------- quaternion order
+
+
+@pytest.fixture(scope="module")
+def csv_recording(
+    realistic_logs: dict[str, Any], realistic_streams: dict[str, Any], tmp_path_factory: Any
+) -> dict[str, Any]:
+    """The bag's hand (xyzw CSV with header) and eye-in-hand camera, as xyzw and as wxyz
+    CSV files without a header."""
+    directory = tmp_path_factory.mktemp("quat")
+    streams = realistic_streams["bag"]
+    return {
+        "rec": realistic_logs["bag"]["eye_in_hand"],
+        "hand": write_stream_csv(directory / "hand.csv", streams["hand"]),
+        "hand_wxyz": write_wxyz_csv(directory / "hand_wxyz.txt", streams["hand"]),
+        "eye_xyzw": write_stream_csv(directory / "eye.csv", streams["eye_in_hand"]),
+        "eye_wxyz": write_wxyz_csv(directory / "eye_wxyz.txt", streams["eye_in_hand"]),
+    }
+
+
+def _solve_json(*args: object) -> tuple[Any, dict[str, Any]]:
+    result = run_cli("solve", *args, "--bootstrap", "0", "--format", "json")
+    assert "Traceback" not in result.stderr, result.stderr
+    return result, json.loads(result.stdout)
+
+
+def test_wrong_quaternion_order_names_the_per_stream_flag(csv_recording: dict[str, Any]) -> None:
+    rec = csv_recording["rec"]
+    result, data = _solve_json(csv_recording["hand"], csv_recording["eye_wxyz"], "--invert-b")
+    # the answer is written in full, and the exit status says it is unusable
+    assert result.exit_code == 3, result.stderr
+    assert x_error_deg(np.asarray(data["X"]), rec.X) > 20.0  # the mistake is real
+    assert data["verdict"] == "unusable"
+    [reason] = [r["reason"] for r in data["verdict_reasons"] if r["check"] == "orientation"]
+    # only B is misread and A is a CSV too: --quat-order would break A
+    assert "read with --b-quat-order wxyz" in reason
+    assert "stored w x y z but was read as x y z w" in reason
+    assert "--invert" not in reason.split("read with")[1]  # no inversion is to be changed
+    section = data["orientation"]["quat_order"]
+    assert section["best"] == {"a": None, "b": "wxyz"}
+    # both residuals are given, and they differ by more than the threshold
+    fixed, as_read = section["translation_residual"], section["translation_residual_as_read"]
+    assert as_read > QUAT_MISTAKE_RATIO * fixed
+    assert (
+        f"{100 * fixed:.1f} % of the motions' translation against {100 * as_read:.1f} %" in reason
+    )
+    assert "axxb: verdict unusable: exit status 3" in result.stderr
+
+    # the named fix gives the right X, without the warning
+    fixed_run, fixed_data = _solve_json(
+        csv_recording["hand"], csv_recording["eye_wxyz"], "--invert-b", "--b-quat-order", "wxyz"
+    )
+    assert fixed_run.exit_code == 0, fixed_run.stderr
+    assert "quat_order" not in fixed_data["orientation"]
+    assert x_error_deg(np.asarray(fixed_data["X"]), rec.X) < 1.0
+    assert fixed_data["verdict"] != "unusable"
+
+
+def test_wrong_quaternion_order_of_a_alone_names_quat_order(
+    csv_recording: dict[str, Any], realistic_logs: dict[str, Any]
+) -> None:
+    """A from a CSV in w x y z, B from the bag: --quat-order touches only the CSV."""
+    rec = realistic_logs["bag"]["eye_in_hand"]
+    result, data = _solve_json(
+        csv_recording["hand_wxyz"], rec.path, "--b-topic", rec.topic, "--invert-b"
+    )
+    assert result.exit_code == 3, result.stderr
+    [reason] = [r["reason"] for r in data["verdict_reasons"] if r["check"] == "orientation"]
+    assert "A (" in reason and "read with --quat-order wxyz" in reason
+    assert "quat_order='wxyz'" in reason  # the library's spelling too
+    assert data["orientation"]["quat_order"]["best"] == {"a": "wxyz", "b": None}
+    fixed_run, fixed_data = _solve_json(
+        csv_recording["hand_wxyz"], rec.path, "--b-topic", rec.topic, "--invert-b",
+        "--quat-order", "wxyz",
+    )  # fmt: skip
+    assert fixed_run.exit_code == 0, fixed_run.stderr
+    assert x_error_deg(np.asarray(fixed_data["X"]), rec.X) < 1.0
+
+
+def test_right_quaternion_order_raises_no_quat_warning(csv_recording: dict[str, Any]) -> None:
+    rec = csv_recording["rec"]
+    result, data = _solve_json(csv_recording["hand"], csv_recording["eye_xyzw"], "--invert-b")
+    assert result.exit_code == 0, result.stderr
+    assert "quat_order" not in data["orientation"]
+    assert not any("component order" in w for w in data["warnings"])
+    assert x_error_deg(np.asarray(data["X"]), rec.X) < 1.0
+
+
+# --------------------------------------------------------------------------- --fail-on
+
+
+def test_fail_on_exit_status(csv_recording: dict[str, Any], tmp_path: Path) -> None:
+    """An unusable answer: exit 3 by default, the output still written in full; 0 with
+    --fail-on never; a doubtful-or-better answer exits 0 unless --fail-on doubtful."""
+    hand, eye = csv_recording["hand"], csv_recording["eye_xyzw"]
+    out = tmp_path / "X.json"
+    # forgotten --invert-b: unusable
+    refused = run_cli("solve", hand, eye, "--bootstrap", "0", "-o", out)
+    assert refused.exit_code == 3, refused.stderr
+    written = json.loads(out.read_text())
+    assert written["verdict"] == "unusable" and len(written["X"]) == 4
+    kept = run_cli("solve", hand, eye, "--bootstrap", "0", "--fail-on", "never", "--format", "json")
+    assert kept.exit_code == 0, kept.stderr
+    assert json.loads(kept.stdout)["verdict"] == "unusable"
+    assert "exit status" not in kept.stderr
+    good = run_cli("solve", hand, eye, "--invert-b", "--bootstrap", "0", "--format", "json")
+    verdict = json.loads(good.stdout)["verdict"]
+    assert good.exit_code == 0, good.stderr
+    strict = run_cli("solve", hand, eye, "--invert-b", "--bootstrap", "0", "--fail-on", "doubtful")
+    assert strict.exit_code == (3 if verdict == "doubtful" else 0), strict.stderr
+    assert run_cli("solve", hand, eye, "--fail-on", "sometimes").exit_code == 2
+
+
+def test_readme_main_command_exits_0(tmp_path: Path) -> None:
+    repo = Path(__file__).resolve().parent.parent
+    data = repo / "sample_data"
+    result = run_cli(
+        "solve", data / "A.csv", data / "B.csv", "--truth", data / "truth.yaml",
+        "-o", tmp_path / "X.yaml",
+    )  # fmt: skip
+    assert result.exit_code == 0, result.stderr
+
+
+def test_library_calibrate_returns_the_verdict_without_raising(
+    realistic_streams: dict[str, Any],
+) -> None:
+    streams = realistic_streams["bag"]
+    cal = calibrate(streams["hand"], streams["eye_in_hand"], bootstrap=0)
+    assert cal.verdict == "unusable"  # --invert-b forgotten; no exception, no exit
