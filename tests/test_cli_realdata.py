@@ -280,7 +280,7 @@ def test_independent_draws_skip_sync_and_outlier_rejection(tmp_path: Path) -> No
     assert "clock offset" not in stderr and "uncertainty" not in stderr
     asked, _ = solve_json(
         log, log, "--a-topic", "/hand/pose", "--b-topic", "/eye/pose", "--bootstrap", "20",
-        "--method", "batch",
+        "--method", "batch", "--fail-on", "never",
     )  # fmt: skip
     assert asked["uncertainty"]["scheme"] == "independent"
     # asked for explicitly, the skip is a warning
@@ -354,7 +354,8 @@ def test_motion_files_bootstrap_independent_on_request(tmp_path: Path) -> None:
         "--out", tmp_path,
     )  # fmt: skip
     a, b = tmp_path / "A.csv", tmp_path / "B.csv"
-    data, stderr = solve_json(a, b, "--bootstrap", "30")
+    # about the bootstrap's scheme: the verdict (flipping replicates) is not the point here
+    data, stderr = solve_json(a, b, "--bootstrap", "30", "--fail-on", "never")
     assert data["uncertainty"]["scheme"] == "independent"
     assert data["uncertainty"]["rotation_std_deg"] > 0
     assert "uncertainty (30 bootstrap resamples, independent)" in stderr

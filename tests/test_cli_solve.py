@@ -240,7 +240,14 @@ def test_invert_b_and_time_offset_recover_the_same_x(tmp_path: Path) -> None:
     assert rotation_error(np.array(data["X"]), X) <= 1e-10
     assert translation_error(np.array(data["X"]), X) <= 1e-10
     assert data["inputs"]["b"]["inverted"] is True
-    without = run("solve", a, b, "--method", "batch", "--time-offset", "-2.5", "--format", "json")
+    forgotten = CliRunner().invoke(
+        cli,
+        ["solve", str(a), str(b), "--method", "batch", "--time-offset", "-2.5", "--format", "json"],
+    )
+    # written in full, but unusable (the orientation check): exit status 3
+    assert forgotten.exit_code == 3, forgotten.stderr
+    without = json.loads(forgotten.stdout)
+    assert without["verdict"] == "unusable"
     assert rotation_error(np.array(without["X"]), X) > 1e-3
 
 

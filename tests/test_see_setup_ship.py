@@ -63,8 +63,8 @@ def run(args: list[str], code: int = 0) -> SimpleNamespace:
     return SimpleNamespace(stdout=result.stdout, stderr=result.stderr)
 
 
-def solve_yaml(args: list[str]) -> dict:
-    return yaml.safe_load(run(["solve", *args]).stdout)
+def solve_yaml(args: list[str], code: int = 0) -> dict:
+    return yaml.safe_load(run(["solve", *args], code=code).stdout)
 
 
 # --------------------------------------------------------------------------- setup
@@ -100,8 +100,10 @@ def test_without_the_inversion_x_is_not_the_camera(rigs):
     """The test above can fail: the detector's stream taken as the camera's pose."""
     path, truth = rigs["eye-in-hand"]
     doc = solve_yaml(
-        [path, *A_FLAGS, "--bootstrap", "0", "--setup", "eye-in-hand", "--b-measures", "eye"]
+        [path, *A_FLAGS, "--bootstrap", "0", "--setup", "eye-in-hand", "--b-measures", "eye"],
+        code=3,  # the orientation check's verdict: unusable (the answer is still written)
     )
+    assert doc["verdict"] == "unusable"
     X = np.array(doc["X"])
     assert rotation_deg(X[:3, :3], truth["X"][:3, :3]) > 5.0
 
