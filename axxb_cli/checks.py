@@ -91,6 +91,7 @@ def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None =
     options = streams.options
     if streams.kind != "poses":
         return streams
+    refuse_still(streams.a, streams.b)
     given = (bool(options.invert_a), bool(options.invert_b))
     try:
         max_dt = sync_max_dt(streams)
@@ -241,6 +242,80 @@ def _quat_order_step(
         warnings=[*streams.warnings, message],
         findings=[*streams.findings, finding],
         sections={**streams.sections, SECTION: section},
+    )
+
+
+# --------------------------------------------------------------------------- still streams
+
+#: A pose stream whose rotations all stay within this angle (deg) of its median pose over
+#: the time both streams cover does not move for AX = XB (a hand-eye recording turns by
+#: tens of degrees; a static detector's noise is a fraction of a degree).
+STILL_ROTATION_DEG = 1.0
+#: ... when the other stream turns at least this many times as far, or does not move either.
+STILL_RATIO = 10.0
+
+
+def motion_range(stream: PoseStream, start: float, end: float) -> tuple[float, float]:
+    """(rotation range in deg, translation range) of the poses within ``start`` ..
+    ``end``: the largest angle and distance from the sample nearest the middle."""
+    import numpy as np
+
+    from axxb_cli.core import se3
+
+    keep = (stream.t >= start) & (stream.t <= end)
+    poses = stream.poses[keep] if keep.any() else stream.poses
+    if poses.shape[0] == 0:
+        return 0.0, 0.0
+    middle = poses[poses.shape[0] // 2]
+    relative = np.swapaxes(middle[:3, :3], 0, 1)[None] @ poses[:, :3, :3]
+    angles = se3.rotation_angle(relative)
+    distances = np.linalg.norm(poses[:, :3, 3] - middle[:3, 3], axis=1)
+    return float(np.degrees(np.max(angles))), float(np.max(distances))
+
+
+def refuse_still(a: PoseStream, b: PoseStream) -> None:
+    """DegenerateMotionError naming the stream that does not move (a static topic or
+    frame chosen by mistake), with both streams' ranges, instead of "0 motions"."""
+    from axxb_cli.errors import DegenerateMotionError
+
+    if len(a) == 0 or len(b) == 0:
+        return
+    start, end = max(a.t[0], b.t[0]), min(a.t[-1], b.t[-1])
+    if end <= start:
+        start, end = -math.inf, math.inf
+    ranges = {label: motion_range(s, start, end) for label, s in (("A", a), ("B", b))}
+    rotation = {label: r[0] for label, r in ranges.items()}
+    still = [label for label in "AB" if rotation[label] < STILL_ROTATION_DEG]
+    if not still:
+        return
+    if len(still) == 1:
+        other = "B" if still[0] == "A" else "A"
+        if rotation[other] < STILL_RATIO * max(rotation[still[0]], 1e-9):
+            return
+    streams = {"A": a, "B": b}
+
+    def described(label: str) -> str:
+        turn, shift = ranges[label]
+        return (
+            f"{label} ({streams[label].name}) turns by {turn:.3g} deg at most and moves by "
+            f"{shift:.3g} (input unit)"
+        )
+
+    moving = [label for label in "AB" if label not in still]
+    contrast = f", while {described(moving[0])}" if moving else ""
+    subject = " and ".join(f"stream {label}" for label in still)
+    verb = "does" if len(still) == 1 else "do"
+    sources = sorted({streams[label].source for label in still if streams[label].source})
+    inspect = (
+        " with " + " and ".join(f"`axxb inspect {source}`" for source in sources)
+        if sources
+        else ""
+    )
+    raise DegenerateMotionError(
+        f"{subject} {verb} not move: {'; '.join(described(label) for label in still)} over the "
+        f"time both streams cover{contrast}; AX = XB needs both to follow the same rigid "
+        f"motion: a static topic or frame pair chosen by mistake? Check the topics and "
+        f"frames{inspect}"
     )
 
 

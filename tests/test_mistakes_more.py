@@ -16,13 +16,15 @@ from typing import Any
 
 import numpy as np
 import pytest
-from reliability_common import run_cli
+from recordings import HAND_FRAMES
+from reliability_common import assert_cli_error, run_cli
 from scipy.spatial.transform import Rotation
 
 from axxb_cli import calibrate
 from axxb_cli.core import se3
 from axxb_cli.core.orientation import QUAT_MISTAKE_RATIO
 from axxb_cli.core.stream import PoseStream
+from axxb_cli.io.logwriters import DynamicTransform, write_log
 from axxb_cli.io.writers import write_stream_csv
 
 
@@ -168,3 +170,72 @@ def test_library_calibrate_returns_the_verdict_without_raising(
     streams = realistic_streams["bag"]
     cal = calibrate(streams["hand"], streams["eye_in_hand"], bootstrap=0)
     assert cal.verdict == "unusable"  # --invert-b forgotten; no exception, no exit
+
+
+# --------------------------------------------------------------------------- a still stream
+
+
+def test_a_stream_that_does_not_move_is_named(
+    realistic_logs: dict[str, Any], realistic_streams: dict[str, Any], tmp_path: Path
+) -> None:
+    """B a static detection (a marker nobody moves, the detector's noise only): not "0
+    motions, record more" but which stream does not move, its ranges, and what to check."""
+    rec = realistic_logs["bag"]["eye_in_hand"]
+    eye = realistic_streams["bag"]["eye_in_hand"]
+    rng = np.random.default_rng(3)
+    still = np.repeat(eye.poses[:1], len(eye), axis=0)
+    noise = Rotation.from_rotvec(rng.normal(scale=np.radians(0.05), size=(len(eye), 3)))
+    still[:, :3, :3] = still[:, :3, :3] @ noise.as_matrix()
+    static = write_stream_csv(tmp_path / "static.csv", PoseStream(eye.t, still))
+    for method in ("auto", "batch", "kronecker"):
+        result = run_cli(
+            "solve", rec.path, static, "--a-frames", HAND_FRAMES, "--invert-b", "-m", method,
+            "--bootstrap", "0",
+        )  # fmt: skip
+        message = assert_cli_error(result, 1, "stream B does not move", str(static))
+        assert f"axxb inspect {static}" in message
+        assert "record more" not in message
+        # the ranges: B within the noise, A the arm's
+        turn = float(message.split("turns by ")[1].split(" deg")[0])
+        assert 0.05 < turn < 1.0
+        assert f"while A ({rec.path} [{HAND_FRAMES}]) turns by" in message
+
+
+# --------------------------------------------------------------------------- logs: bad values
+
+
+def _bag_with(tmp_path: Path, name: str, position: np.ndarray, tf: bool) -> Path:
+    """A small bag whose pose topic (or TF edge) has ``position`` at message 7."""
+    t = 100.0 + np.arange(20) * 0.1
+    poses = np.repeat(np.eye(4)[None], 20, axis=0)
+    poses[:, :3, :3] = Rotation.from_rotvec(np.outer(np.arange(20), [0.01, 0.02, 0.0])).as_matrix()
+    poses[7, :3, 3] = position
+    stream = PoseStream(t, poses)
+    path = tmp_path / name
+    if tf:
+        write_log(path, {}, "bag", tf=[DynamicTransform("base_link", "tool0", stream)])
+    else:
+        write_log(path, {"/pose": stream}, "bag")
+    return path
+
+
+@pytest.mark.parametrize("tf", [False, True])
+def test_nan_position_names_the_field_topic_and_stamp(tmp_path: Path, tf: bool) -> None:
+    path = _bag_with(tmp_path, "nan.bag", np.array([0.0, math.nan, 0.0]), tf)
+    args = ["--frames", HAND_FRAMES] if tf else ["--topic", "/pose"]
+    result = run_cli("export", path, *args, "-o", tmp_path / "out.csv")
+    field = "transform.translation.y" if tf else "position.y"
+    message = assert_cli_error(result, 1, f"has a non-finite {field} (nan)", "stamp 100.7")
+    assert "quaternion" not in message
+    if tf:
+        assert "/tf" in message and "base_link -> tool0" in message
+
+
+@pytest.mark.parametrize("tf", [False, True])
+def test_absurd_position_in_a_log_is_refused(tmp_path: Path, tf: bool) -> None:
+    path = _bag_with(tmp_path, "far.bag", np.array([1e300, 0.0, 0.0]), tf)
+    args = ["--frames", HAND_FRAMES] if tf else ["--topic", "/pose"]
+    result = run_cli("export", path, *args, "-o", tmp_path / "out.csv")
+    message = assert_cli_error(result, 1, "1e+300", "beyond 1e+12")
+    assert str(path) in message
+    assert not (tmp_path / "out.csv").exists()

@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from axxb_cli.core.stream import PoseStream, sort_and_deduplicate
+from axxb_cli.core.stream import PoseStream, check_magnitudes, sort_and_deduplicate
 from axxb_cli.errors import AxxbError
 from axxb_cli.io import signatures
 from axxb_cli.io.tf import (
@@ -721,7 +721,7 @@ def _read_pose_topic(
             raise AxxbError(f"{where}: the topic has no messages")
         data = rows.array()
         t = data[:, 0].copy()
-        poses = poses_from_rows(data[:, 1:], where, warnings)
+        poses = poses_from_rows(data[:, 1:], where, warnings, stamps=t)
         frame_id = frame_ids.seen[0] if frame_ids.seen else None
         child_frame_id = child_ids.seen[0] if child_ids.seen else None
         if len(frame_ids.seen) > 1:
@@ -754,6 +754,7 @@ def _finish_pose_stream(
         raise AxxbError(
             f"{where}: every header.stamp is zero; use --time log to use the receive times"
         )
+    check_magnitudes(PoseStream(t, poses, source=str(path), topic=topic), unit="message")
     t, poses, more = sort_and_deduplicate(t, poses, where, unit="message")
     warnings.extend(more)
     return PoseStream(

@@ -35,7 +35,7 @@ from scipy.spatial.transform import Rotation
 
 from axxb_cli.core import se3
 from axxb_cli.core.interpolate import interpolate_poses
-from axxb_cli.core.stream import PoseStream, sort_and_deduplicate
+from axxb_cli.core.stream import MAX_POSITION, PoseStream, sort_and_deduplicate
 from axxb_cli.errors import AxxbError
 
 TF_MSGTYPE = "tf2_msgs/msg/TFMessage"
@@ -104,13 +104,49 @@ class RowBuffer:
         self._n += m
 
 
-def poses_from_rows(rows: np.ndarray, where: str, warnings: list[str] | None = None) -> np.ndarray:
+#: The fields of a pose row ``x y z qx qy qz qw`` as a pose message names them.
+POSE_FIELDS = (
+    "position.x",
+    "position.y",
+    "position.z",
+    "orientation.x",
+    "orientation.y",
+    "orientation.z",
+    "orientation.w",
+)
+#: ... and as a TF message (``geometry_msgs/TransformStamped.transform``) names them.
+TF_FIELDS = (
+    "translation.x",
+    "translation.y",
+    "translation.z",
+    "rotation.x",
+    "rotation.y",
+    "rotation.z",
+    "rotation.w",
+)
+
+
+def _message_at(k: int, stamps: np.ndarray | None) -> str:
+    """``message <k>`` with its stamp when known."""
+    if stamps is not None and k < len(stamps) and np.isfinite(stamps[k]):
+        return f"message {k} (stamp {float(stamps[k]):.9f} s)"
+    return f"message {k}"
+
+
+def poses_from_rows(
+    rows: np.ndarray,
+    where: str,
+    warnings: list[str] | None = None,
+    stamps: np.ndarray | None = None,
+    fields: tuple[str, ...] = POSE_FIELDS,
+) -> np.ndarray:
     """(n, 4, 4) poses from (n, 7) rows ``x y z qx qy qz qw``.
 
     Quaternions within :data:`QUAT_NORM_TOLERANCE` of unit norm are normalised (with a
     note in ``warnings`` when some are off by more than 1e-6, i.e. more than float32
-    rounding); others, and non-finite values, raise AxxbError naming ``where`` and the
-    index of the first bad message.
+    rounding); others, and non-finite values, raise AxxbError naming ``where``, the index
+    of the first bad message, its stamp (``stamps``, when given) and, for a non-finite
+    value, the field (``fields``: the names of the row's seven values).
     """
     rows = np.asarray(rows, dtype=np.float64).reshape(-1, 7)
     finite = np.all(np.isfinite(rows), axis=1)
@@ -119,10 +155,26 @@ def poses_from_rows(rows: np.ndarray, where: str, warnings: list[str] | None = N
     bad = ~finite | ~(np.abs(norms - 1.0) <= QUAT_NORM_TOLERANCE)
     if np.any(bad):
         k = int(np.flatnonzero(bad)[0])
-        what = "non-finite values" if not finite[k] else f"a quaternion of norm {norms[k]:.6g}"
+        at = _message_at(k, stamps)
+        if not finite[k]:
+            column = int(np.flatnonzero(~np.isfinite(rows[k]))[0])
+            raise AxxbError(
+                f"{where}: {at} has a non-finite {fields[column]} ({rows[k, column]}); the log "
+                "may be damaged, or the publisher wrote an invalid pose"
+            )
         raise AxxbError(
-            f"{where}: message {k} has {what} (expected unit quaternions, tolerance "
-            f"{QUAT_NORM_TOLERANCE}); the log may be damaged or the poses are not rotations"
+            f"{where}: {at} has a quaternion of norm {norms[k]:.6g} (expected unit "
+            f"quaternions, tolerance {QUAT_NORM_TOLERANCE}); the log may be damaged or the "
+            "poses are not rotations"
+        )
+    far = np.flatnonzero(~np.all(np.abs(rows[:, :3]) <= MAX_POSITION, axis=1))
+    if far.size:
+        k = int(far[0])
+        column = int(np.flatnonzero(~(np.abs(rows[k, :3]) <= MAX_POSITION))[0])
+        at = _message_at(k, stamps)
+        raise AxxbError(
+            f"{where}: {at} has {fields[column]} = {rows[k, column]:.6g}, beyond "
+            f"{MAX_POSITION:g} in magnitude; check the length unit, or the log is damaged"
         )
     off = np.abs(norms - 1.0) > 1e-6
     if warnings is not None and np.any(off):
@@ -245,7 +297,14 @@ class TfBuffer:
         rows = entry.rows.array()
         where = f"{self.source} [TF {parent} -> {child}]"
         warnings: list[str] = []
-        poses = poses_from_rows(rows[:, 1:], where, warnings)
+        topics = ", ".join(sorted(entry.topics)) or "TF"
+        poses = poses_from_rows(
+            rows[:, 1:],
+            f"{self.source} [{topics}: frames {parent} -> {child}]",
+            warnings,
+            stamps=rows[:, 0],
+            fields=tuple(f"transform.{name}" for name in TF_FIELDS),
+        )
         t = rows[:, 0].copy()
         if entry.static:
             # tf2 semantics: the latest static transform replaces earlier ones.
