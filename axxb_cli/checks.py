@@ -307,9 +307,7 @@ def refuse_still(a: PoseStream, b: PoseStream) -> None:
     verb = "does" if len(still) == 1 else "do"
     sources = sorted({streams[label].source for label in still if streams[label].source})
     inspect = (
-        " with " + " and ".join(f"`axxb inspect {source}`" for source in sources)
-        if sources
-        else ""
+        " with " + " and ".join(f"`axxb inspect {source}`" for source in sources) if sources else ""
     )
     raise DegenerateMotionError(
         f"{subject} {verb} not move: {'; '.join(described(label) for label in still)} over the "

@@ -239,3 +239,51 @@ def test_absurd_position_in_a_log_is_refused(tmp_path: Path, tf: bool) -> None:
     message = assert_cli_error(result, 1, "1e+300", "beyond 1e+12")
     assert str(path) in message
     assert not (tmp_path / "out.csv").exists()
+
+
+# --------------------------------------------------------------------------- Ctrl-C at start-up
+
+
+def test_ctrl_c_soon_after_spawn_never_shows_a_traceback_of_axxb() -> None:
+    """SIGINT 0, 20, 50, 100, 200 and 500 ms after spawning the console script.
+
+    From the first line of axxb's code on (``axxb_cli/__init__.py`` installs the handler
+    before importing anything that needs a file) the outcome is exit 130 and the one line
+    ``axxb: interrupted``. Earlier, while Python itself starts (``site``, the console
+    script's import lookup), the signal is Python's: the process ends by the signal (no
+    output) or with Python's own KeyboardInterrupt traceback, which never shows a frame of
+    axxb's code (docs/troubleshooting.md, Interrupts).
+    """
+    import signal
+    import subprocess
+    import time
+
+    from reliability_common import CONSOLE_SCRIPT, interruptible, stderr_lines
+
+    data = Path(__file__).resolve().parent.parent / "sample_data"
+    args = [str(CONSOLE_SCRIPT), "solve", str(data / "A.csv"), str(data / "B.csv")]
+    outcomes = {}
+    for delay in (0.0, 0.02, 0.05, 0.1, 0.2, 0.5):
+        with interruptible([*args, "--bootstrap", "2000"]) as process:
+            time.sleep(delay)
+            process.send_signal(signal.SIGINT)
+            try:
+                stdout, stderr = process.communicate(timeout=60)
+            except subprocess.TimeoutExpired:  # pragma: no cover - reported below
+                stdout, stderr = b"", b"no exit within 60 s"
+        text = stderr.decode(errors="replace")
+        outcomes[delay] = (process.returncode, text)
+        assert stdout == b"", (delay, stdout)
+        if "Traceback" in text:
+            # Python's own start-up: no frame of axxb's package
+            assert "axxb_cli" not in text, (delay, text)
+            assert text.rstrip().endswith("KeyboardInterrupt"), (delay, text)
+            assert process.returncode in (1, -signal.SIGINT), (delay, process.returncode)
+        elif process.returncode == -signal.SIGINT:  # before Python's handler existed
+            assert text == "", (delay, text)
+        else:
+            assert process.returncode == 130, (delay, process.returncode, text)
+            assert stderr_lines(text) == ["axxb: interrupted"], (delay, text)
+    # half a second in, axxb's code is running (the solve takes seconds)
+    code, text = outcomes[0.5]
+    assert code == 130 and stderr_lines(text) == ["axxb: interrupted"], outcomes

@@ -5,10 +5,12 @@ stderr, no traceback unless ``--debug``); 2 a usage error (reported by click); 1
 interrupted (Ctrl-C), with no partial output. An unexpected exception is reported as an
 internal error on one line with a hint to rerun with ``--debug``.
 
-This module imports nothing but the standard library's ``os``, ``signal`` and ``sys``:
-:func:`main` first installs a SIGINT handler that exits at once with 130 and the line
-``axxb: interrupted`` (Ctrl-C while click and the commands are being imported gave a
-Python traceback), then imports the command group (:mod:`axxb_cli.cli.app`), which hands
+The SIGINT handler that exits at once with 130 and the line ``axxb: interrupted`` is
+installed by the first line of ``axxb_cli/__init__.py`` when the program is the console
+script (Ctrl-C while the package, typing, click and the commands
+were being imported gave a Python traceback), and again by :func:`main` for other entry
+points. This module imports only the standard library's ``os``, ``signal`` and ``sys``
+before :func:`main` imports the command group (:mod:`axxb_cli.cli.app`), which hands
 SIGINT back to Python's KeyboardInterrupt while a command runs, so that temporary files
 are cleaned up. A SIGINT that is ignored when axxb starts (a background job of a
 non-interactive shell) stays ignored. ``from axxb_cli.cli.main import cli`` still gives
@@ -23,32 +25,24 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
+from axxb_cli import _install_sigint
+from axxb_cli import _interrupted_at_startup as interrupted_at_startup
+
 EXIT_INTERRUPTED = 130
 
-
-def interrupted_at_startup(signum: int, frame: Any) -> None:
-    """SIGINT before (and after) a command runs: one line on stderr, exit 130 at once."""
-    try:
-        os.write(2, b"axxb: interrupted\n")
-    except OSError:
-        pass
-    os._exit(EXIT_INTERRUPTED)
+__all__ = ["EXIT_INTERRUPTED", "install_interrupt_handler", "interrupted_at_startup", "main"]
 
 
 def install_interrupt_handler() -> bool:
     """Install :func:`interrupted_at_startup` unless SIGINT is ignored or taken.
 
-    Only replaces Python's own default handler (KeyboardInterrupt): a process started
-    with SIGINT ignored keeps ignoring it, and an embedding program's handler is kept.
-    Returns True when installed.
+    Usually already done by ``import axxb_cli`` (the first lines of its ``__init__``,
+    the earliest code of axxb that runs); called here for an entry point that is not the
+    console script. Only replaces Python's own default handler (KeyboardInterrupt): a process
+    started with SIGINT ignored keeps ignoring it, and an embedding program's handler is
+    kept. Returns True when it is the handler.
     """
-    try:
-        if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-            return False
-        signal.signal(signal.SIGINT, interrupted_at_startup)
-    except (ValueError, OSError):  # not the main thread
-        return False
-    return True
+    return _install_sigint(force=True)
 
 
 def main(argv: Sequence[str] | None = None) -> None:
