@@ -228,7 +228,8 @@ def _quat_order_step(
     message = (
         f"the quaternions are read in the wrong component order: {' and '.join(what)}; read "
         f"that way the pairs fit AX = XB far better ({numbers}), so X as given is wrong "
-        f"(an inversion cannot fix it, nor --orient auto); read with {read_with}{also}"
+        "(an inversion cannot fix it, nor --orient auto (orient='auto')); read with "
+        f"{read_with}{also}"
     )
     section["quat_order"] = {
         "mistaken": True,

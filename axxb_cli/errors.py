@@ -52,6 +52,10 @@ def both_spellings(name: str, value: str = "") -> str:
     return f"{flag_option(name, value)} ({keyword_option(name, value)})"
 
 
+#: The two inversion options, as warnings name them (both spellings).
+INVERSIONS = "--invert-a/--invert-b (invert_a/invert_b)"
+
+
 def render_options(text: str, spell: Callable[[str, str], str] = keyword_option) -> str:
     """``text`` with every :func:`option` reference spelled by ``spell(name, value)``."""
     if _MARK not in text:

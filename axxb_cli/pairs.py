@@ -208,7 +208,7 @@ def solve_pairs(
                 more = " ..." if len(rejected) > 8 else ""
                 message = (
                     f"consensus: {len(rejected)} of {n} pose pairs rejected as gross outliers "
-                    f"(stamps {stamps}{more}); --no-robust keeps them"
+                    f"(stamps {stamps}{more}); --no-robust (robust=False) keeps them"
                 )
                 if len(rejected) > 0.25 * n:
                     warnings.append(f"{message}; that many suggests a bad detector")
@@ -434,7 +434,7 @@ def needs_poses_error(method: str) -> UsageError:
     """shah / li on motion files: they take absolute poses."""
     return UsageError(
         f"{method} estimates X and Y from paired absolute poses, but the inputs hold motions",
-        hint="give pose streams (--kind poses), or use a method on paired motions "
+        hint=f"give pose streams ({option('kind', 'poses')}), or use a method on paired motions "
         "(tsai, park, horaud, andreff, daniilidis, kronecker)",
     )
 

@@ -171,7 +171,9 @@ def _reject_outliers(
                 "skipped": f"{reason}: neighbours do not predict its poses",
             }
             if explicit:
-                warnings.append(f"{reason}; outlier rejection (--robust) skipped for it")
+                warnings.append(
+                    f"{reason}; outlier rejection ({both_spellings('robust')}) skipped for it"
+                )
             cleaned.append(stream)
             continue
         clean, rejection = robust.reject_temporal_outliers(stream)
@@ -181,7 +183,7 @@ def _reject_outliers(
             message = (
                 f"{stream.name}: {rejection.n_rejected} of {len(stream)} poses rejected as "
                 f"isolated outliers (deviation from their neighbours > {rejection.threshold:g} x "
-                "the stream's median); --no-robust keeps them"
+                f"the stream's median); {both_spellings('robust', 'False')} keeps them"
             )
             if rejection.n_rejected > MANY_OUTLIERS * len(stream):
                 warnings.append(f"{message}; that many suggests a bad tracker or the wrong stream")
@@ -265,7 +267,9 @@ def _synchronise(
             section["total_offset_s"] = given + float(estimate.offset)
             warnings.extend(more_warnings)
             total = (
-                f"; {format_seconds(given + estimate.offset)} with --time-offset" if given else ""
+                f"; {format_seconds(given + estimate.offset)} with {both_spellings('time_offset')}"
+                if given
+                else ""
             )
             notes.append(
                 f"clock offset {format_seconds(estimate.offset)} added to B's stamps{total} "
@@ -281,11 +285,16 @@ def _synchronise(
             if estimate.warnings:
                 reason += f" ({'; '.join(estimate.warnings)})"
             if estimate.warnings or explicit:
-                warnings.append(f"{reason}; pass --time-offset if the clocks differ")
+                warnings.append(
+                    f"{reason}; pass {both_spellings('time_offset')} if the clocks differ"
+                )
             else:
                 notes.append(reason)
     elif explicit:
-        warnings.append(f"{reason}; no offset applied (pass --time-offset if the clocks differ)")
+        warnings.append(
+            f"{reason}; no offset applied (pass {both_spellings('time_offset')} if the clocks "
+            "differ)"
+        )
     if reason is not None:
         section["note"] = reason
     section = {key: section[key] for key in SYNC_KEY_ORDER if key in section} | section

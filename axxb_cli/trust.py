@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from axxb_cli.errors import both_spellings
 from axxb_cli.verdict import Finding
 
 #: Residual check: median residual above this many times the refined paired answer's.
@@ -80,7 +81,7 @@ def residuals(answer: dict[str, Any] | None, floor: dict[str, Any] | None) -> li
                     f"median {key.split('_')[0]} residual {value:.3g} {unit} is "
                     f"{value / base:.1f} x that of the refined paired answer ({base:.3g}; "
                     f"threshold {RESIDUAL_FACTOR:g} x): X does not explain the pose pairs as "
-                    "well as they allow; try --method auto",
+                    f"well as they allow; try {both_spellings('method', 'auto')}",
                 )
             )
             break
@@ -115,7 +116,7 @@ def residual_excess(
             "doubtful",
             f"X explains the pose pairs significantly worse than the refined paired answer "
             f"(excess of the normalised squared residuals {excess:.3g} > {RESIDUAL_EXCESS:g}, "
-            "the 99.9 % level for an equally good answer); use --method auto",
+            f"the 99.9 % level for an equally good answer); use {both_spellings('method', 'auto')}",
         )
     ], excess
 

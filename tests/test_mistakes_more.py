@@ -287,3 +287,60 @@ def test_ctrl_c_soon_after_spawn_never_shows_a_traceback_of_axxb() -> None:
     # half a second in, axxb's code is running (the solve takes seconds)
     code, text = outcomes[0.5]
     assert code == 130 and stderr_lines(text) == ["axxb: interrupted"], outcomes
+
+
+# --------------------------------------------------------------------------- option names
+
+
+def _messages(path: Path) -> list[tuple[int, str]]:
+    """The string literals of a module (f-strings joined, docstrings left out)."""
+    import ast
+
+    tree = ast.parse(path.read_text())
+    docstrings = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.FunctionDef | ast.ClassDef | ast.AsyncFunctionDef):
+            body = node.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+                docstrings.add(id(body[0].value))
+    inner = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.JoinedStr):
+            inner.update(id(v) for v in node.values)
+    out = []
+    for node in ast.walk(tree):
+        if id(node) in docstrings or id(node) in inner:
+            continue
+        if isinstance(node, ast.Constant) and isinstance(node.value, str):
+            out.append((node.lineno, node.value))
+        elif isinstance(node, ast.JoinedStr):
+            text = "".join(v.value if isinstance(v, ast.Constant) else "{}" for v in node.values)
+            out.append((node.lineno, text))
+    return out
+
+
+#: Modules whose messages name CLI-only options (the figure's --plot; the limits' option
+#: names as typed, for the CLI's usage errors) or spell flags (errors.py).
+CLI_ONLY = {"figures.py", "limits.py", "errors.py"}
+
+
+def test_library_messages_name_options_with_their_keywords() -> None:
+    """Every message of the core and the library modules that names a flag also names its
+    keyword (``--max-dt (max_dt)``), or spells it through errors.option / both_spellings."""
+    import re
+
+    package = Path(__file__).resolve().parent.parent / "axxb_cli"
+    modules = [*package.glob("*.py"), *(package / "core").glob("*.py")]
+    bare = []
+    for module in modules:
+        if module.name in CLI_ONLY:
+            continue
+        for line, text in _messages(module):
+            for flag in re.findall(r"--([a-z][a-z-]*)", text):
+                name = flag.removeprefix("no-").replace("-", "_")
+                # --a-topic / --b-frames: read_stream's topic= / frames= per stream
+                names = {name, re.sub(r"^[ab]_", "", name)}
+                rest = re.sub(r"--[a-z][a-z-]*", "", text)
+                if not any(re.search(rf"\b{n}\b", rest) for n in names):
+                    bare.append(f"{module.relative_to(package)}:{line}: --{flag}")
+    assert bare == [], bare

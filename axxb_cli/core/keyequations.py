@@ -32,7 +32,7 @@ from axxb_cli.core.likelihood import (
     likelihood_joint,
     refine_free_angle,
 )
-from axxb_cli.errors import DegenerateMotionError, UsageError
+from axxb_cli.errors import INVERSIONS, DegenerateMotionError, UsageError, both_spellings
 
 #: Relative eigen-gap of a rotation covariance block below which R_X is undefined (refused).
 EIGENGAP_REFUSE = 1e-6
@@ -306,7 +306,7 @@ def solve_key_equations_joint(
                 f"the streams do not fit AX = XB well: the rotation covariance spectra of A "
                 f"and B differ by {mismatch:.0%} (Eq. 18 makes them equal; threshold "
                 f"{SPECTRUM_MISMATCH_WARN:.0%}); check the stream choice, "
-                "--invert-a/--invert-b, noise and outliers"
+                f"{INVERSIONS}, noise and outliers"
             )
         # Stable sort by the Eq. (17) rotation cost, ties broken by translation cost.
         order = sorted(range(len(rots)), key=rots.__getitem__)
@@ -356,7 +356,8 @@ def solve_key_equations_joint(
                     warnings[p].append(
                         "the likelihood fit of Eq. (18) is undefined: a motion covariance "
                         "is (nearly) singular (motions without spread in some direction), "
-                        "so X comes from the paper's Eqs. (20b)-(21) as with --fit paper"
+                        "so X comes from the paper's Eqs. (20b)-(21) as with "
+                        f"{both_spellings('fit', 'paper')}"
                     )
         # gaps below EIGENGAP_WARN (and so its warning) with Eq. (21) noisy in the pair
         # (the rotation spectra's mismatch is zero on exact data, for every mean, while J
@@ -395,7 +396,7 @@ def solve_key_equations_joint(
                 "the angle about the distinct eigenvector, which Eqs. (19)-(21) leave "
                 "(nearly) free, was fitted by the likelihood of Eq. (18): R_X turned by "
                 f"{np.degrees(refined.moved_rad):.2f} deg from the Eq. (21) choice "
-                "(--fit paper keeps it)"
+                f"({both_spellings('fit', 'paper')} keeps it)"
             )
     else:
         t = (Q_a @ candidate_du()[np.arange(k), picks][:, :, None])[:, :, 0]
@@ -453,7 +454,7 @@ def _covariance_warning(residual: float) -> str:
     return (
         "the key equation Ad(X^-1) Sigma_A Ad^T(X^-1) = Sigma_B (Eq. 18) is not satisfied: "
         f"its relative covariance residual is {residual:.2f} (threshold "
-        f"{COVARIANCE_RESIDUAL_WARN:g}); check --invert-a/--invert-b, the stream choice "
+        f"{COVARIANCE_RESIDUAL_WARN:g}); check {INVERSIONS}, the stream choice "
         "and the noise"
     )
 

@@ -19,7 +19,7 @@ from axxb_cli.core.keyequations import (
 )
 from axxb_cli.core.likelihood import DEFAULT_FIT
 from axxb_cli.core.result import Result
-from axxb_cli.errors import DegenerateMotionError
+from axxb_cli.errors import INVERSIONS, DegenerateMotionError, both_spellings
 
 #: corresponding pairs with 0.1 rad noise stay below 0.26, scrambled ones give 1.1-2.0.
 KRONECKER_RESIDUAL_WARN_RAD = 0.5
@@ -36,7 +36,8 @@ def _kronecker_warnings(metrics: dict[str, float]) -> list[str]:
         out.append(
             f"kronecker: the pairs do not fit A_i X = X B_i: RMS rotation residual "
             f"{np.degrees(rms):.1f} deg (threshold {np.degrees(KRONECKER_RESIDUAL_WARN_RAD):.1f}"
-            " deg); the pairs do not correspond: check --max-dt and the clock offset, or "
+            f" deg); the pairs do not correspond: check {both_spellings('max_dt')} and the clock "
+            "offset, or "
             "use a batch method"
         )
     if metrics["spectrum_mismatch"] > SPECTRUM_MISMATCH_WARN:
@@ -44,7 +45,7 @@ def _kronecker_warnings(metrics: dict[str, float]) -> list[str]:
             f"the streams do not fit AX = XB well: the rotation covariance spectra of A "
             f"and B differ by {metrics['spectrum_mismatch']:.0%} (Eq. 18 makes them equal; "
             f"threshold {SPECTRUM_MISMATCH_WARN:.0%}); check the stream choice, "
-            "--invert-a/--invert-b, noise and outliers"
+            f"{INVERSIONS}, noise and outliers"
         )
     return out
 

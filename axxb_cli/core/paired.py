@@ -90,8 +90,8 @@ def _fit_warnings(metrics: dict[str, float], method: str) -> list[str]:
         return [
             f"{method}: the pairs do not fit A_i X = X B_i: RMS rotation residual "
             f"{np.degrees(rms):.1f} deg (threshold {np.degrees(KRONECKER_RESIDUAL_WARN_RAD):.1f}"
-            " deg); the pairs do not correspond: check --max-dt and the clock offset, or use "
-            "a batch method"
+            " deg); the pairs do not correspond: check --max-dt (max_dt) and the clock offset, or "
+            "use a batch method"
         ]
     return []
 

@@ -296,7 +296,7 @@ def estimate_offset(
     if peak < WEAK_CORRELATION:
         warnings.append(
             f"the angular speeds of the two streams correlate weakly (peak {peak:.2f}); "
-            "the clock offset may be wrong: check the result or pass --time-offset"
+            "the clock offset may be wrong: check the result or pass --time-offset (time_offset)"
         )
     if np.isfinite(second) and second > AMBIGUOUS_FRACTION * peak:
         warnings.append(
