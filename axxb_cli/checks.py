@@ -35,9 +35,35 @@ def _flag_change(stream: str, given: bool) -> str:
     return f"{verb} --invert-{stream} (invert_{stream}={not given})"
 
 
-def _fix_text(flip: tuple[bool, bool], given: tuple[bool, bool]) -> str:
+def _fix_text(flip: tuple[bool, bool], given: tuple[bool, bool], options: Any = None) -> str:
+    """The change that flips the inversions ``flip`` of those ``given``, in the options the
+    user gave: the setup words (``--setup`` / ``--b-measures``) when the rig was described
+    by them, else the raw ``--invert-a`` / ``--invert-b``."""
+    words = _setup_words(flip, given, options)
+    if words is not None:
+        return words
     parts = [_flag_change(s, g) for s, f, g in zip("ab", flip, given, strict=True) if f]
     return " and ".join(parts)
+
+
+def _fixed_setup(flip: tuple[bool, bool], given: tuple[bool, bool]) -> tuple[str, str]:
+    """(setup, b_measures) whose inversions are ``given`` flipped by ``flip``."""
+    invert_a, invert_b = given[0] != flip[0], given[1] != flip[1]
+    return ("eye-to-hand" if invert_a else "eye-in-hand"), ("target" if invert_b else "eye")
+
+
+def _setup_words(flip: tuple[bool, bool], given: tuple[bool, bool], options: Any) -> str | None:
+    """``use --setup eye-in-hand (setup='eye-in-hand') instead of eye-to-hand`` (and / or
+    ``--b-measures``), or None when the rig was not described by the setup words."""
+    if options is None or getattr(options, "setup", None) is None:
+        return None
+    setup, measures = _fixed_setup(flip, given)
+    parts = []
+    if setup != options.setup:
+        parts.append(f"{both_spellings('setup', setup)} instead of {options.setup}")
+    if measures != options.b_measures:
+        parts.append(f"{both_spellings('b_measures', measures)} instead of {options.b_measures}")
+    return "use " + " and ".join(parts)
 
 
 def _deg(value: float) -> str:
@@ -117,7 +143,7 @@ def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None =
                 f"B's poses are given in a camera frame ({reference}: a detector's pose of "
                 "what the camera sees) and are not inverted, so X is the pose of the observed "
                 "target or marker, not of the camera; for the camera's pose "
-                f"{_fix_text((True, True), given)} (fits alike: docs/conventions.md)"
+                f"{_fix_text((True, True), given, options)} (fits alike: docs/conventions.md)"
             )
         return dataclasses.replace(
             streams, warnings=warnings, sections={**streams.sections, SECTION: section}
@@ -135,19 +161,25 @@ def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None =
         f"threshold {orientation.MISTAKE_RATIO:g} x"
     )
     alternative = (
-        f"{_fix_text(other, given)} fits alike but solves the dual problem (its X relates "
+        f"{_fix_text(other, given, options)} fits alike but solves the dual problem (its X "
+        "relates "
         "the streams' other frames: docs/conventions.md)"
     )
     section["best"] = {"invert_a": fixed[0], "invert_b": fixed[1]}
     if options.orient == "auto" and redo is not None:
         # the setup words set the inversions: the fix replaces them by the raw choice
-        redone = redo(
-            options.replace(setup=None, b_measures=None, invert_a=fixed[0], invert_b=fixed[1])
-        )
+        if options.setup is not None:  # the setup words that fit, as the user described it
+            setup, measures = _fixed_setup(flip, given)
+            fixed_options = options.replace(
+                setup=setup, b_measures=measures, invert_a=False, invert_b=False
+            )
+        else:
+            fixed_options = options.replace(invert_a=fixed[0], invert_b=fixed[1])
+        redone = redo(fixed_options)
         section["applied"] = True
         message = (
             f"orient auto: the inversions as given do not fit the data; applied: "
-            f"{_fix_text(flip, given)} ({numbers}); {alternative}; put the flag in your "
+            f"{_fix_text(flip, given, options)} ({numbers}); {alternative}; put it in your "
             "command"
         )
         return dataclasses.replace(
@@ -156,7 +188,8 @@ def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None =
             sections={**redone.sections, SECTION: section},
         )
     message = (
-        f"the poses are the wrong way round for AX = XB: {_fix_text(flip, given)} fits far "
+        f"the poses are the wrong way round for AX = XB: {_fix_text(flip, given, options)} "
+        "fits far "
         f"better ({numbers}), so X as given is wrong; {alternative}; --orient auto "
         "(orient='auto') applies the first"
     )
@@ -223,7 +256,7 @@ def _quat_order_step(
     also = ""
     if best.flip[0] != best.flip[1]:
         flip = orientation.preferred_fix(given, _reference_frame(streams.b))
-        also = f"; then also {_fix_text(flip, given)}"
+        also = f"; then also {_fix_text(flip, given, streams.options)}"
     read_with = " and ".join(f"{flag} ({keyword})" for flag, keyword in fixes)
     message = (
         f"the quaternions are read in the wrong component order: {' and '.join(what)}; read "

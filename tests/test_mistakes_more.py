@@ -344,3 +344,66 @@ def test_library_messages_name_options_with_their_keywords() -> None:
                 if not any(re.search(rf"\b{n}\b", rest) for n in names):
                     bare.append(f"{module.relative_to(package)}:{line}: --{flag}")
     assert bare == [], bare
+
+
+# ---------------------------------------------------------------- two cameras, setup words
+
+
+def test_inspect_with_two_cameras_lists_both_and_how_to_choose(
+    realistic_logs: dict[str, Any],
+) -> None:
+    recs = realistic_logs["bag"]
+    path = recs["eye_in_hand"].path
+    result = run_cli("inspect", path)
+    assert result.exit_code == 0, result.stderr
+    text = result.stdout
+    assert "suggested: " not in text  # no guess
+    assert "2 camera topics" in text and "choose it with --b-topic" in text
+    commands = [line.split(": ", 1)[1] for line in text.splitlines() if "axxb solve" in line]
+    for setup, rec in recs.items():
+        words = "eye-in-hand" if setup == "eye_in_hand" else "eye-to-hand"
+        right = f"--b-topic {rec.topic} --setup {words} --b-measures target"
+        assert any(c.endswith(right) for c in commands), (right, commands)
+    data = json.loads(run_cli("inspect", path, "--json").stdout)
+    choices = data["calibration"]["suggested"]["choices"]
+    assert sorted(c["b"] for c in choices) == sorted(f"--b-topic {r.topic}" for r in recs.values())
+    # each camera's right command (from the list) solves to its own X
+    for setup, rec in recs.items():
+        [choice] = [c for c in choices if c["b"] == f"--b-topic {rec.topic}"]
+        command = choice["eye_in_hand" if setup == "eye_in_hand" else "eye_to_hand"]
+        args = command.split()[2:]  # drop "axxb solve"
+        solved = run_cli("solve", *args, "--bootstrap", "0", "--format", "json")
+        assert solved.exit_code == 0, solved.stderr
+        assert x_error_deg(np.asarray(json.loads(solved.stdout)["X"]), rec.X) < 1.0
+
+
+@pytest.mark.parametrize(
+    ("setup", "words", "fix"),
+    [
+        # a detector's target-in-camera poses described as the camera's pose
+        ("eye_in_hand", ["--setup", "eye-in-hand", "--b-measures", "eye"],
+         "use --b-measures target (b_measures='target') instead of eye"),
+        # the hand's camera described as a fixed one
+        ("eye_in_hand", ["--setup", "eye-to-hand", "--b-measures", "target"],
+         "use --setup eye-in-hand (setup='eye-in-hand') instead of eye-to-hand"),
+        ("eye_to_hand", ["--setup", "eye-in-hand", "--b-measures", "target"],
+         "use --setup eye-to-hand (setup='eye-to-hand') instead of eye-in-hand"),
+    ],
+)  # fmt: skip
+def test_orientation_hint_names_the_setup_words_used(
+    realistic_logs: dict[str, Any], setup: str, words: list[str], fix: str
+) -> None:
+    rec = realistic_logs["bag"][setup]
+    args = [rec.path, "--a-frames", HAND_FRAMES, "--b-topic", rec.topic, *words]
+    result, data = _solve_json(*args)
+    assert result.exit_code == 3, result.stderr
+    [reason] = [r["reason"] for r in data["verdict_reasons"] if r["check"] == "orientation"]
+    assert reason.startswith(f"the poses are the wrong way round for AX = XB: {fix} fits far")
+    assert "--invert" not in reason
+    # --orient auto applies it as setup words: the meaning describes the right rig
+    auto, fixed = _solve_json(*args, "--orient", "auto")
+    assert auto.exit_code == 0, auto.stderr
+    assert f"applied: {fix}" in auto.stderr
+    right = "eye-in-hand" if setup == "eye_in_hand" else "eye-to-hand"
+    assert fixed["meaning"]["setup"] == right and fixed["meaning"]["b_measures"] == "target"
+    assert x_error_deg(np.asarray(fixed["X"]), rec.X) < 1.0

@@ -193,14 +193,12 @@ def calibration_details(path: str, description: Mapping[str, Any]) -> dict[str, 
                 entry["error"] = " ".join(str(err).split())
         out["a_chain"] = entry
     candidates = [t for t in topics if "error" not in t and "skipped" not in t]
-    candidates.sort(
-        key=lambda t: (
-            _words(t["name"], _B_WORDS) or _words(t.get("frame_id"), _EYE_WORDS),
-            t.get("count", 0),
-        ),
-        reverse=True,
-    )
-    if chain and candidates:
+    candidates.sort(key=lambda t: (_b_like(t), t.get("count", 0)), reverse=True)
+    cameras = [t for t in candidates if _b_like(t)]
+    if chain and len(cameras) >= 2:
+        # several cameras: which one is B (and on the hand or fixed) is the user's to say
+        out["suggested"] = _camera_choices(path, chain, cameras)
+    elif chain and candidates:
         b = candidates[0]
         target_in_camera = _words(b.get("frame_id"), _EYE_WORDS)
         measures = "target" if target_in_camera else "eye"
@@ -226,6 +224,39 @@ def calibration_details(path: str, description: Mapping[str, Any]) -> dict[str, 
             "command": f"axxb solve {path} --a-topic {a['name']} --b-topic {b['name']}",
         }
     return out
+
+
+def _b_like(topic: Mapping[str, Any]) -> bool:
+    """A topic that looks like B: a detection by its name, or in a camera frame."""
+    return _words(topic["name"], _B_WORDS) or _words(topic.get("frame_id"), _EYE_WORDS)
+
+
+def _camera_choices(path: str, chain: str, cameras: list[dict[str, Any]]) -> dict[str, Any]:
+    """The suggestion for a log with several camera topics: one command per camera and
+    setup, and how to choose (nothing in the log says which camera is on the hand)."""
+    choices = []
+    for camera in cameras:
+        measures = "target" if _words(camera.get("frame_id"), _EYE_WORDS) else "eye"
+        base = f"axxb solve {path} --a-frames {chain} --b-topic {camera['name']}"
+        choices.append(
+            {
+                "b": f"--b-topic {camera['name']}",
+                "frame_id": camera.get("frame_id"),
+                "b_measures": measures,
+                "eye_in_hand": f"{base} --setup eye-in-hand --b-measures {measures}",
+                "eye_to_hand": f"{base} --setup eye-to-hand --b-measures {measures}",
+            }
+        )
+    names = ", ".join(c["name"] for c in cameras)
+    return {
+        "a": f"--a-frames {chain}",
+        "choices": choices,
+        "how_to_choose": (
+            f"{len(cameras)} camera topics ({names}): the log does not say which one is B; "
+            "choose it with --b-topic, and --setup eye-in-hand for the camera on the gripper "
+            "or --setup eye-to-hand for a camera fixed in the cell"
+        ),
+    }
 
 
 def _gaps(entry: Mapping[str, Any]) -> str:
@@ -285,7 +316,15 @@ def format_calibration(details: Mapping[str, Any]) -> str:
             f"{chain['as_a']}\n"
         )
     suggested = details.get("suggested")
-    if suggested:
+    if suggested and "choices" in suggested:
+        text += f"\n{suggested['how_to_choose']}:\n"
+        for choice in suggested["choices"]:
+            text += (
+                f"  {choice['b']} (frame_id {choice.get('frame_id') or '-'}):\n"
+                f"    camera on the gripper: {choice['eye_in_hand']}\n"
+                f"    camera fixed:          {choice['eye_to_hand']}\n"
+            )
+    elif suggested:
         text += f"\nsuggested: {suggested['command']}\n"
         if "why_b_measures" in suggested:
             text += (
