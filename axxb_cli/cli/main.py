@@ -1,7 +1,8 @@
 """The ``axxb`` console-script entry point (``axxb = axxb_cli.cli.main:main``).
 
 Exit codes: 0 success; 1 a data, solver or output error (one line ``axxb: error: ...`` on
-stderr, no traceback unless ``--debug``); 2 a usage error (reported by click); 130 when
+stderr, no traceback unless ``--debug``); 2 a usage error (reported by click); 3 ``solve``:
+an answer written in full whose verdict ``--fail-on`` refuses (default: unusable); 130 when
 interrupted (Ctrl-C), with no partial output. An unexpected exception is reported as an
 internal error on one line with a hint to rerun with ``--debug``.
 
