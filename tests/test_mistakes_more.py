@@ -142,6 +142,10 @@ def test_fail_on_exit_status(csv_recording: dict[str, Any], tmp_path: Path) -> N
     assert refused.exit_code == 3, refused.stderr
     written = json.loads(out.read_text())
     assert written["verdict"] == "unusable" and len(written["X"]) == 4
+    # the forgotten inversion (not the quaternion order, which is right here) is named
+    [reason] = [r["reason"] for r in written["verdict_reasons"] if r["check"] == "orientation"]
+    assert "add --invert-b (invert_b=True) fits far better" in reason
+    assert "quat_order" not in written["orientation"]
     kept = run_cli("solve", hand, eye, "--bootstrap", "0", "--fail-on", "never", "--format", "json")
     assert kept.exit_code == 0, kept.stderr
     assert json.loads(kept.stdout)["verdict"] == "unusable"

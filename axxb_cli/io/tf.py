@@ -126,11 +126,11 @@ TF_FIELDS = (
 )
 
 
-def _message_at(k: int, stamps: np.ndarray | None) -> str:
-    """``message <k>`` with its stamp when known."""
+def _stamp_text(k: int, stamps: np.ndarray | None) -> str:
+    """`` at stamp <t> s`` for message ``k`` when its stamp is known, else ``""``."""
     if stamps is not None and k < len(stamps) and np.isfinite(stamps[k]):
-        return f"message {k} (stamp {float(stamps[k]):.9f} s)"
-    return f"message {k}"
+        return f" at stamp {float(stamps[k]):.9f} s"
+    return ""
 
 
 def poses_from_rows(
@@ -155,15 +155,15 @@ def poses_from_rows(
     bad = ~finite | ~(np.abs(norms - 1.0) <= QUAT_NORM_TOLERANCE)
     if np.any(bad):
         k = int(np.flatnonzero(bad)[0])
-        at = _message_at(k, stamps)
+        at = _stamp_text(k, stamps)
         if not finite[k]:
             column = int(np.flatnonzero(~np.isfinite(rows[k]))[0])
             raise AxxbError(
-                f"{where}: {at} has a non-finite {fields[column]} ({rows[k, column]}); the log "
-                "may be damaged, or the publisher wrote an invalid pose"
+                f"{where}: message {k} has a non-finite {fields[column]} ({rows[k, column]}){at}; "
+                "the log may be damaged, or the publisher wrote an invalid pose"
             )
         raise AxxbError(
-            f"{where}: {at} has a quaternion of norm {norms[k]:.6g} (expected unit "
+            f"{where}: message {k} has a quaternion of norm {norms[k]:.6g}{at} (expected unit "
             f"quaternions, tolerance {QUAT_NORM_TOLERANCE}); the log may be damaged or the "
             "poses are not rotations"
         )
@@ -171,9 +171,9 @@ def poses_from_rows(
     if far.size:
         k = int(far[0])
         column = int(np.flatnonzero(~(np.abs(rows[k, :3]) <= MAX_POSITION))[0])
-        at = _message_at(k, stamps)
+        at = _stamp_text(k, stamps)
         raise AxxbError(
-            f"{where}: {at} has {fields[column]} = {rows[k, column]:.6g}, beyond "
+            f"{where}: message {k} has {fields[column]} = {rows[k, column]:.6g}{at}, beyond "
             f"{MAX_POSITION:g} in magnitude; check the length unit, or the log is damaged"
         )
     off = np.abs(norms - 1.0) > 1e-6
