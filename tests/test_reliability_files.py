@@ -224,7 +224,8 @@ def test_quaternion_slightly_off_is_normalised_with_a_warning(
     data = pose_rows(40, seed=2)
     data[3, 4:] *= 1.005  # | |q| - 1 | = 5e-3: between the silent and the reject tolerance
     slightly = write_rows(tmp_path / "slightly.csv", data)
-    result = run_cli("solve", slightly, good, "--format", "json")
+    # about the reader's warning: the unrelated random streams' verdict is not the point
+    result = run_cli("solve", slightly, good, "--format", "json", "--fail-on", "never")
     out = json_output(result)
     note = [w for w in out["warnings"] if "quaternion(s)" in w]
     assert len(note) == 1 and "line 5" in note[0] and str(slightly) in note[0], out["warnings"]
@@ -272,14 +273,16 @@ def test_timestamps_going_backwards_are_sorted_with_a_warning(tmp_path: Path, go
     # time goes back after line 11
     back = write_rows(tmp_path / "back.csv", shuffled)
     ordered = write_rows(tmp_path / "ordered.csv", data)
-    result = run_cli("solve", back, good, "--format", "json")
+    result = run_cli("solve", back, good, "--format", "json", "--fail-on", "never")
     out = json_output(result)
     sorted_note = [w for w in out["warnings"] if "backwards" in w]
     assert len(sorted_note) == 1, out["warnings"]
     assert str(back) in sorted_note[0] and "first on line 12" in sorted_note[0]
     assert "sorted" in sorted_note[0]
     assert f"axxb: warning: {sorted_note[0]}" in stderr_lines(result.stderr)
-    reference = json_output(run_cli("solve", ordered, good, "--format", "json"))
+    reference = json_output(
+        run_cli("solve", ordered, good, "--format", "json", "--fail-on", "never")
+    )
     np.testing.assert_array_equal(out["X"], reference["X"])  # sorting restores the data
 
 
@@ -287,7 +290,7 @@ def test_duplicate_timestamps_are_dropped_with_a_warning(tmp_path: Path, good: P
     data = pose_rows(40, seed=2)
     data[6, 0] = data[5, 0]
     dup = write_rows(tmp_path / "dup.csv", data)
-    out = json_output(run_cli("solve", dup, good, "--format", "json"))
+    out = json_output(run_cli("solve", dup, good, "--format", "json", "--fail-on", "never"))
     note = [w for w in out["warnings"] if "repeating an earlier timestamp" in w]
     assert len(note) == 1 and "line 8" in note[0], out["warnings"]
     assert out["inputs"]["a"]["samples"] == 39

@@ -61,9 +61,11 @@ def damaged_copy(good: Path, tmp_path: Path, data: bytes, stem: str) -> Path:
 
 
 def _solve_pose_topic(path: Path, guard: OutputGuard):
+    # about reading damaged logs: an answer is written whatever its verdict (exit 0)
     return run_cli(
-        "solve", path, path, "--a-topic", "/pose", "--b-frames", "world:tool", "-o", guard.path
-    )
+        "solve", path, path, "--a-topic", "/pose", "--b-frames", "world:tool", "-o", guard.path,
+        "--fail-on", "never",
+    )  # fmt: skip
 
 
 # --------------------------------------------------------------------------- damage

@@ -9,6 +9,7 @@ Every case goes through `axxb solve` and checks exit code, message and output fi
 
 from __future__ import annotations
 
+import json
 import re
 from pathlib import Path
 
@@ -271,10 +272,14 @@ def test_inverted_eye_poses_are_never_silent(tmp_path: Path, truth: np.ndarray, 
     t = np.arange(60.0)
     hand = write_poses(tmp_path / "hand.csv", P, t)
     eye_inverted = write_poses(tmp_path / "target_in_camera.csv", se3.inverse(P @ truth), t)
-    auto = json_output(run_cli("solve", hand, eye_inverted, "--format", "json"))
-    assert auto["warnings"] and auto["verdict"] != "ok"  # the default is not silent either
+    # the forgotten inversion: written in full, verdict unusable, exit status 3
+    auto_run = run_cli("solve", hand, eye_inverted, "--format", "json")
+    assert auto_run.exit_code == 3, auto_run.stderr
+    auto = json.loads(auto_run.stdout)
+    assert auto["warnings"] and auto["verdict"] == "unusable"  # the default is not silent
     result = run_cli("solve", hand, eye_inverted, "--format", "json", "--method", "batch")
-    out = json_output(result)
+    assert result.exit_code == 3, result.stderr
+    out = json.loads(result.stdout)
     assert_rigid(out["X"])
     assert (
         out["metrics"]["spectrum_mismatch"] < 1e-6
