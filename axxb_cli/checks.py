@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from axxb_cli.core.stream import PoseStream
-from axxb_cli.errors import AxxbError, UsageError, both_spellings
+from axxb_cli.errors import AxxbError, UsageError, both_spellings, flag_option
 from axxb_cli.pipeline import Prepared
 from axxb_cli.verdict import Finding
 
@@ -35,9 +35,35 @@ def _flag_change(stream: str, given: bool) -> str:
     return f"{verb} --invert-{stream} (invert_{stream}={not given})"
 
 
-def _fix_text(flip: tuple[bool, bool], given: tuple[bool, bool]) -> str:
+def _fix_text(flip: tuple[bool, bool], given: tuple[bool, bool], options: Any = None) -> str:
+    """The change that flips the inversions ``flip`` of those ``given``, in the options the
+    user gave: the setup words (``--setup`` / ``--b-measures``) when the rig was described
+    by them, else the raw ``--invert-a`` / ``--invert-b``."""
+    words = _setup_words(flip, given, options)
+    if words is not None:
+        return words
     parts = [_flag_change(s, g) for s, f, g in zip("ab", flip, given, strict=True) if f]
     return " and ".join(parts)
+
+
+def _fixed_setup(flip: tuple[bool, bool], given: tuple[bool, bool]) -> tuple[str, str]:
+    """(setup, b_measures) whose inversions are ``given`` flipped by ``flip``."""
+    invert_a, invert_b = given[0] != flip[0], given[1] != flip[1]
+    return ("eye-to-hand" if invert_a else "eye-in-hand"), ("target" if invert_b else "eye")
+
+
+def _setup_words(flip: tuple[bool, bool], given: tuple[bool, bool], options: Any) -> str | None:
+    """``use --setup eye-in-hand (setup='eye-in-hand') instead of eye-to-hand`` (and / or
+    ``--b-measures``), or None when the rig was not described by the setup words."""
+    if options is None or getattr(options, "setup", None) is None:
+        return None
+    setup, measures = _fixed_setup(flip, given)
+    parts = []
+    if setup != options.setup:
+        parts.append(f"{both_spellings('setup', setup)} instead of {options.setup}")
+    if measures != options.b_measures:
+        parts.append(f"{both_spellings('b_measures', measures)} instead of {options.b_measures}")
+    return "use " + " and ".join(parts)
 
 
 def _deg(value: float) -> str:
@@ -91,6 +117,7 @@ def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None =
     options = streams.options
     if streams.kind != "poses":
         return streams
+    refuse_still(streams.a, streams.b)
     given = (bool(options.invert_a), bool(options.invert_b))
     try:
         max_dt = sync_max_dt(streams)
@@ -105,6 +132,9 @@ def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None =
         fit=options.fit,
     )
     section = _section(test, given, options.orient)
+    misread = _quat_order_step(streams, given, max_dt, section)
+    if misread is not None:
+        return misread
     if not test.mistaken:
         warnings = list(streams.warnings)
         reference = _reference_frame(streams.b)
@@ -113,7 +143,7 @@ def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None =
                 f"B's poses are given in a camera frame ({reference}: a detector's pose of "
                 "what the camera sees) and are not inverted, so X is the pose of the observed "
                 "target or marker, not of the camera; for the camera's pose "
-                f"{_fix_text((True, True), given)} (fits alike: docs/conventions.md)"
+                f"{_fix_text((True, True), given, options)} (fits alike: docs/conventions.md)"
             )
         return dataclasses.replace(
             streams, warnings=warnings, sections={**streams.sections, SECTION: section}
@@ -131,19 +161,25 @@ def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None =
         f"threshold {orientation.MISTAKE_RATIO:g} x"
     )
     alternative = (
-        f"{_fix_text(other, given)} fits alike but solves the dual problem (its X relates "
+        f"{_fix_text(other, given, options)} fits alike but solves the dual problem (its X "
+        "relates "
         "the streams' other frames: docs/conventions.md)"
     )
     section["best"] = {"invert_a": fixed[0], "invert_b": fixed[1]}
     if options.orient == "auto" and redo is not None:
         # the setup words set the inversions: the fix replaces them by the raw choice
-        redone = redo(
-            options.replace(setup=None, b_measures=None, invert_a=fixed[0], invert_b=fixed[1])
-        )
+        if options.setup is not None:  # the setup words that fit, as the user described it
+            setup, measures = _fixed_setup(flip, given)
+            fixed_options = options.replace(
+                setup=setup, b_measures=measures, invert_a=False, invert_b=False
+            )
+        else:
+            fixed_options = options.replace(invert_a=fixed[0], invert_b=fixed[1])
+        redone = redo(fixed_options)
         section["applied"] = True
         message = (
             f"orient auto: the inversions as given do not fit the data; applied: "
-            f"{_fix_text(flip, given)} ({numbers}); {alternative}; put the flag in your "
+            f"{_fix_text(flip, given, options)} ({numbers}); {alternative}; put it in your "
             "command"
         )
         return dataclasses.replace(
@@ -152,7 +188,8 @@ def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None =
             sections={**redone.sections, SECTION: section},
         )
     message = (
-        f"the poses are the wrong way round for AX = XB: {_fix_text(flip, given)} fits far "
+        f"the poses are the wrong way round for AX = XB: {_fix_text(flip, given, options)} "
+        "fits far "
         f"better ({numbers}), so X as given is wrong; {alternative}; --orient auto "
         "(orient='auto') applies the first"
     )
@@ -162,6 +199,155 @@ def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None =
         warnings=[*streams.warnings, message],
         findings=[*streams.findings, finding],
         sections={**streams.sections, SECTION: section},
+    )
+
+
+def _is_quaternion_csv(stream: PoseStream) -> bool:
+    """A CSV stream of quaternion rows (EuRoC and matrix rows name their components)."""
+    return stream.msgtype == "csv"
+
+
+def _order_words(order: str) -> str:
+    return " ".join(order)
+
+
+def _quat_order_step(
+    streams: Prepared, given: tuple[bool, bool], max_dt: float, section: dict[str, Any]
+) -> Prepared | None:
+    """The quaternion-order check (:func:`axxb_cli.core.orientation.check_quat_order`) on
+    CSV streams: the prepared streams with a warning and an ``unusable`` finding when
+    another component order fits far better, else None."""
+    from axxb_cli.core import orientation
+
+    csv = (_is_quaternion_csv(streams.a), _is_quaternion_csv(streams.b))
+    if not any(csv) or not streams.trajectories:
+        return None
+    try:
+        test = orientation.check_quat_order(streams.a, streams.b, max_dt, given, csv)
+    except AxxbError:
+        return None
+    if not test.mistaken:
+        return None
+    best, as_read = test.best, test.given
+    fixes: list[tuple[str, str]] = []
+    what: list[str] = []
+    for label, stream, order in zip("AB", (streams.a, streams.b), best.orders, strict=True):
+        if order is None:
+            continue
+        other = "xyzw" if order == "wxyz" else "wxyz"
+        what.append(
+            f"{label} ({stream.source}) looks stored {_order_words(order)} but was read as "
+            f"{_order_words(other)}"
+        )
+        # --quat-order applies to every CSV input: per stream when only one is misread
+        per_stream = all(csv) and best.orders[0] != best.orders[1]
+        flag = flag_option(f"{label.lower()}_quat_order" if per_stream else "quat_order", order)
+        keyword = f"read_stream(..., quat_order='{order}')"
+        if fixes and fixes[-1][0] == flag:  # both streams misread alike: one flag
+            fixes[-1] = (flag, f"{keyword} for A and B")
+        else:
+            fixes.append((flag, f"{keyword} for {label}"))
+    numbers = (
+        f"median time-aligned translation residual {100 * best.translation:.1f} % of the "
+        f"motions' translation against {100 * as_read.translation:.1f} % as read, rotation "
+        f"{_deg(best.rotation)} against {_deg(as_read.rotation)}; threshold "
+        f"{orientation.QUAT_MISTAKE_RATIO:g} x"
+    )
+    also = ""
+    if best.flip[0] != best.flip[1]:
+        flip = orientation.preferred_fix(given, _reference_frame(streams.b))
+        also = f"; then also {_fix_text(flip, given, streams.options)}"
+    read_with = " and ".join(f"{flag} ({keyword})" for flag, keyword in fixes)
+    message = (
+        f"the quaternions are read in the wrong component order: {' and '.join(what)}; read "
+        f"that way the pairs fit AX = XB far better ({numbers}), so X as given is wrong "
+        "(an inversion cannot fix it, nor --orient auto (orient='auto')); read with "
+        f"{read_with}{also}"
+    )
+    section["quat_order"] = {
+        "mistaken": True,
+        "best": {"a": best.orders[0], "b": best.orders[1]},
+        "translation_residual": orientation.finite_or_none(best.translation),
+        "translation_residual_as_read": orientation.finite_or_none(as_read.translation),
+    }
+    finding = Finding(check="orientation", level="unusable", reason=message)
+    return dataclasses.replace(
+        streams,
+        warnings=[*streams.warnings, message],
+        findings=[*streams.findings, finding],
+        sections={**streams.sections, SECTION: section},
+    )
+
+
+# --------------------------------------------------------------------------- still streams
+
+#: A pose stream whose rotations all stay within this angle (deg) of its median pose over
+#: the time both streams cover does not move for AX = XB (a hand-eye recording turns by
+#: tens of degrees; a static detector's noise is a fraction of a degree).
+STILL_ROTATION_DEG = 1.0
+#: ... when the other stream turns at least this many times as far, or does not move either.
+STILL_RATIO = 10.0
+
+
+def motion_range(stream: PoseStream, start: float, end: float) -> tuple[float, float]:
+    """(rotation range in deg, translation range) of the poses within ``start`` ..
+    ``end``: the largest angle and distance from the sample nearest the middle."""
+    import numpy as np
+
+    from axxb_cli.core import se3
+
+    keep = (stream.t >= start) & (stream.t <= end)
+    poses = stream.poses[keep] if keep.any() else stream.poses
+    if poses.shape[0] == 0:
+        return 0.0, 0.0
+    middle = poses[poses.shape[0] // 2]
+    relative = np.swapaxes(middle[:3, :3], 0, 1)[None] @ poses[:, :3, :3]
+    angles = se3.rotation_angle(relative)
+    distances = np.linalg.norm(poses[:, :3, 3] - middle[:3, 3], axis=1)
+    return float(np.degrees(np.max(angles))), float(np.max(distances))
+
+
+def refuse_still(a: PoseStream, b: PoseStream) -> None:
+    """DegenerateMotionError naming the stream that does not move (a static topic or
+    frame chosen by mistake), with both streams' ranges, instead of "0 motions"."""
+    from axxb_cli.errors import DegenerateMotionError
+
+    if len(a) == 0 or len(b) == 0:
+        return
+    start, end = max(a.t[0], b.t[0]), min(a.t[-1], b.t[-1])
+    if end <= start:
+        start, end = -math.inf, math.inf
+    ranges = {label: motion_range(s, start, end) for label, s in (("A", a), ("B", b))}
+    rotation = {label: r[0] for label, r in ranges.items()}
+    still = [label for label in "AB" if rotation[label] < STILL_ROTATION_DEG]
+    if not still:
+        return
+    if len(still) == 1:
+        other = "B" if still[0] == "A" else "A"
+        if rotation[other] < STILL_RATIO * max(rotation[still[0]], 1e-9):
+            return
+    streams = {"A": a, "B": b}
+
+    def described(label: str) -> str:
+        turn, shift = ranges[label]
+        return (
+            f"{label} ({streams[label].name}) turns by {turn:.3g} deg at most and moves by "
+            f"{shift:.3g} (input unit)"
+        )
+
+    moving = [label for label in "AB" if label not in still]
+    contrast = f", while {described(moving[0])}" if moving else ""
+    subject = " and ".join(f"stream {label}" for label in still)
+    verb = "does" if len(still) == 1 else "do"
+    sources = sorted({streams[label].source for label in still if streams[label].source})
+    inspect = (
+        " with " + " and ".join(f"`axxb inspect {source}`" for source in sources) if sources else ""
+    )
+    raise DegenerateMotionError(
+        f"{subject} {verb} not move: {'; '.join(described(label) for label in still)} over the "
+        f"time both streams cover{contrast}; AX = XB needs both to follow the same rigid "
+        f"motion: a static topic or frame pair chosen by mistake? Check the topics and "
+        f"frames{inspect}"
     )
 
 
