@@ -94,8 +94,8 @@ def fit_paired(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The paired answer (X, Y) on pose pairs: consensus on stations (``robust``), the
     closed form, and with ``refine`` the least-squares refinement of X and Y."""
-    from axxb_cli.core.paired import refine_station_poses
     from axxb_cli.core.refine import refine_poses
+    from axxb_cli.core.stations import refine_stations
     from axxb_cli.pairs import closed_form
 
     keep = np.ones(P.shape[0], dtype=bool)
@@ -109,7 +109,7 @@ def fit_paired(
             if refined.success and np.isfinite(refined.X).all():
                 X, Y = refined.X, refined.Y
         else:
-            X_s, Y_s, info = refine_station_poses(P[keep], Q[keep], X, Y)
+            X_s, Y_s, info = refine_stations(P[keep], Q[keep], X, Y)
             if info["success"] and np.isfinite(X_s).all():
                 X, Y = X_s, Y_s
     return X, Y

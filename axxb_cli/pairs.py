@@ -12,8 +12,9 @@ as :func:`axxb_cli.core.motions.pair_by_time`). :func:`solve_pairs` then
    :func:`axxb_cli.core.solvers.solve`, which checks the rotation-axis spread);
 3. refines (``refine``, default on): sampled trajectories by
    :func:`axxb_cli.core.refine.refine_streams` (X, Y and the clock offset, which is added
-   to the sync step's), stations by :func:`axxb_cli.core.paired.refine_station_poses`
-   (X and Y, residuals in the eye frame with per-axis robust scales);
+   to the sync step's), stations (and recordings too short for the offset search) by
+   :func:`axxb_cli.core.stations.refine_stations` (X and Y, residuals in the eye frame
+   with per-axis scales: robust, then gross outliers left out and listed, then efficient);
 4. reports Y and the per-sample residuals of ``P_i X`` against ``Y Q_i``
    (:func:`residual_section`).
 
@@ -44,6 +45,13 @@ CONSENSUS_MAX_POSES = 120
 REFINE_MAX_SAMPLES = 1000
 #: Worst samples listed in the residual summary.
 WORST_SAMPLES = 5
+#: Fewer synchronous pose pairs than this are stations even when both streams pass the
+#: sampled-trajectory test (:func:`axxb_cli.core.sync.not_a_trajectory`): the stream
+#: refinement's offset search leaves out :data:`axxb_cli.core.refine.MAX_SHIFT_PERIODS`
+#: samples at each end and the clock sync cannot run on so few. Measured: 2-3 of 30 random
+#: sets of 10 stations pass that test by chance, and then lost the consensus and the
+#: refinement (with 20 % outliers X was 4-12 deg off).
+MIN_RECORDING_PAIRS = 30
 
 
 @dataclass
@@ -96,7 +104,9 @@ def pose_pairs(streams: Any) -> PosePairs:
     """The time-aligned pose pairs of prepared pose streams (:class:`pipeline.Prepared`).
 
     Raises SyncError when fewer than :data:`MIN_PAIRS` stamps find a partner within the
-    pairing tolerance (``max_dt``, default 0.05 s).
+    pairing tolerance (``max_dt``, default 0.05 s). Synchronous pairs fewer than
+    :data:`MIN_RECORDING_PAIRS` are stations (``trajectories`` False) whatever the
+    streams' sampled-trajectory test said.
     """
     from axxb_cli.core.motions import pair_by_time
 
@@ -115,7 +125,10 @@ def pose_pairs(streams: Any) -> PosePairs:
     sparse, dense = (a, b) if len(a) <= len(b) else (b, a)
     in_dense = np.isin(sparse.t, dense.t)
     synchronous = bool(np.mean(in_dense) >= SYNCHRONOUS_FRACTION)
-    return PosePairs(t, P, Q, synchronous, bool(streams.trajectories), dropped, max_dt)
+    trajectories = bool(streams.trajectories) and not (
+        synchronous and t.shape[0] < MIN_RECORDING_PAIRS
+    )
+    return PosePairs(t, P, Q, synchronous, trajectories, dropped, max_dt)
 
 
 # --------------------------------------------------------------------------- solving
@@ -175,7 +188,8 @@ def solve_pairs(
     from axxb_cli.core import consensus as consensus_mod
     from axxb_cli.core import refine as refine_mod
     from axxb_cli.core.motions import MotionSets
-    from axxb_cli.core.paired import poses_to_motions, refine_station_poses
+    from axxb_cli.core.paired import poses_to_motions
+    from axxb_cli.core.stations import REJECT_SIGMA, refine_stations
     from axxb_cli.core.sync import shift_stream
 
     warnings: list[str] = []
@@ -225,20 +239,26 @@ def solve_pairs(
     offset = 0.0
     if refine:
         try:
+            refined = None
             if pairs.trajectories:
-                refined = refine_mod.refine_streams(
-                    streams.a.t,
-                    streams.a.poses,
-                    streams.b.t,
-                    streams.b.poses,
-                    X,
-                    Y,
-                    0.0,
-                    max_samples=REFINE_MAX_SAMPLES,
-                )
-            else:
-                refined = None
-                X_s, Y_s, info = refine_station_poses(used.P, used.Q, X, Y)
+                try:
+                    refined = refine_mod.refine_streams(
+                        streams.a.t,
+                        streams.a.poses,
+                        streams.b.t,
+                        streams.b.poses,
+                        X,
+                        Y,
+                        0.0,
+                        max_samples=REFINE_MAX_SAMPLES,
+                    )
+                except ValueError as err:  # too short for the offset search
+                    notes.append(
+                        f"{method}: the clock offset is not refined ({err}); X and Y are "
+                        "refined on the pose pairs"
+                    )
+            if refined is None:
+                X_s, Y_s, info = refine_stations(used.P, used.Q, X, Y)
         except ValueError as err:
             warnings.append(f"{method}: refinement skipped: {err}")
             sections["refinement"] = {"applied": False, "error": str(err)}
@@ -247,15 +267,30 @@ def solve_pairs(
                 if info["success"] and np.isfinite(X_s).all():
                     X, Y = X_s, Y_s
                     sigma = np.asarray(info["sigma"])
+                    # samples the refinement left out as gross outliers (core.stations)
+                    dropped = np.flatnonzero(keep)[np.asarray(info["rejected"], dtype=int)]
+                    keep = keep.copy()
+                    keep[dropped] = False
                     sections["refinement"] = {
                         "applied": True,
                         "problem": "poses",
                         "loss": "huber",
+                        "scales": info["stage"],
                         "offset_s": None,
-                        "samples": len(used),
+                        "samples": len(used) - len(dropped),
                         "sigma_rotation_deg": np.degrees(sigma[:3]).tolist(),
                         "sigma_translation": sigma[3:].tolist(),
+                        "rejected_stamps": pairs.t[dropped].tolist(),
+                        "rejected_indices": dropped.tolist(),
                     }
+                    if len(dropped):
+                        stamps = ", ".join(f"{t:.6g}" for t in pairs.t[dropped][:8])
+                        more = " ..." if len(dropped) > 8 else ""
+                        notes.append(
+                            f"refinement: {len(dropped)} pose pairs left out as gross outliers "
+                            f"(a residual beyond {REJECT_SIGMA:g} noise scales; stamps "
+                            f"{stamps}{more})"
+                        )
                 else:
                     warnings.append(f"{method}: refinement did not converge ({info['message']})")
                     sections["refinement"] = {"applied": False, "error": info["message"]}

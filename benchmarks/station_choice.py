@@ -2,6 +2,13 @@
 
 python benchmarks/station_choice.py OUTLIER_FRACTION N_LIST SEEDS
 python benchmarks/station_choice.py 0 10,20,50 30
+
+Per cell: the share of seeds where the default answer is within 1.2x (and 2x) of the
+per-seed best of the five classical methods fed the true (inlier) pairs, rotation and
+translation each; the same share for the oracle (the maximum-likelihood X with the noise
+covariance known, ``tests.paired_common.oracle_x``); median ratios; the RMS error over the
+seeds relative to the oracle's ("eff", rotation / translation) and the best classical
+method's RMS relative to the oracle's; the share of seeds whose outliers were all listed.
 """
 
 import sys
@@ -11,7 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tests.test_paired_pipeline import _station_run
+from tests.test_paired_pipeline import _rms, _station_run
 
 
 def main() -> None:
@@ -21,15 +28,23 @@ def main() -> None:
     for setup in ("eye_in_hand", "eye_to_hand"):
         for n in sizes:
             runs = [_station_run(n, s, setup, outliers) for s in range(seeds)]
-            rot = np.array([r[0] for r in runs])
-            trans = np.array([r[1] for r in runs])
-            both = np.maximum(rot, trans)
-            listed = np.mean([r[2] <= r[3] for r in runs])
+            ratios = np.array([r.ratios() for r in runs])
+            both = ratios.max(axis=1)
+            oracle_both = np.array([max(r.oracle_ratios()) for r in runs])
+            oracle = _rms([r.oracle for r in runs])
+            eff = _rms([r.ours for r in runs]) / oracle
+            best = min(
+                (_rms([r.classical[m] for r in runs]) / oracle for m in runs[0].classical),
+                key=lambda e: float(e.max()),
+            )
+            listed = np.mean([r.bad <= r.listed for r in runs])
             print(
-                f"{setup} n={n} outliers={outliers:g}: both<=1.2 {np.mean(both <= 1.2):.0%}, "
-                f"both<=2 {np.mean(both <= 2):.0%}, median ratio rot {np.median(rot):.2f} "
-                f"trans {np.median(trans):.2f}, outliers listed {listed:.0%}, "
-                f"methods {sorted({r[4] for r in runs})}",
+                f"{setup} n={n} outliers={outliers:g}: both<=1.2 {np.mean(both <= 1.2):.0%} "
+                f"(oracle {np.mean(oracle_both <= 1.2):.0%}), both<=2 {np.mean(both <= 2):.0%} "
+                f"(oracle {np.mean(oracle_both <= 2):.0%}), median ratio rot "
+                f"{np.median(ratios[:, 0]):.2f} trans {np.median(ratios[:, 1]):.2f}, eff "
+                f"{eff[0]:.2f}/{eff[1]:.2f} (best classical {best[0]:.2f}/{best[1]:.2f}), "
+                f"outliers listed {listed:.0%}, methods {sorted({r.method for r in runs})}",
                 flush=True,
             )
 

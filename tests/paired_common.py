@@ -64,15 +64,46 @@ def add_pose_noise(
     return T @ se3.exp(xi)
 
 
+#: Standard deviations of :func:`camera_noise` (rotation rad, translation) per axis of
+#: the camera frame, and of :func:`robot_noise`.
+CAMERA_SIGMA = np.array([1e-3, 1e-3, 3e-3, 5e-4, 5e-4, 3e-3])
+ROBOT_SIGMA = np.full(6, 2e-4)
+
+
 def camera_noise(Q: np.ndarray, rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
     """Camera-like anisotropic noise: depth (z) three times the lateral noise."""
-    rot = scale * np.array([1e-3, 1e-3, 3e-3])
-    trans = scale * np.array([5e-4, 5e-4, 3e-3])
-    return add_pose_noise(Q, rng, rot, trans)
+    return add_pose_noise(Q, rng, scale * CAMERA_SIGMA[:3], scale * CAMERA_SIGMA[3:])
 
 
 def robot_noise(P: np.ndarray, rng: np.random.Generator, scale: float = 1.0) -> np.ndarray:
-    return add_pose_noise(P, rng, scale * 2e-4, scale * 2e-4)
+    return add_pose_noise(P, rng, scale * ROBOT_SIGMA[:3], scale * ROBOT_SIGMA[3:])
+
+
+def eye_frame_covariance(X: np.ndarray) -> np.ndarray:
+    """The true (first-order) covariance (6, 6) of the eye-frame residual
+    ``(Y Q_i)^-1 P_i X`` under :func:`camera_noise` and :func:`robot_noise`: with
+    ``Q_i exp(xi)`` and ``P_i exp(eta)`` it is ``exp(-xi) exp(Ad(X^-1) eta)``, so
+    ``Sigma = C + Ad(X^-1) R Ad(X^-1)^T`` (Eq. 16's adjoint)."""
+    Ad = se3.adjoint(se3.inverse(X))
+    return np.diag(CAMERA_SIGMA**2) + Ad @ np.diag(ROBOT_SIGMA**2) @ Ad.T
+
+
+def oracle_x(P: np.ndarray, Q: np.ndarray, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """The maximum-likelihood X with the noise covariance known (the simulation's truth):
+    weighted least squares of the eye-frame residuals whitened by
+    :func:`eye_frame_covariance`, started at the truth. No estimator that does not know
+    the noise does better in the mean; the tests measure the default answer against it."""
+    from scipy.optimize import least_squares
+
+    L = np.linalg.cholesky(np.linalg.inv(eye_frame_covariance(X)))
+
+    def fun(p: np.ndarray) -> np.ndarray:
+        E = se3.inverse(Y @ se3.exp(p[6:]) @ Q) @ P @ X @ se3.exp(p[:6])
+        r = np.concatenate([se3.so3_log(E[:, :3, :3]), E[:, :3, 3]], axis=1)
+        return (r @ L).ravel()
+
+    fit = least_squares(fun, np.zeros(12), method="lm", xtol=1e-14, ftol=1e-14)
+    return X @ se3.exp(fit.x[:6])
 
 
 def corrupt(Q: np.ndarray, indices: np.ndarray, rng: np.random.Generator) -> np.ndarray:

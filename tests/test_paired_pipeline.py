@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,7 @@ from tests.paired_common import (
     corrupt,
     opencv_inputs_handeye,
     opencv_inputs_robotworld,
+    oracle_x,
     recording,
     robot_noise,
     station,
@@ -131,65 +133,108 @@ def test_y_is_exact_on_exact_data(setup: str) -> None:
         assert cal.residuals is not None and cal.residuals["translation"]["max"] < 1e-9
 
 
-def _station_run(
-    n: int, seed: int, setup: str, outliers: float = 0.0
-) -> tuple[float, float, set[int], set[int], str]:
-    """(rotation ratio, translation ratio) of the default answer against the best classical
-    method fed the true (inlier) pairs, the outliers made and the ones listed."""
+@dataclass
+class StationRun:
+    """One simulated station data set: the default answer's errors (rotation rad,
+    translation) and its references, all on the true (inlier) pairs."""
+
+    ours: tuple[float, float]
+    classical: dict[str, tuple[float, float]]  # each of the five closed forms
+    oracle: tuple[float, float]  # ML with the noise covariance known (paired_common)
+    bad: set[int]
+    listed: set[int]
+    method: str
+
+    def ratios(self) -> tuple[float, float]:
+        """Against the per-seed best classical method, rotation and translation each."""
+        best = [min(e[k] for e in self.classical.values()) for k in (0, 1)]
+        return self.ours[0] / best[0], self.ours[1] / best[1]
+
+    def oracle_ratios(self) -> tuple[float, float]:
+        """The oracle's ratios against the same per-seed best."""
+        best = [min(e[k] for e in self.classical.values()) for k in (0, 1)]
+        return self.oracle[0] / best[0], self.oracle[1] / best[1]
+
+
+def _station_run(n: int, seed: int, setup: str, outliers: float = 0.0) -> StationRun:
+    """The default answer on simulated station data against the five classical methods
+    and the oracle fed the true (inlier) pairs; the outliers made and the ones listed."""
     rng = np.random.default_rng(seed)
-    P, Q, X, _ = station(n, rng, setup)
+    P, Q, X, Y = station(n, rng, setup)
     P, Q = robot_noise(P, rng), camera_noise(Q, rng)
     bad = rng.choice(n, round(outliers * n), replace=False) if outliers else []
     Q = corrupt(Q, np.asarray(bad, dtype=int), rng)
     good = np.setdiff1d(np.arange(n), bad)
     A, B = handeye.all_pairs(P[good], Q[good])
-    errors = [transform_difference(f(A, B), X) for f in handeye.METHODS.values()]
+    classical = {m: transform_difference(f(A, B), X) for m, f in handeye.METHODS.items()}
+    oracle = transform_difference(oracle_x(P[good], Q[good], X, Y), X)
     cal = calibrate(*streams_of(P, Q), bootstrap=0)
-    rot, trans = transform_difference(cal.X, X)
     listed = set(cal.sections.get("consensus", {}).get("rejected_indices", []))
-    return (
-        rot / min(e[0] for e in errors),
-        trans / min(e[1] for e in errors),
+    listed |= set(cal.sections.get("refinement", {}).get("rejected_indices", []))
+    return StationRun(
+        transform_difference(cal.X, X),
+        classical,
+        oracle,
         {int(k) for k in bad},
         listed,
         cal.method,
     )
 
 
-#: Measured on 30 seeds (docs/math.md, "Measured"): the default answer beats the per-seed
-#: best of the five classical methods (fed the true pairs) in the median, rotation and
-#: translation each (median ratios 0.5-0.93); within 2x in 83-97 % of seeds. The issue's
-#: "within 1.2x in >= 90 %" is NOT met: 57-80 % of seeds (the per-seed minimum of five
-#: estimators of similar efficiency is a moving target; see the report).
-WITHIN_FACTOR = 2.0
-WITHIN_SHARE = 0.8 if SEEDS >= 30 else 0.7  # 10 seeds: 7 of 10 measured at worst
-#: ... with 20 % gross outliers (baseline: the best classical method on the inliers only):
-#: median ratios 0.45-1.03, within 2x in 80-97 %; all outliers listed in 93-100 % of
-#: seeds (30 seeds; the default 10-seed run asks for 80 %).
-OUTLIER_SHARE = 0.7
+def _rms(errors: list[tuple[float, float]]) -> np.ndarray:
+    return np.sqrt(np.mean(np.square(errors), axis=0))
+
+
+#: The issue asks for "within 1.2x of the per-seed best of the five classical methods in
+#: >= 90 % of seeds". No estimator reaches that here: the maximum-likelihood X with the
+#: true noise covariance (``paired_common.oracle_x``, which no real estimator has) is
+#: within 1.2x in only 70-78 % of 100 seeds per cell (docs/math.md, "Measured"); the
+#: per-seed minimum of five estimators with independent errors is a moving target. What
+#: the tests ask instead, with independent references from the simulation's truth:
+#: the default answer is (1) as accurate as the oracle: RMS error over the seeds within
+#: ORACLE_FACTOR of the oracle's, rotation and translation each (measured 1.00-1.07 on 100
+#: seeds; the isotropic pose refinement gives 1.4-2.0, the classical methods 1.5-4.0);
+#: (2) better than every classical method: RMS at most CLASSICAL_FACTOR times each one's
+#: (measured 0.55-0.7); (3) within 1.2x of the per-seed best as often as the oracle, but
+#: for at most SHARE_SLACK of the seeds; (4) in the median better than the per-seed best.
+ORACLE_FACTOR = 1.2
+CLASSICAL_FACTOR = 0.8
+SHARE_SLACK = 0.1
+#: With 20 % gross outliers (references on the inliers only): the oracle's RMS within
+#: OUTLIER_ORACLE_FACTOR, within 2x of the per-seed best in OUTLIER_SHARE of the seeds
+#: (30 seeds measured 83-97 %, the oracle 90-100 %; 8 inliers of 10 stations are few), and
+#: every outlier listed in every seed (measured: 30 of 30 in every cell).
+OUTLIER_ORACLE_FACTOR = 1.3
+OUTLIER_SHARE = 0.8
 
 
 @pytest.mark.parametrize("setup", SETUPS)
 @pytest.mark.parametrize("n", [10, 20, 50])
 def test_station_data_default_answer_is_as_good_as_the_best_classical(n: int, setup: str) -> None:
     runs = [_station_run(n, seed, setup) for seed in range(SEEDS)]
-    ratio = np.array([max(r[0], r[1]) for r in runs])
-    assert {r[4] for r in runs} == {"park"}  # auto chose the refined paired answer
-    assert np.mean(ratio <= WITHIN_FACTOR) >= WITHIN_SHARE, np.sort(ratio)
+    assert {r.method for r in runs} == {"park"}  # auto chose the refined paired answer
+    ours = _rms([r.ours for r in runs])
+    assert np.all(ours <= ORACLE_FACTOR * _rms([r.oracle for r in runs])), ours
+    for method in handeye.METHODS:
+        assert np.all(ours <= CLASSICAL_FACTOR * _rms([r.classical[method] for r in runs]))
+    within = sum(max(r.ratios()) <= 1.2 for r in runs)
+    oracle_within = sum(max(r.oracle_ratios()) <= 1.2 for r in runs)
+    assert within >= oracle_within - max(1, round(SHARE_SLACK * SEEDS)), (within, oracle_within)
     # in the median it is better than the best classical method of each seed
-    assert np.median([r[0] for r in runs]) <= 1.0
-    assert np.median([r[1] for r in runs]) <= 1.0
+    assert np.median([r.ratios()[0] for r in runs]) <= 1.0
+    assert np.median([r.ratios()[1] for r in runs]) <= 1.0
 
 
 @pytest.mark.parametrize("setup", SETUPS)
 @pytest.mark.parametrize("n", [10, 20, 50])
 def test_station_data_with_gross_outliers(n: int, setup: str) -> None:
     runs = [_station_run(n, seed, setup, outliers=0.2) for seed in range(SEEDS)]
-    ratio = np.array([max(r[0], r[1]) for r in runs])
+    ours = _rms([r.ours for r in runs])
+    assert np.all(ours <= OUTLIER_ORACLE_FACTOR * _rms([r.oracle for r in runs])), ours
+    ratio = np.array([max(r.ratios()) for r in runs])
     assert np.mean(ratio <= 2.0) >= OUTLIER_SHARE, np.sort(ratio)
     assert np.median(ratio) <= 1.5
-    listed = [bad <= found for _, _, bad, found, _ in runs]
-    assert np.mean(listed) >= 0.8
+    assert all(r.bad <= r.listed for r in runs), [(r.bad, r.listed) for r in runs]
 
 
 def test_outliers_are_listed_in_the_output() -> None:
