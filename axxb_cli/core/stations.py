@@ -50,7 +50,7 @@ BETA = float(
 )
 #: A sample with a residual component beyond this many scales is rejected (step 2).
 REJECT_SIGMA = 6.0
-#: Step 3: no scale below this fraction of the closed form's residual scale.
+#: Step 3: no scale below this fraction of the equal-weights fit's residual scale.
 SCALE_FLOOR = 0.5
 #: Step 3 stops when no scale changes by more than this fraction.
 SETTLED = 1e-3
@@ -93,6 +93,36 @@ def proposal2_scales(
     return s
 
 
+def _pooled_fit_scales(
+    P: np.ndarray, Q: np.ndarray, X1: np.ndarray, Y1: np.ndarray, s1: np.ndarray, floor: np.ndarray
+) -> np.ndarray:
+    """Per-component clipped scales of the residuals of the fit with one scale for the
+    three rotation and one for the three translation components (their mean squares;
+    three passes): a reference that does not depend on the start (unlike the MAD passes)
+    for the scales' lower bound."""
+
+    def unpack(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return X1 @ se3.exp(p[:6]), Y1 @ se3.exp(p[6:])
+
+    def pooled(scale: np.ndarray) -> np.ndarray:
+        return np.repeat(np.sqrt([np.mean(scale[:3] ** 2), np.mean(scale[3:] ** 2)]), 3)
+
+    p = np.zeros(12)
+    s = np.maximum(pooled(s1), floor)
+    for _ in range(3):
+
+        def fun(q: np.ndarray, s: np.ndarray = s) -> np.ndarray:
+            return (eye_frame_residuals(P, Q, *unpack(q)) / s).ravel()
+
+        p = least_squares(
+            fun, p, method="trf", loss="huber", f_scale=HUBER, x_scale="jac",
+            xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2400,
+        ).x  # fmt: skip
+        s = np.maximum(pooled(clipped_scales(eye_frame_residuals(P, Q, *unpack(p)), s)), floor)
+    r = eye_frame_residuals(P, Q, *unpack(p))
+    return clipped_scales(r, s)
+
+
 def refine_stations(
     P: np.ndarray, Q: np.ndarray, X0: np.ndarray, Y0: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, dict[str, object]]:
@@ -117,12 +147,10 @@ def refine_stations(
     if keep.sum() < max(4, (n + 1) // 2):
         return X1, Y1, out
     Pk, Qk = P[keep], Q[keep]
-    # no scale below a fraction of the closed form's (unweighted) residual scale: with
-    # few samples the weighted fit can drive one component's residuals towards zero and
-    # its weight towards infinity (the likelihood with free scales is unbounded there)
-    r0 = eye_frame_residuals(Pk, Qk, X0, Y0)
-    r0_scale = np.maximum(1.4826 * np.median(np.abs(r0), axis=0), floor)
-    floor = np.maximum(floor, SCALE_FLOOR * clipped_scales(r0, r0_scale))
+    # no scale below a fraction of the scale the equal-weights fit leaves: with few
+    # samples the weighted fit can drive one component's residuals towards zero and its
+    # weight towards infinity (the likelihood with free scales is unbounded there)
+    floor = np.maximum(floor, SCALE_FLOOR * _pooled_fit_scales(Pk, Qk, X1, Y1, sigma1, floor))
 
     def unpack(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return X1 @ se3.exp(p[:6]), Y1 @ se3.exp(p[6:])
