@@ -24,7 +24,8 @@ from axxb_cli.calibration import prepare_streams, resolve_options
 from axxb_cli.errors import AxxbError, DegenerateMotionError, both_spellings
 from axxb_cli.options import CalibrationOptions
 
-#: Bootstrap resamples of the pose pairs for each paired answer (compare only).
+#: Bootstrap resamples per method (compare only): of the pose pairs for paired answers,
+#: of the motions for the batch methods.
 COMPARE_RESAMPLES = 50
 
 
@@ -84,9 +85,9 @@ def compare_recordings(
 
     ``a``, ``b``, ``options`` and ``overrides`` as for :func:`axxb_cli.calibrate` (the
     bootstrap is not run); ``truth`` adds each method's errors (Eqs. 47-48). Each
-    method's document adds ``family`` (correspondence-free or paired), ``time_s``, for
-    paired answers on pose pairs an ``uncertainty`` from :data:`COMPARE_RESAMPLES`
-    resamples of the pairs, and,
+    method's document adds ``family`` (correspondence-free or paired), ``time_s``, an
+    ``uncertainty`` from :data:`COMPARE_RESAMPLES` resamples (paired answers on pose
+    pairs: of the pairs; batch methods: their motion bootstrap, as ``axxb solve``'s), and,
     on pose streams that pair in time, ``Y`` and ``residuals``; :attr:`Comparison.choice`
     is what ``method="auto"`` picks.
     Raises AxxbError when every method fails.
@@ -144,6 +145,15 @@ def compare_recordings(
                 results[method]["uncertainty"] = {"error": " ".join(str(err).split())}
             else:
                 results[method]["uncertainty"] = plain(spread.as_dict())
+        elif not SOLVERS[method].needs_correspondence:  # batch methods: their own bootstrap
+            _spread, section, _warnings, _summary = pipeline.bootstrap_section(
+                sets,
+                result,
+                COMPARE_RESAMPLES,
+                opts.seed,
+                pipeline.bootstrap_scheme(streams),
+            )
+            results[method]["uncertainty"] = plain(section)
     choice = None
     try:
         choice = solve_streams(streams, "auto").choice

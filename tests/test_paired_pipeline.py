@@ -192,18 +192,20 @@ def _rms(errors: list[tuple[float, float]]) -> np.ndarray:
 #: per-seed minimum of five estimators with independent errors is a moving target. What
 #: the tests ask instead, with independent references from the simulation's truth:
 #: the default answer is (1) as accurate as the oracle: RMS error over the seeds within
-#: ORACLE_FACTOR of the oracle's, rotation and translation each (measured 1.00-1.07 on 100
-#: seeds; the isotropic pose refinement gives 1.4-2.0, the classical methods 1.5-4.0);
-#: (2) better than every classical method: RMS at most CLASSICAL_FACTOR times each one's
-#: (measured 0.55-0.7); (3) within 1.2x of the per-seed best as often as the oracle, but
-#: for at most SHARE_SLACK of the seeds; (4) in the median better than the per-seed best.
+#: ORACLE_FACTOR of the oracle's, rotation and translation each (measured 0.99-1.06 on 30
+#: seeds per cell; the isotropic pose refinement gives 1.4-2.0, the MAD scales alone up to
+#: 1.4 at 10 stations, the classical methods 1.5-4.0); (2) better than every classical
+#: method: RMS at most CLASSICAL_FACTOR times each one's (measured 0.4-0.7); (3) within
+#: 1.2x of the per-seed best as often as the oracle, but for at most SHARE_SLACK of the
+#: seeds fewer; (4) in the median better than the per-seed best.
 ORACLE_FACTOR = 1.2
 CLASSICAL_FACTOR = 0.8
 SHARE_SLACK = 0.1
 #: With 20 % gross outliers (references on the inliers only): the oracle's RMS within
-#: OUTLIER_ORACLE_FACTOR, within 2x of the per-seed best in OUTLIER_SHARE of the seeds
-#: (30 seeds measured 83-97 %, the oracle 90-100 %; 8 inliers of 10 stations are few), and
-#: every outlier listed in every seed (measured: 30 of 30 in every cell).
+#: OUTLIER_ORACLE_FACTOR (measured 0.98-1.13), within 2x of the per-seed best in
+#: OUTLIER_SHARE of the seeds (30 seeds: 83-97 %, the oracle 90-97 %; 8 inliers of 10
+#: stations are few), and every outlier listed in every seed (30 of 30 in every cell;
+#: before the short-synchronous rule in pairs.pose_pairs: 28-29 of 30 at 10 stations).
 OUTLIER_ORACLE_FACTOR = 1.3
 OUTLIER_SHARE = 0.8
 
@@ -380,6 +382,11 @@ def test_compare_shows_every_method_and_marks_the_choice() -> None:
         assert 0 < entry["uncertainty"]["rotation_std_deg"] < 0.5
         assert transform_difference(np.array(entry["X"]), X)[0] < np.deg2rad(0.5)
     assert comparison.methods["batch"]["family"] == "correspondence-free"
+    # batch has its bootstrap too; on 20 noisy stations it is far less certain than park
+    spread = comparison.methods["batch"]["uncertainty"]
+    park_spread = comparison.methods["park"]["uncertainty"]
+    assert spread["resamples"] == 50 and spread["rotation_std_deg"] > 0
+    assert spread["rotation_std_deg"] > 2 * park_spread["rotation_std_deg"]
     from axxb_cli.cli.tables import format_side_by_side
 
     text = format_side_by_side(comparison.methods, comparison.choice)

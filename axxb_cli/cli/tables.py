@@ -367,7 +367,8 @@ def format_side_by_side(
         ],
         rows,
         "every method side by side (residuals: median per-sample P_i X vs Y Q_i; std: "
-        "bootstrap of the pose pairs, paired answers; * = the automatic choice)",
+        "bootstrap, of the pose pairs for paired answers, of the motions for batch methods; "
+        "* = the automatic choice)",
         align="lllrrrrrrr",
     )
     if choice:
