@@ -32,9 +32,9 @@ from tests.paired_common import (
     station,
 )
 
-#: Seeds of the statistical station tests: 30 (the issue's count) with AXXB_FULL_TESTS=1,
-#: else 10 to keep the suite short (docs/math.md has the 30-seed numbers).
-SEEDS = 30 if os.environ.get("AXXB_FULL_TESTS") else 10
+#: Seeds of the statistical station tests: 30, the issue's count (both station tests: about
+#: 60 s of CPU time, bootstrap off); AXXB_QUICK_TESTS=1 runs 10.
+SEEDS = 10 if os.environ.get("AXXB_QUICK_TESTS") else 30
 HANDEYE = ["tsai", "park", "horaud", "andreff", "daniilidis"]
 ROBOTWORLD = ["shah", "li"]
 
