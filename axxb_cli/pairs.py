@@ -258,7 +258,7 @@ def solve_pairs(
                         "refined on the pose pairs"
                     )
             if refined is None:
-                X_s, Y_s, info = refine_stations(used.P, used.Q, X, Y)
+                X_s, Y_s, info = refine_stations(used.P, used.Q, X, Y, reject=robust)
         except ValueError as err:
             warnings.append(f"{method}: refinement skipped: {err}")
             sections["refinement"] = {"applied": False, "error": str(err)}

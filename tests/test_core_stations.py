@@ -118,6 +118,10 @@ def test_a_gross_outlier_is_rejected_and_listed() -> None:
     assert info["rejected"] == [6]
     X_in = refine_stations(P[good], Q[good], X0, Y0)[0]
     assert transform_difference(X_r, X_in)[0] < 1e-5  # the scales settle to 1e-3
+    # reject=False (--no-robust) keeps it, and X moves
+    X_all, _Y, info = refine_stations(P, Q, X0, Y0, reject=False)
+    assert info["rejected"] == []
+    assert transform_difference(X_all, X_in)[0] > 100 * transform_difference(X_r, X_in)[0]
 
 
 def test_unit_free() -> None:

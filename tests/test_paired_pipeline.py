@@ -252,6 +252,11 @@ def test_outliers_are_listed_in_the_output() -> None:
     assert sorted(worst) == [3.0, 11.0]
     assert document["residuals"]["worst_rotation_deg"][0] > 4.0  # a 5-30 deg error
     assert document["residuals"]["rotation_deg"]["median"] < 0.5
+    # --no-robust keeps them: no consensus, nothing left out by the refinement
+    kept = calibrate(*streams_of(P, Q), bootstrap=0, robust=False)
+    assert "consensus" not in kept.sections
+    assert kept.sections["refinement"]["rejected_stamps"] == []
+    assert kept.sections["refinement"]["samples"] == 20
 
 
 @pytest.mark.parametrize("seed", [0, 1])

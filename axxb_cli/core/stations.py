@@ -124,9 +124,11 @@ def _pooled_fit_scales(
 
 
 def refine_stations(
-    P: np.ndarray, Q: np.ndarray, X0: np.ndarray, Y0: np.ndarray
+    P: np.ndarray, Q: np.ndarray, X0: np.ndarray, Y0: np.ndarray, reject: bool = True
 ) -> tuple[np.ndarray, np.ndarray, dict[str, object]]:
     """X and Y on station pose pairs (module docstring): robust, rejection, efficient.
+
+    ``reject=False`` skips step 2 (every sample is kept: ``--no-robust``).
 
     Returns (X, Y, info): ``sigma`` (the six scales used last: rotation rad, translation
     in length units), ``rejected`` (indices of the samples left out in step 2),
@@ -144,6 +146,8 @@ def refine_stations(
     r = eye_frame_residuals(P, Q, X1, Y1)
     s_reject = np.maximum(clipped_scales(r, sigma1), floor)
     keep = np.max(np.abs(r) / s_reject, axis=1) <= REJECT_SIGMA
+    if not reject:
+        keep[:] = True
     if keep.sum() < max(4, (n + 1) // 2):
         return X1, Y1, out
     Pk, Qk = P[keep], Q[keep]
