@@ -98,9 +98,10 @@ def fit_paired(
     """The paired answer (X, Y) on pose pairs: consensus on stations (``robust``), the
     closed form, and with ``refine`` the least-squares refinement of X and Y (a
     trajectory's on at most :data:`axxb_cli.pairs.REFINE_MAX_SAMPLES` evenly spread pairs,
-    as :func:`axxb_cli.pairs.solve_pairs` refines a recording)."""
-    from axxb_cli.core.paired import refine_station_poses
+    as :func:`axxb_cli.pairs.solve_pairs` refines a recording; stations by
+    :func:`axxb_cli.core.stations.refine_stations`)."""
     from axxb_cli.core.refine import refine_poses
+    from axxb_cli.core.stations import refine_stations
     from axxb_cli.pairs import REFINE_MAX_SAMPLES, closed_form
 
     keep = np.ones(P.shape[0], dtype=bool)
@@ -117,7 +118,7 @@ def fit_paired(
             if refined.success and np.isfinite(refined.X).all():
                 X, Y = refined.X, refined.Y
         else:
-            X_s, Y_s, info = refine_station_poses(P[keep], Q[keep], X, Y)
+            X_s, Y_s, info = refine_stations(P[keep], Q[keep], X, Y)
             if info["success"] and np.isfinite(X_s).all():
                 X, Y = X_s, Y_s
     return X, Y
