@@ -325,11 +325,15 @@ def test_ctrl_c_during_start_up_prints_no_traceback(sim: Path) -> None:
     """SIGINT at steps through the first 0.3 s after the interpreter is up (the console
     script then imports axxb_cli, click and the commands: 0.15 s and more)."""
     ready = _interpreter_start_seconds()
-    args = [str(CONSOLE_SCRIPT), "solve", str(HAND), str(EYE), "--bootstrap", "500"]
+    # a job of several seconds (batch's bootstrap re-solves every replicate), so that each
+    # signal below arrives while axxb still runs, even on a loaded machine
+    args = [str(CONSOLE_SCRIPT), "solve", str(HAND), str(EYE)]
+    args += ["--method", "batch", "--bootstrap", "3000"]
     outcomes = []
     for delay in (0.02, 0.04, 0.07, 0.1, 0.15, 0.2, 0.3):
         with interruptible(args) as process:
             time.sleep(ready + delay)
+            assert process.poll() is None, "the job ended before the signal: make it longer"
             process.send_signal(signal.SIGINT)
             stdout, stderr = process.communicate(timeout=60)
         text = stderr.decode(errors="replace")

@@ -46,9 +46,31 @@ def install_interrupt_handler() -> bool:
     return _install_sigint(force=True)
 
 
+#: Thread-count variables of the BLAS/LAPACK builds numpy and scipy may load.
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def single_threaded_blas() -> None:
+    """One BLAS thread for the command, unless the user set a count (or numpy is loaded).
+
+    axxb's linear algebra is on stacks of small matrices and on tall, narrow Jacobians
+    (scipy's ``least_squares`` takes the SVD of a 9000 x 14 matrix per step); there a
+    multi-threaded OpenBLAS only synchronises its threads. Measured on a 2-core machine
+    under load: 15 such SVDs 2.0 s with the default threads, 0.05 s with one; ``axxb
+    solve`` on the 1-hour benchmark recording 11.9 s CPU -> 8.6 s, the same output byte
+    for byte (docs/performance.md). The variables are read when the BLAS library loads,
+    so this must run before numpy is imported.
+    """
+    if "numpy" in sys.modules:
+        return
+    for name in BLAS_THREAD_VARIABLES:
+        os.environ.setdefault(name, "1")
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Console-script entry point (``axxb``)."""
     installed = install_interrupt_handler()
+    single_threaded_blas()
     try:
         from axxb_cli.cli.app import run
 
