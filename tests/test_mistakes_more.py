@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -280,7 +281,8 @@ def test_ctrl_c_soon_after_spawn_never_shows_a_traceback_of_axxb() -> None:
         assert stdout == b"", (delay, stdout)
         if "Traceback" in text:
             # Python's own start-up: no frame of axxb's package
-            assert "axxb_cli" not in text, (delay, text)
+            # (the console script's own line importing the package may show; no file of it)
+            assert f"{os.sep}axxb_cli{os.sep}" not in text, (delay, text)
             assert text.rstrip().endswith("KeyboardInterrupt"), (delay, text)
             assert process.returncode in (1, -signal.SIGINT), (delay, process.returncode)
         elif process.returncode == -signal.SIGINT:  # before Python's handler existed
