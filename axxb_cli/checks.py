@@ -368,6 +368,15 @@ def same_source(a: PoseStream, b: PoseStream) -> bool:
     return same_file and (a.topic, a.frames, a.kind) == (b.topic, b.frames, b.kind)
 
 
+def same_content(a: PoseStream, b: PoseStream) -> bool:
+    """Whether A and B hold equal stamps and poses (bit for bit)."""
+    import numpy as np
+
+    if len(a) != len(b) or len(a) == 0:
+        return False
+    return bool(np.array_equal(a.t, b.t) and np.array_equal(a.poses, b.poses))
+
+
 def candidates(source: str) -> str:
     """The other streams a log offers: its pose topics and TF frames (io inspect)."""
     from axxb_cli.io.reader import describe_source
@@ -388,8 +397,15 @@ def candidates(source: str) -> str:
 
 
 def refuse_same_source(a: PoseStream, b: PoseStream) -> None:
-    """UsageError when A and B are the same stream (see the module docstring)."""
+    """UsageError when A and B are the same stream (see the module docstring), or hold
+    the same poses at the same stamps (one file copied under two names)."""
     if not same_source(a, b):
+        if same_content(a, b):
+            raise UsageError(
+                f"A ({a.name}) and B ({b.name}) hold the same {len(a)} poses at the same "
+                "stamps (one recording under two names?): AX = XB needs the hand's and the "
+                "eye's poses; give the other stream's file"
+            )
         return
     if not a.source:
         raise UsageError(
@@ -521,12 +537,15 @@ def sort_ambiguity(
 
 
 def swapped_streams(streams: Prepared) -> Prepared:
-    """A warning and a ``doubtful`` finding when A and B look exchanged.
+    """A warning and an ``unusable`` finding when A and B look exchanged.
 
     A is the hand (the robot's TF chain, base to tool), B the eye (a camera's detections).
     When A is a pose topic given in a camera frame and B a TF chain, the two were most
-    likely given the wrong way round: X is then the inverse of the camera's pose in the
-    hand (the data cannot tell: AX = XB holds for the swapped pair with X^-1).
+    likely given the wrong way round. The data cannot tell (AX = XB holds for the swapped
+    pair with X^-1), so the answer is some other transform of the rig, depending on the
+    inversions: the inverse of X, or with the setup words even the base's pose in the
+    target (adversarial pass: 148-173 deg from the truth). Such an X must not be shipped,
+    whatever its residuals: the verdict is unusable (exit status 3 by default).
     """
     from axxb_cli.core import orientation
     from axxb_cli.verdict import Finding
@@ -539,13 +558,65 @@ def swapped_streams(streams: Prepared) -> Prepared:
     message = (
         f"A ({a.name}) is a pose topic in a camera frame ({a.frame_id}) and B ({b.name}) a TF "
         "chain: A should be the hand (the robot's chain from the base to the tool) and B the "
-        "camera's stream; with them exchanged X is the inverse of the camera's pose in the "
-        f"hand; give {both_spellings('a_frames', b.frames or '')} and "
+        "camera's stream; with them exchanged X is not the camera's pose in the hand (the "
+        "data cannot tell the two apart, the names can); give "
+        f"{both_spellings('a_frames', b.frames or '')} and "
         f"{both_spellings('b_topic', a.topic)}"
     )
-    finding = Finding("streams", "doubtful", message)
+    finding = Finding("streams", "unusable", message)
     return dataclasses.replace(
         streams,
         warnings=[*streams.warnings, message],
         findings=[*streams.findings, finding],
+    )
+
+
+#: ``sync="off"`` on sampled trajectories: the clock-offset estimate is still computed, and
+#: when it pairs the streams better than the stamps as given, is not ambiguous, and is at
+#: least this many sample periods of the denser stream, the answer is doubtful. With the
+#: clocks in step the estimate is within a fraction of a millisecond of zero (the
+#: simulated recordings: 0.1 ms against a 5 ms period); on the realistic recording a
+#: 35 ms offset left in place moves X by 7 times its noise (0.25 deg) while the pair
+#: residual changes only from 0.70 to 0.62 deg, so the residual alone cannot decide.
+UNSYNCED_MIN_PERIODS = 0.5
+
+
+def offset_without_sync(streams: Prepared, max_dt: float) -> Prepared:
+    """A warning and a ``doubtful`` finding when ``sync="off"`` leaves a clock offset.
+
+    Runs :func:`axxb_cli.core.sync.auto_offset` as a check only (nothing is shifted); the
+    warning names the offset, both pair residuals and the fix.
+    """
+    import numpy as np
+
+    from axxb_cli.core import sync
+    from axxb_cli.pipeline import format_seconds
+
+    a, b = streams.a, streams.b
+    try:
+        auto = sync.auto_offset(a, b, max_dt)
+    except AxxbError:
+        return streams
+    estimate, at_zero = auto.estimate, auto.residual_without_rad
+    residual = estimate.residual_rad
+    if not auto.applied or residual is None:
+        return streams
+    if estimate.warnings and sort_ambiguity(a, b, estimate, max_dt)[0]:
+        return streams  # another offset pairs the streams nearly as well: no claim
+    period = min(float(np.median(np.diff(a.t))), float(np.median(np.diff(b.t))))
+    if abs(estimate.offset) < UNSYNCED_MIN_PERIODS * period:
+        return streams
+    total = f"{float(streams.options.time_offset or 0.0) + estimate.offset:.4f}"
+    message = (
+        f"with {both_spellings('sync', 'off')} the stamps are used as given, but the "
+        f"angular speeds line up with B shifted by {format_seconds(estimate.offset)} "
+        f"(correlation {estimate.correlation:.2f}; pair residual {math.degrees(residual):.2f}"
+        f" deg shifted vs {math.degrees(at_zero):.2f} deg as given): the clocks seem to "
+        f"differ and X is off by it; drop {both_spellings('sync', 'off')} (the default sync "
+        f"estimates the offset) or pass {both_spellings('time_offset', total)}"
+    )
+    return dataclasses.replace(
+        streams,
+        warnings=[*streams.warnings, message],
+        findings=[*streams.findings, Finding("sync", "doubtful", message)],
     )

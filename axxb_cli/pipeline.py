@@ -358,6 +358,10 @@ def _prepare(streams: Prepared) -> Prepared:
             "time_offset_s": given,
             "total_offset_s": given,
         }
+        if trajectories:
+            from axxb_cli import checks
+
+            streams = checks.offset_without_sync(streams, sync_max_dt(streams))
     else:
         streams, sections["sync"] = _synchronise(streams, options.sync == "auto", not_trajectories)
     # the output lists sync before robust (the order the user reads them in)

@@ -116,8 +116,9 @@ def test_compare_recordings_takes_a_comma_list() -> None:
     assert list(comparison.methods) == ["batch", "kronecker"]
 
 
-def test_exchanged_streams_are_doubtful(realistic_logs: dict) -> None:
-    """A = the camera's detections, B = the arm's TF chain: warned, verdict doubtful."""
+def test_exchanged_streams_are_unusable(realistic_logs: dict) -> None:
+    """A = the camera's detections, B = the arm's TF chain: warned, verdict unusable (the
+    answer is another transform of the rig), exit status 3, the document written."""
     from reliability_common import run_cli
 
     rec = realistic_logs["bag"]["eye_in_hand"]
@@ -128,11 +129,11 @@ def test_exchanged_streams_are_doubtful(realistic_logs: dict) -> None:
         "solve", rec.path, "--a-topic", topic, "--b-frames", frames, "--invert-a",
         "--bootstrap", "0", "--format", "json",
     )  # fmt: skip
-    assert result.exit_code == 0, result.stderr
+    assert result.exit_code == 3, result.stderr
     import json
 
     data = json.loads(result.stdout)
-    assert data["verdict"] == "doubtful"
+    assert data["verdict"] == "unusable"
     assert any(f"--a-frames {frames}" in w for w in data["warnings"])
     correct = run_cli("solve", rec.path, *args, "--bootstrap", "0", "--format", "json")
     assert not any("TF chain" in w for w in json.loads(correct.stdout)["warnings"])
