@@ -66,6 +66,33 @@ def _setup_words(flip: tuple[bool, bool], given: tuple[bool, bool], options: Any
     return "use " + " and ".join(parts)
 
 
+#: Words of a frame name that names the robot's or the world's fixed frame.
+BASE_WORDS = ("base", "world", "map", "odom")
+
+
+def _reversed_frames_hint(streams: Prepared, flip: tuple[bool, bool]) -> str:
+    """``; if the frames are reversed by mistake, give --a-frames base_link:tool0 ...``
+    when a stream to be flipped is a TF chain whose child, not its parent, names a fixed
+    frame (``--a-frames tool0:base_link``): reversing the frames is then the fix to make,
+    rather than the setup word that flips the same stream (the adversarial pass: the
+    setup word gave the right numbers under a wrong description of X)."""
+    hints = []
+    for name, stream, flipped in (("a", streams.a, flip[0]), ("b", streams.b, flip[1])):
+        if not flipped or not stream.frames or ":" not in stream.frames:
+            continue
+        parent, child = stream.frames.split(":", 1)
+        if any(w in child.lower() for w in BASE_WORDS) and not any(
+            w in parent.lower() for w in BASE_WORDS
+        ):
+            hints.append(both_spellings(f"{name}_frames", f"{child}:{parent}"))
+    if not hints:
+        return ""
+    return (
+        f"; the chain's frames look reversed (a fixed frame as the child): if so, give "
+        f"{' and '.join(hints)} instead"
+    )
+
+
 def _deg(value: float) -> str:
     return "inf" if not math.isfinite(value) else f"{math.degrees(value):.2f} deg"
 
@@ -191,7 +218,7 @@ def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None =
         f"the poses are the wrong way round for AX = XB: {_fix_text(flip, given, options)} "
         "fits far "
         f"better ({numbers}), so X as given is wrong; {alternative}; --orient auto "
-        "(orient='auto') applies the first"
+        f"(orient='auto') applies the first{_reversed_frames_hint(streams, flip)}"
     )
     finding = Finding(check="orientation", level="unusable", reason=message)
     return dataclasses.replace(

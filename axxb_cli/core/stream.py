@@ -153,6 +153,12 @@ def require_distinct_stamps(stream: PoseStream, minimum: int = 2) -> None:
     prefix = f"{stream.name}: "
     if detail.startswith(f"; {prefix}"):
         detail = "; " + detail[len(prefix) + 2 :]
+    if any("every edge of the chain is static" in w for w in stream.warnings):
+        # a TF chain of /tf_static edges only: it never moves (the frames chosen by mistake?)
+        detail += (
+            "; every edge of this TF chain is static (/tf_static), so it never moves: check "
+            f"the frames (`axxb inspect {stream.source or 'FILE'}` lists the moving ones)"
+        )
     count = "1 pose" if len(stream) == 1 else f"{len(stream)} poses"
     raise AxxbError(
         f"{stream.name}: at least two poses with distinct stamps are needed, the stream has "
