@@ -29,6 +29,18 @@ from axxb_cli.verdict import Finding
 SECTION = "orientation"
 
 
+def flagged(
+    streams: Prepared, finding: Finding, sections: dict[str, Any] | None = None
+) -> Prepared:
+    """``streams`` with the finding, its reason as a warning, and ``sections`` added."""
+    return dataclasses.replace(
+        streams,
+        warnings=[*streams.warnings, finding.reason],
+        findings=[*streams.findings, finding],
+        sections={**streams.sections, **(sections or {})},
+    )
+
+
 def _flag_change(stream: str, given: bool) -> str:
     """``add --invert-b (invert_b=True)`` / ``drop --invert-a (invert_a=False)``."""
     verb = "drop" if given else "add"
@@ -220,13 +232,7 @@ def orientation_step(streams: Prepared, redo: Callable[[Any], Prepared] | None =
         f"better ({numbers}), so X as given is wrong; {alternative}; --orient auto "
         f"(orient='auto') applies the first{_reversed_frames_hint(streams, flip)}"
     )
-    finding = Finding(check="orientation", level="unusable", reason=message)
-    return dataclasses.replace(
-        streams,
-        warnings=[*streams.warnings, message],
-        findings=[*streams.findings, finding],
-        sections={**streams.sections, SECTION: section},
-    )
+    return flagged(streams, Finding("orientation", "unusable", message), {SECTION: section})
 
 
 def _is_quaternion_csv(stream: PoseStream) -> bool:
@@ -297,13 +303,7 @@ def _quat_order_step(
         "translation_residual": orientation.finite_or_none(best.translation),
         "translation_residual_as_read": orientation.finite_or_none(as_read.translation),
     }
-    finding = Finding(check="orientation", level="unusable", reason=message)
-    return dataclasses.replace(
-        streams,
-        warnings=[*streams.warnings, message],
-        findings=[*streams.findings, finding],
-        sections={**streams.sections, SECTION: section},
-    )
+    return flagged(streams, Finding("orientation", "unusable", message), {SECTION: section})
 
 
 # --------------------------------------------------------------------------- still streams
@@ -590,12 +590,7 @@ def swapped_streams(streams: Prepared) -> Prepared:
         f"{both_spellings('a_frames', b.frames or '')} and "
         f"{both_spellings('b_topic', a.topic)}"
     )
-    finding = Finding("streams", "unusable", message)
-    return dataclasses.replace(
-        streams,
-        warnings=[*streams.warnings, message],
-        findings=[*streams.findings, finding],
-    )
+    return flagged(streams, Finding("streams", "unusable", message))
 
 
 #: ``sync="off"`` on sampled trajectories: the clock-offset estimate is still computed, and
@@ -642,8 +637,4 @@ def offset_without_sync(streams: Prepared, max_dt: float) -> Prepared:
         f"differ and X is off by it; drop {both_spellings('sync', 'off')} (the default sync "
         f"estimates the offset) or pass {both_spellings('time_offset', total)}"
     )
-    return dataclasses.replace(
-        streams,
-        warnings=[*streams.warnings, message],
-        findings=[*streams.findings, Finding("sync", "doubtful", message)],
-    )
+    return flagged(streams, Finding("sync", "doubtful", message))
