@@ -21,6 +21,7 @@ between ``A_i X`` and ``X B_i`` and of the translation difference) plus ``axis_s
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -39,6 +40,7 @@ __all__ = [
     "poses_to_motions",
     "solve_handeye",
     "solve_robotworld",
+    "weighted_eye_fit",
 ]
 
 HANDEYE_METHODS = tuple(handeye.METHODS)
@@ -188,6 +190,28 @@ def eye_frame_residuals(P: np.ndarray, Q: np.ndarray, X: np.ndarray, Y: np.ndarr
     return np.concatenate([se3.so3_log(E[:, :3, :3]), E[:, :3, 3]], axis=1)
 
 
+def weighted_eye_fit(
+    P: np.ndarray,
+    Q: np.ndarray,
+    unpack: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    p0: np.ndarray,
+    scales: np.ndarray,
+    huber: float,
+) -> tuple[Any, bool, str]:
+    """One Huber least-squares fit of the eye-frame residuals divided by ``scales``
+    (``unpack(p) -> (X, Y)``): ``(fit, success, message)``, ``fit.x`` the parameters."""
+    from scipy.optimize import least_squares
+
+    def fun(q: np.ndarray) -> np.ndarray:
+        return (eye_frame_residuals(P, Q, *unpack(q)) / scales).ravel()
+
+    fit = least_squares(
+        fun, p0, method="trf", loss="huber", f_scale=huber, x_scale="jac",
+        xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2400,
+    )  # fmt: skip
+    return fit, bool(fit.status > 0 and np.isfinite(fit.x).all()), str(fit.message)
+
+
 def refine_station_poses(
     P: np.ndarray, Q: np.ndarray, X0: np.ndarray, Y0: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, dict[str, object]]:
@@ -203,7 +227,6 @@ def refine_station_poses(
 
     Returns (X, Y, info) with ``sigma`` (the six scales) and ``success``.
     """
-    from scipy.optimize import least_squares
 
     def unpack(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return X0 @ se3.exp(p[:6]), Y0 @ se3.exp(p[6:])
@@ -216,16 +239,8 @@ def refine_station_poses(
     success = True
     message = ""
     for _ in range(EYE_PASSES):
-
-        def fun(q: np.ndarray, s: np.ndarray = sigma) -> np.ndarray:
-            return (eye_frame_residuals(P, Q, *unpack(q)) / s).ravel()
-
-        fit = least_squares(
-            fun, p, method="trf", loss="huber", f_scale=EYE_HUBER, x_scale="jac",
-            xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2400,
-        )  # fmt: skip
+        fit, success, message = weighted_eye_fit(P, Q, unpack, p, sigma, EYE_HUBER)
         p = fit.x
-        success, message = bool(fit.status > 0 and np.isfinite(p).all()), str(fit.message)
         r = eye_frame_residuals(P, Q, *unpack(p))
         new = np.maximum(1.4826 * np.median(np.abs(r), axis=0), floor)
         settled = bool(np.all(np.abs(new - sigma) <= 0.05 * sigma))

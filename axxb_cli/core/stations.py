@@ -38,7 +38,7 @@ from scipy.optimize import least_squares
 from scipy.stats import norm
 
 from axxb_cli.core import se3
-from axxb_cli.core.paired import eye_frame_residuals, refine_station_poses
+from axxb_cli.core.paired import eye_frame_residuals, refine_station_poses, weighted_eye_fit
 
 __all__ = ["HUBER", "REJECT_SIGMA", "proposal2_scales", "refine_stations"]
 
@@ -164,16 +164,8 @@ def refine_stations(
     s = proposal2_scales(r, sigma1, floor)
     success, message, passes = True, "", 0
     for passes in range(1, MAX_PASSES + 1):  # noqa: B007 - reported
-
-        def fun(q: np.ndarray, s: np.ndarray = s) -> np.ndarray:
-            return (eye_frame_residuals(Pk, Qk, *unpack(q)) / s).ravel()
-
-        fit = least_squares(
-            fun, p, method="trf", loss="huber", f_scale=HUBER, x_scale="jac",
-            xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=2400,
-        )  # fmt: skip
+        fit, success, message = weighted_eye_fit(Pk, Qk, unpack, p, s, HUBER)
         p = fit.x
-        success, message = bool(fit.status > 0 and np.isfinite(p).all()), str(fit.message)
         r = eye_frame_residuals(Pk, Qk, *unpack(p)) / np.sqrt(1.0 - leverages(fit.jac, r.shape))
         new = proposal2_scales(r, s, floor, dof=r.shape[0])
         settled = bool(np.all(np.abs(new - s) <= SETTLED * s))
