@@ -3,7 +3,10 @@
 Recordings (:mod:`benchmarks.recordings`, cached): a 3-link TF chain at 200 Hz on /tf,
 /tf_static, a 30 Hz camera PoseStamped topic, 10 minutes and 1 hour, as ROS 1 bag, ROS 2
 sqlite3 (db3) and zstd MCAP; plus a 300k-message PoseStamped log per format. Every row
-runs in a fresh process (wall time, CPU time and peak RSS of that process):
+runs in a fresh process (wall time, CPU time and peak RSS of that process); "the call
+alone" is the timed call after the imports of its own side (ours: ``axxb_cli.io.reader``,
+``.logs``, ``.bulk`` (with sqlite3, mcap, PyYAML); the obvious way: rosbags, its type
+store and scipy):
 
 * ``read_stream frames``: ``axxb_cli.io.reader.read_stream(path, frames="base:tool")``
   against the obvious rosbags way (``AnyReader`` + ``deserialize`` of every /tf and
@@ -71,7 +74,7 @@ print(json.dumps({"wall": wall, "cpu": use.ru_utime + use.ru_stime,
 
 OURS_FRAMES = """
 import numpy as np
-from axxb_cli.io import logs, tf
+from axxb_cli.io import bulk, logs, tf
 from axxb_cli.io.reader import read_stream
 #--
 s = read_stream(PATH, frames="base:tool")
@@ -119,7 +122,7 @@ EXTRA = len(stamps)
 """
 
 OURS_TOPIC = """
-from axxb_cli.io import logs
+from axxb_cli.io import bulk, logs
 from axxb_cli.io.reader import read_stream
 #--
 s = read_stream(PATH, topic="/pose")

@@ -436,6 +436,67 @@ def test_none_when_metadata_count_is_wrong(tmp_path: Path) -> None:
         assert read_topic_fast(path, "/pose", POSE) is None
 
 
+def test_sqlite_scan_goes_on_when_rows_follow_the_announced_ones(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The scan may stop once a topic's announced rows are found, but only when no row of
+    it follows: a count lower than the rows, reached mid-table, still shows every row
+    (and the decoder then hands the topic back)."""
+    from axxb_cli.io import bulk
+    from axxb_cli.io.bulk import sqlite
+
+    path = write_ros2(tmp_path / "bag", POSE, StoragePlugin.SQLITE3, frames=["world"])
+    (database,) = path.glob("*.db3")
+    # /chatter follows every third /pose message: 2 of its rows in the first 7 row ids.
+    plan = sqlite.sqlite_plan(database, "/chatter", "std_msgs/msg/String", 7, count=2)
+    assert sum(s.starts.size for s in plan.segments) == len(range(0, N, 3))
+    monkeypatch.setattr(bulk, "_SQLITE_BATCH", 7)
+    metadata = path / "metadata.yaml"
+    text = metadata.read_text()
+    assert read_topic_fast(path, "/pose", POSE) is not None
+    metadata.write_text(text.replace(f"message_count: {N}", f"message_count: {N - 1}"))
+    assert read_topic_fast(path, "/pose", POSE) is None  # one more row than announced
+
+
+def test_sqlite_scan_stops_early_for_a_topic_recorded_first(tmp_path: Path) -> None:
+    """A topic whose rows all come first: one batch, then one count, then the scan stops,
+    with every row decoded as rosbags reads it."""
+    from axxb_cli.io.bulk import sqlite
+
+    bag = tmp_path / "bag"
+    writer = Ros2Writer(bag, version=9, storage_plugin=StoragePlugin.SQLITE3)
+    payloads = cdr_payloads(POSE, mixed_endian=False, in_order=True, frames=["world"])
+    with writer:
+        first = writer.add_connection("/first", POSE, typestore=ROS2)
+        later = writer.add_connection("/pose", POSE, typestore=ROS2)
+        for t, data in payloads[:5]:
+            writer.write(first, t, data)
+        for t, data in payloads[5:]:
+            writer.write(later, t, data)
+    (database,) = bag.glob("*.db3")
+    queries: list[str] = []
+    connection = sqlite.sqlite3.connect(database)
+    real_connect = sqlite.sqlite3.connect
+    try:
+        sqlite.sqlite3.connect = lambda *a, **k: connection  # type: ignore[assignment]
+        connection.set_trace_callback(queries.append)
+        plan = sqlite.sqlite_plan(database, "/first", POSE, 8, count=5)
+        segments = list(plan.segments)
+    finally:
+        sqlite.sqlite3.connect = real_connect  # type: ignore[assignment]
+    assert [s.starts.size for s in segments] == [5]
+    assert sum(1 for q in queries if "group_concat" in q) == 1  # not one per batch of ids
+    got = read_topic_bulk(bag, "/first", POSE)
+    assert got is not None
+    with AnyReader([bag], default_typestore=ROS2) as reader:
+        connections = [c for c in reader.connections if c.topic == "/first"]
+        stamps = [
+            reader.deserialize(raw, POSE).header.stamp
+            for _, _, raw in reader.messages(connections=connections)
+        ]
+    np.testing.assert_array_equal(got.t, [stamp_seconds(s.sec, s.nanosec) for s in stamps])
+
+
 @pytest.mark.parametrize("storage", [StoragePlugin.SQLITE3, StoragePlugin.MCAP])
 def test_ros2_bag_split_into_two_files(tmp_path: Path, storage: StoragePlugin) -> None:
     """A bag whose metadata.yaml lists two storage files (as `ros2 bag record` splits)."""
@@ -489,3 +550,20 @@ def test_none_for_unindexed_ros1_bag(tmp_path: Path) -> None:
     assert read_topic_fast(path, "/pose", POSE) is None
     with pytest.raises(Exception, match=r"(?i)index"):
         reference(path, "/pose", "header")
+
+
+@pytest.mark.parametrize("huge_pages", [True, False])
+def test_output_allocation_either_way(monkeypatch: pytest.MonkeyPatch, huge_pages: bool) -> None:
+    """Large outputs come from an anonymous mapping (advised for huge pages where the
+    kernel has them, else populated): writable, of the shape asked, independent."""
+    from axxb_cli.io.bulk import payloads
+
+    monkeypatch.setattr(payloads, "_HUGE_PAGES", huge_pages)
+    a = payloads._allocate_populated((70_000, 4, 4))
+    b = payloads._allocate_populated((70_000, 4, 4))
+    assert a.shape == (70_000, 4, 4) and a.dtype == np.float64 and a.flags.writeable
+    a[...] = 1.5
+    b[...] = -2.0
+    assert float(a.sum()) == 1.5 * a.size and float(b.sum()) == -2.0 * b.size
+    small = payloads._allocate_populated((3, 4, 4))
+    assert small.shape == (3, 4, 4) and small.flags.writeable

@@ -35,6 +35,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from axxb_cli.io.bulk.mcap import mcap_plan, mcap_topics
 from axxb_cli.io.bulk.payloads import (
@@ -73,7 +74,7 @@ _WINDOW_BYTES = 8 << 20
 #: Poses converted from quaternions per block (bounds temporaries).
 _BLOCK = 1 << 16
 #: Row ids per sqlite3 query.
-_SQLITE_BATCH = 1 << 17
+_SQLITE_BATCH = 1 << 15
 
 
 def read_topic_fast(
@@ -150,8 +151,6 @@ def _ros2_storage(path: Path) -> tuple[str, list[Path], dict | None]:
             if files:
                 return storage, files, None
         raise Unsupported("no storage files")
-    import yaml
-
     with meta.open("rb") as handle:
         metadata = yaml.load(handle, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     info = metadata["rosbag2_bagfile_information"]
@@ -169,13 +168,7 @@ def _ros2_directory_plan(path: Path, topic: str, msgtype: str) -> Plan:
     if info is None:
         info = {}
     if storage == "sqlite3" and all(f.suffix == ".db3" for f in files):
-        # One file: the count in metadata.yaml saves a full scan (checked when reading).
-        counts = [
-            entry.get("message_count")
-            for entry in info.get("topics_with_message_count") or []
-            if entry.get("topic_metadata", {}).get("name") == topic
-        ]
-        known = counts[0] if len(files) == 1 and len(counts) == 1 else None
+        known = _metadata_count(info, topic) if len(files) == 1 else None
         plans = [sqlite_plan(f, topic, msgtype, _SQLITE_BATCH, known) for f in files]
     elif storage == "mcap" and all(f.suffix == ".mcap" for f in files):
         plans = [mcap_plan(f, topic, msgtype, _WINDOW_BYTES) for f in files]
@@ -188,6 +181,18 @@ def _ros2_directory_plan(path: Path, topic: str, msgtype: str) -> Plan:
         concatenate([p.log_ns for p in plans if p.log_ns is not None]) if known and plans else None
     )
     return Plan(sum(p.n for p in plans), log_ns, _chained(plans))
+
+
+def _metadata_count(info: dict, topic: str) -> int | None:
+    """The topic's message count in metadata.yaml, when it names the topic once.
+
+    For one storage file it saves a full scan (the decoder checks it when reading)."""
+    counts = [
+        entry.get("message_count")
+        for entry in info.get("topics_with_message_count") or []
+        if entry.get("topic_metadata", {}).get("name") == topic
+    ]
+    return counts[0] if len(counts) == 1 else None
 
 
 def _chained(plans: list[Plan]) -> Iterator[Segment]:

@@ -50,11 +50,11 @@ def sqlite_plan(path: Path, topic: str, msgtype: str, batch: int, count: int | N
     if not count:
         connection.close()
         return Plan(0, None, iter(()))
-    return Plan(count, None, _sqlite_segments(connection, ids, in_topic, batch))
+    return Plan(count, None, _sqlite_segments(connection, ids, in_topic, batch, count))
 
 
 def _sqlite_segments(
-    connection: sqlite3.Connection, ids: list[int], in_topic: str, batch: int
+    connection: sqlite3.Connection, ids: list[int], in_topic: str, batch: int, expected: int
 ) -> Iterator[Segment]:
     """The topic's rows in batches of ``batch`` row ids, each as one blob built by SQLite.
 
@@ -64,9 +64,17 @@ def _sqlite_segments(
     when they are equal the payloads are cut at that stride; otherwise the batch's rows
     are fetched one by one. Rows come in id order; the decoder's stable sort by log time
     then gives rosbags' ``ORDER BY timestamp`` order (its index orders ties by row id).
+
+    Once the ``expected`` rows are found, one count over the rows after them (cheaper
+    than the batches' aggregates) decides whether the scan may stop: a topic recorded
+    early (``/tf_static``) is not aggregated over the whole table, and a topic with more
+    rows than announced still shows them all (the decoder then hands it back).
     """
     try:
-        low, high = connection.execute("SELECT min(id), max(id) FROM messages").fetchone()
+        # Two queries: SQLite answers a lone min() or max() of the rowid from the b-tree's
+        # ends, but scans the whole table for both in one query.
+        (low,) = connection.execute("SELECT min(id) FROM messages").fetchone()
+        (high,) = connection.execute("SELECT max(id) FROM messages").fetchone()
         aggregate = (
             "SELECT count(*), min(length(data)), max(length(data)), "
             "group_concat(timestamp, ','), CAST(group_concat(data, '') AS BLOB) "
@@ -76,8 +84,11 @@ def _sqlite_segments(
             f"SELECT timestamp, data FROM messages WHERE id >= ? AND id < ? AND {in_topic} "
             "ORDER BY id"
         )
+        rest = f"SELECT count(*) FROM messages WHERE id >= ? AND {in_topic}"
         first = 0
         for begin in range(low, high + 1, batch):
+            if first >= expected and not connection.execute(rest, (begin, *ids)).fetchone()[0]:
+                break
             bounds = (begin, begin + batch, *ids)
             count, shortest, longest, times, blob = connection.execute(aggregate, bounds).fetchone()
             if not count:
