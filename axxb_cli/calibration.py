@@ -266,7 +266,7 @@ def calibrate(
     opts = resolve_options(options, overrides)
     if opts.bootstrap:
         sizes = [len(v) if isinstance(v, PoseStream) else np.shape(v)[0] for v in (a, b)]
-        limits.check_bootstrap(opts.bootstrap, sizes[0], sizes[1], opts.method)
+        limits.check_bootstrap(opts.bootstrap, sizes[0], sizes[1], opts.method, keyword="bootstrap")
     streams = prepare_streams(a, b, opts)
     n_resamples = pipeline.bootstrap_count(streams)
     answer = _second_look(streams, solve_streams(streams, opts.method))

@@ -384,6 +384,18 @@ def test_bootstrap_beyond_memory_on_a_recording(monkeypatch: pytest.MonkeyPatch)
     assert_cli_error(result, 2, "'--bootstrap'", "A and", "B motions", "give at most")
 
 
+def test_bootstrap_beyond_memory_in_the_library_names_the_keyword() -> None:
+    """calibrate(..., bootstrap=N) is refused before any work, naming the keyword beside
+    the option (the library user typed no --bootstrap)."""
+    from axxb_cli import calibrate
+    from axxb_cli.core import limits
+    from axxb_cli.io.reader import read_stream
+
+    a, b = read_stream(HAND), read_stream(EYE)
+    with pytest.raises(limits.LimitError, match=r"--bootstrap \(bootstrap\) 1000000000000 would"):
+        calibrate(a, b, bootstrap=10**12)
+
+
 def test_ctrl_c_inside_an_import_wrapped_by_python_is_an_interrupt(
     sim: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -154,12 +154,15 @@ def check_memory(
     per_unit: float,
     what: str,
     available: int | None = None,
+    keyword: str | None = None,
 ) -> None:
     """Refuse ``option value`` when ``needed`` bytes exceed the memory available.
 
     ``per_unit``: bytes each unit of ``value`` adds (for the largest value that fits);
     ``what``: how the estimate was made, e.g. ``"1.5 kB per motion"``. ``available``
-    overrides :func:`available_memory` (tests).
+    overrides :func:`available_memory` (tests). ``keyword``: the same setting's name in
+    the library call, given beside the option (``--bootstrap (bootstrap)``) where both
+    reach this check.
 
     Raises:
         LimitError: ``<option> <value> would need about <estimate> of memory (<what>);
@@ -171,9 +174,10 @@ def check_memory(
     fixed = needed - per_unit * value
     largest = max(int((free - fixed) // per_unit), 0) if per_unit > 0 else 0
     shown = f"{value:.3g}" if value >= 10**15 else f"{value}"
+    named = f"{option} ({keyword})" if keyword else option
     raise LimitError(
         option,
-        f"{option} {shown} would need about {format_bytes(needed)} of memory ({what}); "
+        f"{named} {shown} would need about {format_bytes(needed)} of memory ({what}); "
         f"{format_bytes(free)} are available: give at most {largest}",
     )
 
@@ -249,8 +253,10 @@ def check_bootstrap(
     method: str = "batch",
     available: int | None = None,
     sizes_known: bool = True,
+    keyword: str | None = None,
 ) -> None:
-    """:func:`check_memory` for ``--bootstrap`` on motion sets of n_a and n_b motions.
+    """:func:`check_memory` for ``--bootstrap`` on motion sets of n_a and n_b motions
+    (``keyword``: the library's name for it, named beside the option).
 
     ``sizes_known`` False: n_a, n_b are lower bounds (the option type's check at parse
     time), said so in the message.
@@ -274,4 +280,5 @@ def check_bootstrap(
         if sizes_known
         else f"at least {format_bytes(per_replicate)} per resample, more with more motions",
         available,
+        keyword,
     )
