@@ -567,3 +567,32 @@ def test_output_allocation_either_way(monkeypatch: pytest.MonkeyPatch, huge_page
     assert float(a.sum()) == 1.5 * a.size and float(b.sum()) == -2.0 * b.size
     small = payloads._allocate_populated((3, 4, 4))
     assert small.shape == (3, 4, 4) and small.flags.writeable
+
+
+def test_sqlite_topic_stats_one_scan_equals_group_by(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Counts and first / last log times per topic from FILTERed aggregates (one scan)
+    equal GROUP BY's, and rosbags' own; a topic without messages counts 0."""
+    from axxb_cli.io.bulk import sqlite
+
+    bag = tmp_path / "bag"
+    payloads = cdr_payloads(POSE, mixed_endian=False, frames=["world"])
+    with Ros2Writer(bag, version=9, storage_plugin=StoragePlugin.SQLITE3) as writer:
+        pose = writer.add_connection("/pose", POSE, typestore=ROS2)
+        other = writer.add_connection("/other", POSE, typestore=ROS2)
+        writer.add_connection("/empty", POSE, typestore=ROS2)
+        for i, (t, data) in enumerate(payloads):
+            writer.write(pose if i % 4 else other, t, data)
+    (database,) = bag.glob("*.db3")
+    one_scan = sqlite.sqlite_topics(database, with_times=True)
+    monkeypatch.setattr(sqlite, "FILTER_TOPICS", 0)
+    assert sqlite.sqlite_topics(database, with_times=True) == one_scan
+    expected = {}
+    with AnyReader([bag], default_typestore=ROS2) as reader:
+        for connection in reader.connections:
+            times = [ns for _, ns, _ in reader.messages(connections=[connection])]
+            expected[connection.topic] = (
+                (len(times), min(times), max(times)) if times else (0, -1, -1)
+            )
+    assert {name: tuple(rest) for name, _, *rest in one_scan} == expected

@@ -115,6 +115,42 @@ def _sqlite_segments(
         connection.close()
 
 
+#: SQLite from which an aggregate takes a FILTER clause.
+FILTER_SQLITE = (3, 30, 0)
+#: At most this many topics are counted by FILTERed aggregates (else by GROUP BY).
+FILTER_TOPICS = 32
+
+
+def _topic_stats(connection: sqlite3.Connection, ids: list[int]) -> dict[int, tuple[int, int, int]]:
+    """topic id -> (count, first log ns, last log ns) of the messages, in one scan.
+
+    Per-topic aggregates FILTERed by topic id read the table once; GROUP BY topic_id
+    (no index on it) sorts every row first, half again as slow on the benchmark's
+    1-hour recording. Many topics, or an SQLite without FILTER: GROUP BY.
+    """
+    stats: dict[int, tuple[int, int, int]] = {}
+    if not ids:
+        return stats
+    if len(ids) > FILTER_TOPICS or sqlite3.sqlite_version_info < FILTER_SQLITE:
+        for topic_id, count, lo, hi in connection.execute(
+            "SELECT topic_id, count(*), min(timestamp), max(timestamp) FROM messages "
+            "GROUP BY topic_id"
+        ):
+            stats[int(topic_id)] = (int(count), int(lo), int(hi))
+        return stats
+    columns = ", ".join(
+        f"count(*) FILTER (WHERE topic_id = {i}), min(timestamp) FILTER (WHERE topic_id = {i}), "
+        f"max(timestamp) FILTER (WHERE topic_id = {i})"
+        for i in ids
+    )
+    row = connection.execute(f"SELECT {columns} FROM messages").fetchone()
+    for k, topic_id in enumerate(ids):
+        count, lo, hi = row[3 * k : 3 * k + 3]
+        if count:
+            stats[topic_id] = (int(count), int(lo), int(hi))
+    return stats
+
+
 def sqlite_topics(path: Path, with_times: bool = False) -> list[tuple[str, str, int, int, int]]:
     """``(topic, msgtype, count, first log ns, last log ns)`` per row of the topics table
     (counts and times from one aggregate query over the messages when ``with_times``,
@@ -126,11 +162,7 @@ def sqlite_topics(path: Path, with_times: bool = False) -> list[tuple[str, str, 
         topics = connection.execute("SELECT id, name, type FROM topics ORDER BY id").fetchall()
         stats: dict[int, tuple[int, int, int]] = {}
         if with_times:
-            for topic_id, count, lo, hi in connection.execute(
-                "SELECT topic_id, count(*), min(timestamp), max(timestamp) FROM messages "
-                "GROUP BY topic_id"
-            ):
-                stats[int(topic_id)] = (int(count), int(lo), int(hi))
+            stats = _topic_stats(connection, [int(row[0]) for row in topics])
     finally:
         connection.close()
     default = (0, -1, -1) if with_times else (-1, -1, -1)
