@@ -552,23 +552,6 @@ def test_none_for_unindexed_ros1_bag(tmp_path: Path) -> None:
         reference(path, "/pose", "header")
 
 
-@pytest.mark.parametrize("huge_pages", [True, False])
-def test_output_allocation_either_way(monkeypatch: pytest.MonkeyPatch, huge_pages: bool) -> None:
-    """Large outputs come from an anonymous mapping (advised for huge pages where the
-    kernel has them, else populated): writable, of the shape asked, independent."""
-    from axxb_cli.io.bulk import payloads
-
-    monkeypatch.setattr(payloads, "_HUGE_PAGES", huge_pages)
-    a = payloads._allocate_populated((70_000, 4, 4))
-    b = payloads._allocate_populated((70_000, 4, 4))
-    assert a.shape == (70_000, 4, 4) and a.dtype == np.float64 and a.flags.writeable
-    a[...] = 1.5
-    b[...] = -2.0
-    assert float(a.sum()) == 1.5 * a.size and float(b.sum()) == -2.0 * b.size
-    small = payloads._allocate_populated((3, 4, 4))
-    assert small.shape == (3, 4, 4) and small.flags.writeable
-
-
 def test_sqlite_topic_stats_one_scan_equals_group_by(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

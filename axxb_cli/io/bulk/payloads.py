@@ -447,43 +447,19 @@ class Decoder:
 
 
 def _allocate_populated(shape: tuple[int, ...]) -> np.ndarray:
-    """An uninitialised float64 array for an output that is written once, in full.
+    """An uninitialised float64 array whose pages the kernel maps in one go.
 
-    Fresh memory costs a page fault per page on first write. Where the kernel has
-    transparent huge pages (``enabled`` set to ``always`` or ``madvise``), the array is
-    an anonymous mapping advised ``MADV_HUGEPAGE``: its pages fault in 2 MB at a time.
-    Elsewhere it is mapped with ``MAP_POPULATE`` (every 4 KB page in one go at mapping
-    time). Measured on this machine class: 92 MB written in 0.03-0.05 s with huge pages,
-    0.15-0.22 s populated, up to 0.9 s faulted 4 KB at a time (docs/performance.md,
-    sixth session). Falls back to ``np.empty`` where neither is available.
+    The output is written once, in full; faulting its pages in one by one on first write
+    costs more (and varies much more in a VM) than ``MAP_POPULATE``. Falls back to
+    ``np.empty`` where that is not available.
     """
     size = int(np.prod(shape)) * 8
-    if size >= 1 << 24 and hasattr(mmap, "MAP_ANONYMOUS"):
-        flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS
-        huge = _HUGE_PAGES and hasattr(mmap.mmap, "madvise")
-        populate = getattr(mmap, "MAP_POPULATE", 0)
-        if huge or populate:
-            with contextlib.suppress(OSError, ValueError, OverflowError):
-                memory = mmap.mmap(-1, size, flags=flags if huge else flags | populate)
-                if huge:
-                    memory.madvise(mmap.MADV_HUGEPAGE)
-                return np.frombuffer(memory, dtype=np.float64).reshape(shape)
+    populate = getattr(mmap, "MAP_POPULATE", 0)
+    if size >= 1 << 24 and populate and hasattr(mmap, "MAP_ANONYMOUS"):
+        with contextlib.suppress(OSError, ValueError, OverflowError):
+            memory = mmap.mmap(-1, size, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | populate)
+            return np.frombuffer(memory, dtype=np.float64).reshape(shape)
     return np.empty(shape)
-
-
-def _transparent_huge_pages() -> bool:
-    """True when the kernel gives huge pages to memory advised ``MADV_HUGEPAGE``."""
-    if not hasattr(mmap, "MADV_HUGEPAGE"):
-        return False
-    try:
-        with open("/sys/kernel/mm/transparent_hugepage/enabled", encoding="ascii") as handle:
-            setting = handle.read()
-    except OSError:
-        return False
-    return "[always]" in setting or "[madvise]" in setting
-
-
-_HUGE_PAGES = _transparent_huge_pages()
 
 
 def _check_layout(
