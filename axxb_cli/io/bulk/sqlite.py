@@ -75,9 +75,16 @@ def _sqlite_segments(
         # ends, but scans the whole table for both in one query.
         (low,) = connection.execute("SELECT min(id) FROM messages").fetchone()
         (high,) = connection.execute("SELECT max(id) FROM messages").fetchone()
+        # Log times as text relative to one row's (fewer digits to print and parse; the
+        # int64 sums are exact, and text that is not all integers fails the count check).
+        (base,) = connection.execute(
+            "SELECT timestamp FROM messages WHERE id = ?", (low,)
+        ).fetchone()
+        if not isinstance(base, int):
+            raise Unsupported("log times")
         aggregate = (
             "SELECT count(*), min(length(data)), max(length(data)), "
-            "group_concat(timestamp, ','), CAST(group_concat(data, '') AS BLOB) "
+            "group_concat(timestamp - ?, ','), CAST(group_concat(data, '') AS BLOB) "
             f"FROM messages WHERE id >= ? AND id < ? AND {in_topic}"
         )
         one_by_one = (
@@ -90,13 +97,16 @@ def _sqlite_segments(
             if first >= expected and not connection.execute(rest, (begin, *ids)).fetchone()[0]:
                 break
             bounds = (begin, begin + batch, *ids)
-            count, shortest, longest, times, blob = connection.execute(aggregate, bounds).fetchone()
+            count, shortest, longest, times, blob = connection.execute(
+                aggregate, (base, *bounds)
+            ).fetchone()
             if not count:
                 continue
             if shortest == longest and len(blob) == count * shortest:
                 log_ns = np.fromstring(times, dtype=np.int64, sep=",")
                 if log_ns.size != count:
                     raise Unsupported("timestamps")
+                log_ns += base
                 lengths = np.full(count, shortest, dtype=np.int64)
                 starts = np.arange(count, dtype=np.int64) * shortest
                 buffer = np.frombuffer(blob, dtype=np.uint8)
