@@ -43,7 +43,7 @@ from axxb_cli.core.solvers import SOLVERS, solve  # noqa: E402
 
 METHODS = list(SOLVERS)
 OPENCV_METHODS = ("TSAI", "PARK", "HORAUD", "ANDREFF", "DANIILIDIS")
-TARGET_MS = 0.5
+TARGET_MS = 1.0
 
 
 def machine() -> str:

@@ -116,8 +116,14 @@ class StackedSets:
 def _split(means: StackMeans, k: int) -> tuple[StackMeans, StackMeans]:
     def part(sl: slice) -> StackMeans:
         twists = None if means.twists is None else means.twists[sl]
+        start = None if means.start is None else means.start[sl]
         return StackMeans(
-            means.mean[sl], means.iterations[sl], means.converged[sl], means.residual[sl], twists
+            means.mean[sl],
+            means.iterations[sl],
+            means.converged[sl],
+            means.residual[sl],
+            twists,
+            start,
         )
 
     return part(slice(0, k)), part(slice(k, 2 * k))
@@ -207,10 +213,15 @@ def many_batch2(A: np.ndarray, B: np.ndarray, fit: str = DEFAULT_FIT) -> list[Re
     means_a, means_b = sets.iterate(second_order_mean_stack)
     both = means_a.converged & means_b.converged
     means = np.concatenate([means_a.mean, means_b.mean])
-    # Where either set's Eq. (39) iteration failed, both sets use M^1 (the batch1 result).
+    # Where either set's Eq. (39) iteration failed, both sets use M^1 (the batch1 result),
+    # the iteration's starting point.
     if False in both.tolist():
         fallback = np.concatenate([~both, ~both])
-        means[fallback] = sets.first_order_means()[fallback]
+        if means_a.start is not None and means_b.start is not None:
+            first_order = np.concatenate([means_a.start, means_b.start])
+        else:
+            first_order = sets.first_order_means()
+        means[fallback] = first_order[fallback]
 
     def convergence(p: int) -> dict[str, Any]:
         entry: dict[str, Any] = {"a": _stack_entry(means_a, p), "b": _stack_entry(means_b, p)}

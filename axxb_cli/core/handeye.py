@@ -35,6 +35,7 @@ two directions.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,6 +43,7 @@ import numpy as np
 from axxb_cli.core import se3
 
 __all__ = [
+    "ALL_PAIRS_PRODUCT_MAX",
     "DOUBTFUL_SPREAD",
     "METHODS",
     "MIN_RMS_ANGLE_RAD",
@@ -56,6 +58,7 @@ __all__ = [
     "daniilidis_from_gram",
     "horaud",
     "lstsq_stacked",
+    "pair_products",
     "park",
     "quaternions",
     "translation_lsq",
@@ -93,8 +96,43 @@ def all_pairs(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     P = np.asarray(P, dtype=np.float64)
     Q = np.asarray(Q, dtype=np.float64)
-    i, j = np.triu_indices(P.shape[0], k=1)
-    return se3.inverse(P)[j] @ P[i], se3.inverse(Q)[j] @ Q[i]
+    n = P.shape[0]
+    if n > ALL_PAIRS_PRODUCT_MAX or P.shape != Q.shape or P.shape[1:] != (4, 4):
+        i, j = np.triu_indices(n, k=1)
+        return se3.inverse(P)[j] @ P[i], se3.inverse(Q)[j] @ Q[i]
+    both = np.empty((2, n, 4, 4))
+    both[0], both[1] = P, Q
+    products = pair_products(both).reshape(2, 16 * n * n)
+    pairs = products.take(_pair_entries(n), axis=1).reshape(2, -1, 4, 4)
+    return pairs[0], pairs[1]
+
+
+#: Up to this many poses :func:`all_pairs` forms every product P_j^-1 P_i at once
+#: (:func:`pair_products`, 16 n^2 numbers per stream); above, pair by pair.
+ALL_PAIRS_PRODUCT_MAX = 256
+
+
+def pair_products(poses: np.ndarray) -> np.ndarray:
+    """Every product ``poses_j^-1 poses_i`` of S stacks of transforms (S, n, 4, 4), as one
+    (4n x 4) @ (4 x 4n) matrix product per stack: (S, 4n, 4n) with entry
+    [s, 4j + a, 4i + b] = (poses_sj^-1 poses_si)[a, b] (the same four products per entry
+    as the 4 x 4 products, summed in BLAS's order)."""
+    S, n = poses.shape[:2]
+    inverse_rows = se3.inverse(poses).reshape(S, 4 * n, 4)  # rows (j, a) of poses_j^-1
+    columns = poses.transpose(0, 2, 1, 3).reshape(S, 4, 4 * n)  # columns (i, b) of poses_i
+    return inverse_rows @ columns
+
+
+@functools.lru_cache(maxsize=8)
+def _pair_entries(n: int) -> np.ndarray:
+    """Flat indices into :func:`pair_products`' (4n x 4n) matrix of the entries (a, b) of
+    P_j^-1 P_i for the pairs i < j in :func:`all_pairs`' order: (n (n - 1) / 2 * 16,)."""
+    i, j = np.triu_indices(n, k=1)
+    a = np.arange(4)
+    rows = (4 * j[:, None, None] + a[None, :, None]) * (4 * n)
+    index = (rows + 4 * i[:, None, None] + a[None, None, :]).reshape(-1)
+    index.flags.writeable = False
+    return index
 
 
 def quaternions(R: np.ndarray) -> np.ndarray:

@@ -16,6 +16,7 @@ does not depend on the sets stacked with it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,6 +62,7 @@ class StackMeans:
         residual: (S,) float.
         twists: (S, 6, n) log^v(M^-1 A_i) at the returned means (Eq. 14b's summands,
             components as rows), or None when the method did not need them.
+        start: (S, 4, 4) the starting points of the iteration (M^1 by default), or None.
     """
 
     mean: np.ndarray
@@ -68,6 +70,7 @@ class StackMeans:
     converged: np.ndarray
     residual: np.ndarray
     twists: np.ndarray | None = None
+    start: np.ndarray | None = None
 
     def result(self, index: int) -> MeanResult:
         """The :class:`MeanResult` of set ``index``."""
@@ -527,14 +530,6 @@ def second_order_jacobian(M: np.ndarray, poses: np.ndarray) -> np.ndarray:
     return kron_sum / (2.0 * n) - 1.5 * np.kron(np.eye(4), M)
 
 
-# kron(P, I_4) for P (3, 3) as a linear map of P's row-major entries: (9,) -> (12, 12).
-_KRON_I4_MAP = np.zeros((9, 144))
-for _i in range(3):
-    for _d in range(3):
-        for _l in range(4):
-            _KRON_I4_MAP[3 * _i + _d, 12 * (4 * _i + _l) + 4 * _d + _l] = 1.0
-
-
 def second_order_sums(poses: np.ndarray) -> np.ndarray:
     """K_s[4i+j, 4k+l] = sum_i A_si[i, j] A_si[k, l] (S, 16, 16), one GEMM per set.
 
@@ -547,9 +542,16 @@ def second_order_sums(poses: np.ndarray) -> np.ndarray:
     return flat.swapaxes(1, 2) @ flat
 
 
-def _every(mask: np.ndarray) -> bool:
-    """``mask.all()`` for the small (S,) masks of the iterations, without numpy's reduction."""
-    return False not in mask.tolist()
+# kron(P, I_4) for P (3, 3) as a linear map of P's row-major entries: (9,) -> (12, 12).
+_KRON_I4_MAP = np.zeros((9, 144))
+for _i in range(3):
+    for _d in range(3):
+        for _l in range(4):
+            _KRON_I4_MAP[3 * _i + _d, 12 * (4 * _i + _l) + 4 * _d + _l] = 1.0
+
+#: Iterates with |det M| below this are not invertible: the set stops there.
+_SINGULAR_DET = 1e-12
+_BOTTOM_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 def second_order_mean_stack(
@@ -560,13 +562,29 @@ def second_order_mean_stack(
 ) -> StackMeans:
     """M^2 for S sets at once, ``poses`` (S, n, 4, 4); see :func:`second_order_mean`.
 
-    Each set follows exactly the iteration of :func:`second_order_mean` (same updates,
-    stopping rules and best-iterate bookkeeping). The sums over the samples are formed
-    once (:func:`second_order_sums`); with row-major vec and Omega's top three rows as
-    the 12 unknowns, F(M) = 2 mean(A) - 1/(2n) Q vec(M^-1) - 3/2 M with
-    Q[(i,l), (j,k)] = K[(i,j), (k,l)], and the restricted Jacobian
+    Each set follows exactly the iteration of :func:`second_order_mean`: Newton on
+    Eq. (39) with the linearised update of Eqs. (40)-(42), M <- M (I + Omega),
+    J vec(Omega) = -vec(F(M)) for Omega's top three rows (12 unknowns). A set stops when
+    ||F||_F <= tolerance * max(1, ||mean A||_F), when J is singular, when the new iterate
+    is not invertible (|det| < 1e-12) or not finite, or after ``max_iterations``; the
+    result is the projection onto SE(3) of the iterate with the smallest ||F||.
+
+    The sums over the samples are formed once (:func:`second_order_sums`); with row-major
+    vec and Omega's top three rows as the 12 unknowns, F(M) = 2 mean(A) - 1/(2n) Q vec(M^-1)
+    - 3/2 M with Q[(i,l), (j,k)] = K[(i,j), (k,l)], and the restricted Jacobian
     J[(i,l), (d,c)] = 1/(2n) sum_m M^-1[c, m] K[(i,d), (m,l)] - 3/2 M[i, d] delta_lc
-    (the transpose of :func:`second_order_jacobian`'s column-major form).
+    (the transpose of :func:`second_order_jacobian`'s column-major form). An iteration is
+    then O(1) in n: one 4 x 4 inverse, one 12 x 12 solve and three small products per set.
+
+    Where Eq. (39) has no root near M^1 the iterates wander (30 iterations, not
+    converged) and round-off decides where: a change in the arithmetic of F, J, M^-1 or
+    the update changes some of these sets' best residual, and a few of them even end on
+    a root (a different converged / fallback decision). So every number of an iterate is
+    computed by the same operations whatever the stack and whichever sets are still
+    iterating; only the bookkeeping (which sets go on, the best iterate) is in Python.
+
+    ``initial`` (S, 4, 4), if given, must have the bottom rows (0, 0, 0, 1) (M^1 has, and
+    the update keeps them). ``start`` of the result is the starting point.
     """
     poses = np.asarray(poses, dtype=np.float64)
     S, n = poses.shape[:2]
@@ -575,84 +593,104 @@ def second_order_mean_stack(
         M = se3.make_transform(se3.project_to_so3(mean_matrix[:, :3, :3]), mean_matrix[:, :3, 3])
     else:
         M = np.array(initial, dtype=np.float64)
+        if not (M[:, 3] == _BOTTOM_ROW).all():
+            raise ValueError("initial means must have the bottom row (0, 0, 0, 1)")
+    start = M
     scale = np.maximum(1.0, np.sqrt(se3.einsum("sij,sij->s", mean_matrix, mean_matrix)))
-    threshold = tolerance * scale
+    threshold = (tolerance * scale).tolist()
     K5 = (second_order_sums(poses) / (2.0 * n)).reshape(S, 4, 4, 4, 4)  # [i, j, k, l]
     Q = K5.transpose(0, 1, 4, 2, 3).reshape(S, 16, 16)  # [(i, l), (j, k)]
     # [(i, l, d), m] = K[i, d, m, l] for i, d < 3: times M^-1^T gives J[(i, l), (d, c)].
     K_top = np.ascontiguousarray(K5[:, :3, :3].transpose(0, 1, 4, 2, 3)).reshape(S, 36, 4)
     twice_mean = 2.0 * mean_matrix
 
-    def residual_of(M_s: np.ndarray, sel: slice | np.ndarray):
+    def residual_of(
+        M_s: np.ndarray, sel: slice | np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[float]]:
+        """F(M) of Eq. (39), M^-1, 3/2 M and ||F||_F of the sets ``sel``."""
         M_inv = se3.stack_inv(M_s)
         F = twice_mean[sel] - (Q[sel] @ M_inv.reshape(-1, 16, 1)).reshape(-1, 4, 4)
-        F -= 1.5 * M_s
-        return F, M_inv, np.sqrt(se3.einsum("sij,sij->s", F, F))
+        three_halves = 1.5 * M_s
+        F -= three_halves
+        return F, M_inv, three_halves, np.sqrt(se3.einsum("sij,sij->s", F, F)).tolist()
 
     everything: slice | np.ndarray = slice(None)
-    F, M_inv, res_norm = residual_of(M, everything)
-    best_norm = res_norm.copy()
-    best_M = M.copy()
-    iterations = np.zeros(S, dtype=np.int64)
-    active = np.ones(S, dtype=bool)
-    for iteration in range(1, max_iterations + 1):
-        # A set that has converged stops; it keeps the count of its last iteration.
-        active &= ~(res_norm <= threshold)
-        if _every(active):  # the common case: no index arrays
-            sel = idx = everything
-        else:
-            idx = np.flatnonzero(active)
-            if idx.size == 0:
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        F, M_inv, three_halves, norms = residual_of(M, everything)
+        best_norm = list(norms)
+        best_M = M.copy()
+        iterations = [0] * S
+        active = [True] * S
+        for iteration in range(1, max_iterations + 1):
+            # A set that has converged stops; it keeps the count of its last iteration.
+            idx = []
+            for s in range(S):
+                if active[s]:
+                    if norms[s] <= threshold[s]:
+                        active[s] = False
+                    else:
+                        idx.append(s)
+                        iterations[s] = iteration
+            if not idx:
                 break
-            sel = idx
-        iterations[sel] = iteration
-        M_act = M[sel]
-        # J[(i, l), (d, c)] = sum_m K[i, d, m, l] M^-1[c, m] - 3/2 M[i, d] delta_lc
-        J = (K_top[sel] @ M_inv[sel].swapaxes(1, 2)).reshape(-1, 144)
-        J -= (1.5 * M_act[:, :3, :3]).reshape(-1, 9) @ _KRON_I4_MAP
-        # J omega = -F[:3] with Omega[d, c] = omega[4d + c], solved as J (-omega) = F[:3]
-        # (the same numbers negated); NaN where J is singular (the set stops below).
-        minus_omega = se3.stack_solve(J.reshape(-1, 12, 12), F[sel][:, :3, :].reshape(-1, 12, 1))
-        # M (I + Omega) = M + M[:, :3] Omega[:3, :]
-        M_new = M_act - M_act[:, :, :3] @ minus_omega.reshape(-1, 3, 4)
-        if np.isfinite(np.add.reduce(M_new, axis=None)):  # inf/NaN anywhere makes it non-finite
-            usable = np.abs(se3.stack_det(M_new)) >= 1e-12
-        else:
-            usable = np.isfinite(M_new).all(axis=(1, 2))
-            usable[usable] = np.abs(se3.stack_det(M_new[usable])) >= 1e-12
-        if not _every(usable):
-            if isinstance(idx, slice):
-                idx = np.arange(S)
-            active[idx[~usable]] = False
-            if not usable.any():
+            all_sets = len(idx) == S  # the common case: no index arrays
+            sel = everything if all_sets else np.array(idx)
+            M_act = M if all_sets else M[sel]
+            # J[(i, l), (d, c)] = sum_m K[i, d, m, l] M^-1[c, m] - 3/2 M[i, d] delta_lc
+            J = (K_top[sel] @ M_inv[sel].swapaxes(1, 2)).reshape(-1, 144)
+            J -= three_halves[sel][:, :3, :3].reshape(-1, 9) @ _KRON_I4_MAP
+            # J omega = -F[:3] with Omega[d, c] = omega[4d + c], solved as J (-omega) = F[:3]
+            # (the same numbers negated); NaN where J is singular (the set stops below).
+            F_top = F[sel][:, :3, :].reshape(-1, 12, 1)
+            minus_omega = se3.stack_solve(J.reshape(-1, 12, 12), F_top)
+            # M (I + Omega) = M + M[:, :3] Omega[:3, :]
+            M_new = M_act - M_act[:, :, :3] @ minus_omega.reshape(-1, 3, 4)
+            det = np.abs(se3.stack_det(M_new)).tolist()  # NaN where M_new is not finite
+            F_new, M_inv_new, three_halves_new, new_norms = residual_of(M_new, sel)
+            # A new iterate that is not invertible or not finite (then neither is ||F||)
+            # stops the set; otherwise it is the set's state.
+            kept = [
+                d >= _SINGULAR_DET and math.isfinite(r) for d, r in zip(det, new_norms, strict=True)
+            ]
+            better = [k and r < best_norm[s] for k, r, s in zip(kept, new_norms, idx, strict=True)]
+            if False not in better:
+                best_M[sel] = M_new
+                for s, r in zip(idx, new_norms, strict=True):
+                    best_norm[s] = r
+            elif True in better:
+                for j, s in enumerate(idx):
+                    if better[j]:
+                        best_M[s] = M_new[j]
+                        best_norm[s] = new_norms[j]
+            if all_sets and False not in kept:  # every set: take the new arrays
+                M, M_inv, three_halves, F, norms = (
+                    M_new,
+                    M_inv_new,
+                    three_halves_new,
+                    F_new,
+                    new_norms,
+                )
                 continue
-            idx, M_new = idx[usable], M_new[usable]
-            sel = idx
-        if isinstance(sel, slice):  # every set: take the new arrays, no copies
-            M = M_new
-            F, M_inv, res_norm = residual_of(M_new, sel)
-            norm_new = res_norm
-        else:
-            M[sel] = M_new
-            F_new, M_inv_new, norm_new = residual_of(M_new, sel)
-            F[sel], M_inv[sel], res_norm[sel] = F_new, M_inv_new, norm_new
-        better = norm_new < best_norm[sel]  # False where the norm is NaN
-        if _every(better):
-            best_norm[sel] = norm_new
-            best_M[sel] = M_new
-            continue
-        if isinstance(idx, slice):
-            idx = np.arange(S)
-        finite = np.isfinite(norm_new)
-        if not _every(finite):
-            active[idx[~finite]] = False
-        if True in better.tolist():
-            chosen = idx[better]
-            best_norm[chosen] = norm_new[better]
-            best_M[chosen] = M_new[better]
-    converged = best_norm <= threshold
+            rows = [j for j in range(len(idx)) if kept[j]]
+            for j, s in enumerate(idx):
+                if kept[j]:
+                    norms[s] = new_norms[j]
+                else:
+                    active[s] = False
+            if rows:
+                targets = [idx[j] for j in rows]
+                M = M.copy() if M is start else M
+                M[targets], M_inv[targets] = M_new[rows], M_inv_new[rows]
+                F[targets], three_halves[targets] = F_new[rows], three_halves_new[rows]
+    best = np.array(best_norm)
     projected = se3.make_transform(se3.project_to_so3(best_M[:, :3, :3]), best_M[:, :3, 3])
-    return StackMeans(projected, iterations, converged, best_norm / scale)
+    return StackMeans(
+        projected,
+        np.array(iterations, dtype=np.int64),
+        best <= np.array(threshold),
+        best / scale,
+        start=start,
+    )
 
 
 def second_order_mean(

@@ -20,6 +20,7 @@ between ``A_i X`` and ``X B_i`` and of the translation difference) plus ``axis_s
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -37,6 +38,7 @@ __all__ = [
     "check_spread",
     "motion_fit",
     "motion_indices",
+    "pose_pair_fit",
     "poses_to_motions",
     "solve_handeye",
     "solve_robotworld",
@@ -82,6 +84,69 @@ def motion_fit(A: np.ndarray, B: np.ndarray, X: np.ndarray) -> dict[str, float]:
         "rotation_residual_rad": float(np.sqrt(np.mean(angle**2))),
         "translation_residual": float(np.sqrt(np.mean(trans**2))),
     }
+
+
+def pose_pair_fit(P: np.ndarray, Q: np.ndarray, X: np.ndarray) -> dict[str, float]:
+    """:func:`motion_fit` of :func:`poses_to_motions`' motions, from the poses.
+
+    Up to :data:`ALL_PAIRS_MAX` poses (all pairs A = P_j^-1 P_i, B = Q_j^-1 Q_i, i < j)
+    without forming the n (n - 1) / 2 motions; the same residuals to round-off. With
+    U_i = R_Pi R_X, W_j = R_Qj R_X^T R_Pj^T and u_i = R_Pi t_X + t_Pi:
+
+    * the rotation residual is the angle of (X B)^T-rotation times (A X)'s,
+      R_B^T R_X^T R_A R_X = R_Qi^T W_j U_i, whose entries are bilinear in (W_j, the pair
+      (R_Qi, U_i)): with :func:`axxb_cli.core.se3.rotation_angle`'s linear parts folded
+      in, one (n x 9) @ (9 x 4n) product gives them for every (j, i);
+    * the translation residual t(A X) - t(X B) = R_Pj^T u_i - R_X R_Qj^T t_Qi - c_j with
+      c_j = R_Pj^T t_Pj - R_X R_Qj^T t_Qj + t_X: one (3n x 6) @ (6 x n) product.
+
+    (The same expressions as A X and X B, multiplied out; no orthogonality is assumed.)
+    """
+    P = np.asarray(P, dtype=np.float64)
+    Q = np.asarray(Q, dtype=np.float64)
+    X = np.asarray(X, dtype=np.float64)
+    n = P.shape[0]
+    if n > ALL_PAIRS_MAX:
+        return motion_fit(*poses_to_motions(P, Q), X)
+    j, pair_rows, pair_blocks = _pair_gathers(n)
+    R_p, R_q, R_x = P[:, :3, :3], Q[:, :3, :3], X[:3, :3]
+    t_p, t_q, t_x = P[:, :3, 3], Q[:, :3, 3], X[:3, 3]
+    # rotation: parts[j, (i, p)] = sum_kl W_j[k, l] T_i[(k, l), p] with
+    # T_i[(k, l), p] = sum_ab R_Qi[k, a] U_i[l, b] ANGLE[(a, b), p]
+    U = (R_p.reshape(3 * n, 3) @ R_x).reshape(n, 3, 3)
+    W = R_q @ U.transpose(0, 2, 1)
+    outer = R_q[:, :, None, :, None] * U[:, None, :, None, :]  # [i, k, l, a, b]
+    T = (outer.reshape(9 * n, 9) @ se3._ANGLE_PARTS).reshape(n, 9, 4).transpose(1, 0, 2)
+    parts = (W.reshape(n, 9) @ T.reshape(9, 4 * n)).reshape(n * n, 4).take(pair_rows, axis=0)
+    s = parts[:, :3]
+    angle = np.arctan2(np.sqrt(se3.einsum("ni,ni->n", s, s)), parts[:, 3] - 0.5)
+    # translation: rows (j, a) of [R_Pj^T | -R_X R_Qj^T] times the columns [u_i; t_Qi]
+    L = np.empty((n, 3, 6))
+    L[:, :, :3] = R_p.transpose(0, 2, 1)
+    R_x_R_q_t = (R_q.reshape(3 * n, 3) @ R_x.T).reshape(n, 3, 3).transpose(0, 2, 1)
+    np.negative(R_x_R_q_t, out=L[:, :, 3:])
+    columns = np.empty((6, n))
+    columns[:3] = (R_p.reshape(3 * n, 3) @ t_x).reshape(n, 3).T + t_p.T
+    columns[3:] = t_q.T
+    own = se3.einsum("jab,jb->ja", L, np.concatenate([t_p, t_q], axis=1)) + t_x  # c_j
+    products = (L.reshape(3 * n, 6) @ columns).reshape(-1)
+    difference = products.take(pair_blocks) - own[j]
+    trans_sq = se3.einsum("ni,ni->n", difference, difference)
+    return {
+        "rotation_residual_rad": float(np.sqrt(np.mean(angle**2))),
+        "translation_residual": float(np.sqrt(np.mean(trans_sq))),
+    }
+
+
+@functools.lru_cache(maxsize=8)
+def _pair_gathers(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For the pairs i < j of n poses (:func:`axxb_cli.core.handeye.all_pairs`' order): j,
+    the flat indices j n + i of an (n, n) array, and (N, 3) of (j, a, i) in (n, 3, n)."""
+    i, j = np.triu_indices(n, k=1)
+    blocks = (3 * j[:, None] + np.arange(3)[None, :]) * n + i[:, None]
+    for array in (i, j, blocks):
+        array.flags.writeable = False
+    return j, j * n + i, blocks
 
 
 def check_spread(A: np.ndarray, B: np.ndarray, method: str) -> tuple[dict[str, float], list[str]]:
@@ -155,7 +220,7 @@ def solve_robotworld(method: str) -> Callable[..., Result]:
         X, Y = closed_form(P, Q)
         rot_deg, trans = robotworld.pose_residuals(P, Q, X, Y)
         metrics = {
-            **motion_fit(A, B, X),
+            **pose_pair_fit(P, Q, X),
             "pose_rotation_residual_rad": float(np.sqrt(np.mean(np.deg2rad(rot_deg) ** 2))),
             "pose_translation_residual": float(np.sqrt(np.mean(trans**2))),
             **metrics,
