@@ -612,8 +612,16 @@ def second_order_mean_stack(
         F = twice_mean[sel] - (Q[sel] @ M_inv.reshape(-1, 16, 1)).reshape(-1, 4, 4)
         three_halves = 1.5 * M_s
         F -= three_halves
-        return F, M_inv, three_halves, np.sqrt(se3.einsum("sij,sij->s", F, F)).tolist()
+        squares = se3.einsum("sij,sij->s", F, F).tolist()
+        return F, M_inv, three_halves, [math.sqrt(v) for v in squares]
 
+    # J of all S sets: K_top M^-1^T into one array, then -3/2 M[i, d] on its entries
+    # (i, l), (d, l) through a view (the other entries of -3/2 M (x) I are zeros).
+    J_all = np.empty((S, 144))
+    J_all_product = J_all.reshape(S, 36, 4)
+    J_all_diagonal = np.lib.stride_tricks.as_strided(
+        J_all, shape=(S, 3, 3, 4), strides=tuple(J_all.itemsize * k for k in (144, 48, 4, 13))
+    )
     everything: slice | np.ndarray = slice(None)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         F, M_inv, three_halves, norms = residual_of(M, everything)
@@ -637,15 +645,19 @@ def second_order_mean_stack(
             sel = everything if all_sets else np.array(idx)
             M_act = M if all_sets else M[sel]
             # J[(i, l), (d, c)] = sum_m K[i, d, m, l] M^-1[c, m] - 3/2 M[i, d] delta_lc
-            J = (K_top[sel] @ M_inv[sel].swapaxes(1, 2)).reshape(-1, 144)
-            J -= three_halves[sel][:, :3, :3].reshape(-1, 9) @ _KRON_I4_MAP
+            if all_sets:
+                J = np.matmul(K_top, M_inv.swapaxes(1, 2), out=J_all_product).reshape(S, 144)
+                J_all_diagonal -= three_halves[:, :3, :3, None]
+            else:
+                J = (K_top[sel] @ M_inv[sel].swapaxes(1, 2)).reshape(-1, 144)
+                J -= three_halves[sel][:, :3, :3].reshape(-1, 9) @ _KRON_I4_MAP
             # J omega = -F[:3] with Omega[d, c] = omega[4d + c], solved as J (-omega) = F[:3]
             # (the same numbers negated); NaN where J is singular (the set stops below).
             F_top = F[sel][:, :3, :].reshape(-1, 12, 1)
             minus_omega = se3.stack_solve(J.reshape(-1, 12, 12), F_top)
             # M (I + Omega) = M + M[:, :3] Omega[:3, :]
             M_new = M_act - M_act[:, :, :3] @ minus_omega.reshape(-1, 3, 4)
-            det = np.abs(se3.stack_det(M_new)).tolist()  # NaN where M_new is not finite
+            det = [abs(d) for d in se3.stack_det(M_new).tolist()]  # NaN if not finite
             F_new, M_inv_new, three_halves_new, new_norms = residual_of(M_new, sel)
             # A new iterate that is not invertible or not finite (then neither is ||F||)
             # stops the set; otherwise it is the set's state.
