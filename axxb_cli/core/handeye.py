@@ -535,11 +535,20 @@ class AxisSpread:
         }
 
 
-def _scatter_values(R: np.ndarray) -> tuple[np.ndarray, float]:
-    omega = se3.so3_log(R)
-    S = omega.T @ omega / omega.shape[0]
-    values = np.linalg.eigvalsh(S)[::-1]
-    return np.maximum(values, 0.0), float(np.sqrt(np.trace(S)))
+def _scatter_values(stacks: list[np.ndarray]) -> list[tuple[np.ndarray, float]]:
+    """Descending eigenvalues and RMS angle of the rotation vectors' scatter of each
+    stack of rotations (..., 3, 3); stacks of one size share the logarithm's call."""
+    if len(stacks) == 2 and stacks[0].shape == stacks[1].shape:
+        n = stacks[0].shape[0]
+        omega = se3.so3_log(np.concatenate(stacks))
+        omegas = [omega[:n], omega[n:]]
+    else:
+        omegas = [se3.so3_log(R) for R in stacks]
+    S = np.stack([omega.T @ omega / omega.shape[0] for omega in omegas])
+    values = np.linalg.eigvalsh(S)[:, ::-1]
+    return [
+        (np.maximum(values[k], 0.0), float(np.sqrt(np.trace(S[k])))) for k in range(len(stacks))
+    ]
 
 
 def axis_spread(A: np.ndarray, B: np.ndarray | None = None) -> AxisSpread:
@@ -564,8 +573,7 @@ def axis_spread(A: np.ndarray, B: np.ndarray | None = None) -> AxisSpread:
         return AxisSpread(0.0, 0.0, 0.0, n, "unusable", [f"{n} motion(s): at least 2 needed"])
     stacks = [A] if B is None else [A, np.asarray(B, dtype=np.float64)]
     spread, second, rms = np.inf, np.inf, np.inf
-    for stack in stacks:
-        values, rms_one = _scatter_values(stack[:, :3, :3])
+    for values, rms_one in _scatter_values([stack[:, :3, :3] for stack in stacks]):
         lead = values[0]
         spread = min(spread, float(np.sqrt(values[1] / lead)) if lead > 0 else 0.0)
         second = min(second, float(np.sqrt(values[1])))

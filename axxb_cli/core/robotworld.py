@@ -77,8 +77,9 @@ def shah(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     B = se3.inverse(P)
     R_a, R_b = A[:, :3, :3], B[:, :3, :3]
     n = P.shape[0]
-    # kron(R_B, R_A)[(i,k),(j,l)] = R_B[i,j] R_A[k,l], summed over the stack.
-    K = np.einsum("nij,nkl->ikjl", R_b, R_a).reshape(9, 9)
+    # kron(R_B, R_A)[(i,k),(j,l)] = R_B[i,j] R_A[k,l], summed over the stack (one product).
+    K = (R_b.reshape(n, 9).T @ R_a.reshape(n, 9)).reshape(3, 3, 3, 3)
+    K = K.transpose(0, 2, 1, 3).reshape(9, 9)
     U, _, Vt = np.linalg.svd(K)
     R_xp = _normalise_rotation(Vt[0].reshape(3, 3).T)  # column-major vec -> matrix
     R_z = _normalise_rotation(U[:, 0].reshape(3, 3).T)
@@ -116,10 +117,15 @@ def li_system(P: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     R_a, R_b = A[:, :3, :3], B[:, :3, :3]
     n = P.shape[0]
     M = np.zeros((n, 12, 24))
-    # (R_A (x) I_3)[(i,k),(j,l)] = R_A[i,j] delta_kl
-    M[:, :9, :9] = np.einsum("nij,kl->nikjl", R_a, _EYE3).reshape(n, 9, 9)
-    # -(I_3 (x) R_B^T)[(i,k),(j,l)] = -delta_ij R_B[l,k]
-    M[:, :9, 9:18] = -np.einsum("ij,nlk->nikjl", _EYE3, R_b).reshape(n, 9, 9)
+    # (R_A (x) I_3)[(i,k),(j,l)] = R_A[i,j] delta_kl and
+    # -(I_3 (x) R_B^T)[(i,k),(j,l)] = -delta_ij R_B[l,k], block by block (the other entries
+    # are zeros)
+    kron_a = M[:, :9, :9].reshape(n, 3, 3, 3, 3)  # views (splitting axes): [n, i, k, j, l]
+    kron_b = M[:, :9, 9:18].reshape(n, 3, 3, 3, 3)
+    minus_b_t = -R_b.transpose(0, 2, 1)  # [n, k, l] = -R_B[l, k]
+    for d in range(3):
+        kron_a[:, :, d, :, d] = R_a
+        kron_b[:, d, :, d, :] = minus_b_t
     t_b = B[:, :3, 3]
     for row in range(3):  # I_3 (x) t_B^T
         M[:, 9 + row, 9 + 3 * row : 12 + 3 * row] = t_b
