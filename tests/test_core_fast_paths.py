@@ -89,13 +89,17 @@ def test_second_order_mean_stack_equals_the_reference_bit_for_bit(seed: int) -> 
     iterates wander for 30 iterations and round-off decides the best residual (and, for
     a few sets, whether they end on a root), so the arithmetic of every iterate is kept."""
     sets = np.stack(_sets(60, seed=100 + seed))
-    fast = means.second_order_mean_stack(sets)
     mean, iterations, converged, residual = _reference_stack(sets)
-    np.testing.assert_array_equal(fast.mean, mean)
-    np.testing.assert_array_equal(fast.iterations, iterations)
-    np.testing.assert_array_equal(fast.converged, converged)
-    np.testing.assert_array_equal(fast.residual, residual)
     assert 0 < int((~converged).sum()) < len(sets)
+    # all 120 sets at once (numpy bookkeeping), and in stacks of 2 and 16 (Python lists)
+    for size in (len(sets), 2, means.LIST_BOOKKEEPING_MAX):
+        for lo in range(0, len(sets), size):
+            part = slice(lo, lo + size)
+            fast = means.second_order_mean_stack(sets[part])
+            np.testing.assert_array_equal(fast.mean, mean[part])
+            np.testing.assert_array_equal(fast.iterations, iterations[part])
+            np.testing.assert_array_equal(fast.converged, converged[part])
+            np.testing.assert_array_equal(fast.residual, residual[part])
 
 
 def test_second_order_mean_stack_solves_eq39() -> None:

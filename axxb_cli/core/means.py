@@ -552,6 +552,70 @@ for _i in range(3):
 #: Iterates with |det M| below this are not invertible: the set stops there.
 _SINGULAR_DET = 1e-12
 _BOTTOM_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+#: Up to this many sets the Newton iteration's bookkeeping is in Python lists (numpy's
+#: per-call cost dominates for few sets), above in numpy arrays; the iterates are the same.
+LIST_BOOKKEEPING_MAX = 16
+
+
+class _Eq39:
+    """Eq. (39)'s residual, restricted Jacobian and Newton step for S sets, from the sums
+    K formed once: the arithmetic of every iterate (the same whichever sets are stacked or
+    still iterating; see :func:`second_order_mean_stack`)."""
+
+    def __init__(self, poses: np.ndarray, mean_matrix: np.ndarray) -> None:
+        S, n = poses.shape[:2]
+        K5 = (second_order_sums(poses) / (2.0 * n)).reshape(S, 4, 4, 4, 4)  # [i, j, k, l]
+        self.Q = K5.transpose(0, 1, 4, 2, 3).reshape(S, 16, 16)  # [(i, l), (j, k)]
+        # [(i, l, d), m] = K[i, d, m, l] for i, d < 3: times M^-1^T gives J[(i, l), (d, c)]
+        self.K_top = np.ascontiguousarray(K5[:, :3, :3].transpose(0, 1, 4, 2, 3)).reshape(S, 36, 4)
+        self.twice_mean = 2.0 * mean_matrix
+        # J of all S sets: K_top M^-1^T into one array, then -3/2 M[i, d] on its entries
+        # (i, l), (d, l) through a view (the other entries of -3/2 M (x) I are zeros).
+        self.J_all = np.empty((S, 144))
+        self.J_all_product = self.J_all.reshape(S, 36, 4)
+        self.J_all_diagonal = np.lib.stride_tricks.as_strided(
+            self.J_all,
+            shape=(S, 3, 3, 4),
+            strides=tuple(self.J_all.itemsize * k for k in (144, 48, 4, 13)),
+        )
+
+    def residual(
+        self, M_s: np.ndarray, sel: slice | np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """F(M) of Eq. (39), M^-1, 3/2 M and ||F||_F^2 of the sets ``sel``."""
+        M_inv = se3.stack_inv(M_s)
+        F = self.twice_mean[sel] - (self.Q[sel] @ M_inv.reshape(-1, 16, 1)).reshape(-1, 4, 4)
+        three_halves = 1.5 * M_s
+        F -= three_halves
+        return F, M_inv, three_halves, se3.einsum("sij,sij->s", F, F)
+
+    def step(
+        self,
+        M: np.ndarray,
+        M_inv: np.ndarray,
+        three_halves: np.ndarray,
+        F: np.ndarray,
+        sel: slice | np.ndarray,
+    ) -> np.ndarray:
+        """M (I + Omega) for the sets ``sel`` of the iterates M (with their M^-1, 3/2 M, F).
+
+        J[(i, l), (d, c)] = sum_m K[i, d, m, l] M^-1[c, m] - 3/2 M[i, d] delta_lc, and
+        J omega = -F[:3] with Omega[d, c] = omega[4d + c], solved as J (-omega) = F[:3]
+        (the same numbers negated); NaN where J is singular (the caller stops the set).
+        """
+        if isinstance(sel, slice):
+            S = M.shape[0]
+            J = np.matmul(self.K_top, M_inv.swapaxes(1, 2), out=self.J_all_product)
+            self.J_all_diagonal -= three_halves[:, :3, :3, None]
+            J = J.reshape(S, 144)
+            M_act = M
+        else:
+            J = (self.K_top[sel] @ M_inv[sel].swapaxes(1, 2)).reshape(-1, 144)
+            J -= three_halves[sel][:, :3, :3].reshape(-1, 9) @ _KRON_I4_MAP
+            M_act = M[sel]
+        minus_omega = se3.stack_solve(J.reshape(-1, 12, 12), F[sel][:, :3, :].reshape(-1, 12, 1))
+        # M (I + Omega) = M + M[:, :3] Omega[:3, :]
+        return M_act - M_act[:, :, :3] @ minus_omega.reshape(-1, 3, 4)
 
 
 def second_order_mean_stack(
@@ -580,14 +644,15 @@ def second_order_mean_stack(
     converged) and round-off decides where: a change in the arithmetic of F, J, M^-1 or
     the update changes some of these sets' best residual, and a few of them even end on
     a root (a different converged / fallback decision). So every number of an iterate is
-    computed by the same operations whatever the stack and whichever sets are still
-    iterating; only the bookkeeping (which sets go on, the best iterate) is in Python.
+    computed by the same operations (:class:`_Eq39`) whatever the stack and whichever sets
+    are still iterating; only the bookkeeping (which sets go on, the best iterate) differs,
+    in Python lists up to :data:`LIST_BOOKKEEPING_MAX` sets, in numpy arrays above.
 
     ``initial`` (S, 4, 4), if given, must have the bottom rows (0, 0, 0, 1) (M^1 has, and
     the update keeps them). ``start`` of the result is the starting point.
     """
     poses = np.asarray(poses, dtype=np.float64)
-    S, n = poses.shape[:2]
+    S = poses.shape[0]
     mean_matrix = _average(poses)
     if initial is None:
         M = se3.make_transform(se3.project_to_so3(mean_matrix[:, :3, :3]), mean_matrix[:, :3, 3])
@@ -595,114 +660,122 @@ def second_order_mean_stack(
         M = np.array(initial, dtype=np.float64)
         if not (M[:, 3] == _BOTTOM_ROW).all():
             raise ValueError("initial means must have the bottom row (0, 0, 0, 1)")
-    start = M
     scale = np.maximum(1.0, np.sqrt(se3.einsum("sij,sij->s", mean_matrix, mean_matrix)))
-    threshold = (tolerance * scale).tolist()
-    K5 = (second_order_sums(poses) / (2.0 * n)).reshape(S, 4, 4, 4, 4)  # [i, j, k, l]
-    Q = K5.transpose(0, 1, 4, 2, 3).reshape(S, 16, 16)  # [(i, l), (j, k)]
-    # [(i, l, d), m] = K[i, d, m, l] for i, d < 3: times M^-1^T gives J[(i, l), (d, c)].
-    K_top = np.ascontiguousarray(K5[:, :3, :3].transpose(0, 1, 4, 2, 3)).reshape(S, 36, 4)
-    twice_mean = 2.0 * mean_matrix
-
-    def residual_of(
-        M_s: np.ndarray, sel: slice | np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[float]]:
-        """F(M) of Eq. (39), M^-1, 3/2 M and ||F||_F of the sets ``sel``."""
-        M_inv = se3.stack_inv(M_s)
-        F = twice_mean[sel] - (Q[sel] @ M_inv.reshape(-1, 16, 1)).reshape(-1, 4, 4)
-        three_halves = 1.5 * M_s
-        F -= three_halves
-        squares = se3.einsum("sij,sij->s", F, F).tolist()
-        return F, M_inv, three_halves, [math.sqrt(v) for v in squares]
-
-    # J of all S sets: K_top M^-1^T into one array, then -3/2 M[i, d] on its entries
-    # (i, l), (d, l) through a view (the other entries of -3/2 M (x) I are zeros).
-    J_all = np.empty((S, 144))
-    J_all_product = J_all.reshape(S, 36, 4)
-    J_all_diagonal = np.lib.stride_tricks.as_strided(
-        J_all, shape=(S, 3, 3, 4), strides=tuple(J_all.itemsize * k for k in (144, 48, 4, 13))
-    )
-    everything: slice | np.ndarray = slice(None)
+    threshold = tolerance * scale
+    eq39 = _Eq39(poses, mean_matrix)
+    iterate = _newton_lists if S <= LIST_BOOKKEEPING_MAX else _newton_masks
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        F, M_inv, three_halves, norms = residual_of(M, everything)
-        best_norm = list(norms)
-        best_M = M.copy()
-        iterations = [0] * S
-        active = [True] * S
-        for iteration in range(1, max_iterations + 1):
-            # A set that has converged stops; it keeps the count of its last iteration.
-            idx = []
-            for s in range(S):
-                if active[s]:
-                    if norms[s] <= threshold[s]:
-                        active[s] = False
-                    else:
-                        idx.append(s)
-                        iterations[s] = iteration
-            if not idx:
-                break
-            all_sets = len(idx) == S  # the common case: no index arrays
-            sel = everything if all_sets else np.array(idx)
-            M_act = M if all_sets else M[sel]
-            # J[(i, l), (d, c)] = sum_m K[i, d, m, l] M^-1[c, m] - 3/2 M[i, d] delta_lc
-            if all_sets:
-                J = np.matmul(K_top, M_inv.swapaxes(1, 2), out=J_all_product).reshape(S, 144)
-                J_all_diagonal -= three_halves[:, :3, :3, None]
-            else:
-                J = (K_top[sel] @ M_inv[sel].swapaxes(1, 2)).reshape(-1, 144)
-                J -= three_halves[sel][:, :3, :3].reshape(-1, 9) @ _KRON_I4_MAP
-            # J omega = -F[:3] with Omega[d, c] = omega[4d + c], solved as J (-omega) = F[:3]
-            # (the same numbers negated); NaN where J is singular (the set stops below).
-            F_top = F[sel][:, :3, :].reshape(-1, 12, 1)
-            minus_omega = se3.stack_solve(J.reshape(-1, 12, 12), F_top)
-            # M (I + Omega) = M + M[:, :3] Omega[:3, :]
-            M_new = M_act - M_act[:, :, :3] @ minus_omega.reshape(-1, 3, 4)
-            det = [abs(d) for d in se3.stack_det(M_new).tolist()]  # NaN if not finite
-            F_new, M_inv_new, three_halves_new, new_norms = residual_of(M_new, sel)
-            # A new iterate that is not invertible or not finite (then neither is ||F||)
-            # stops the set; otherwise it is the set's state.
-            kept = [
-                d >= _SINGULAR_DET and math.isfinite(r) for d, r in zip(det, new_norms, strict=True)
-            ]
-            better = [k and r < best_norm[s] for k, r, s in zip(kept, new_norms, idx, strict=True)]
-            if False not in better:
-                best_M[sel] = M_new
-                for s, r in zip(idx, new_norms, strict=True):
-                    best_norm[s] = r
-            elif True in better:
-                for j, s in enumerate(idx):
-                    if better[j]:
-                        best_M[s] = M_new[j]
-                        best_norm[s] = new_norms[j]
-            if all_sets and False not in kept:  # every set: take the new arrays
-                M, M_inv, three_halves, F, norms = (
-                    M_new,
-                    M_inv_new,
-                    three_halves_new,
-                    F_new,
-                    new_norms,
-                )
-                continue
-            rows = [j for j in range(len(idx)) if kept[j]]
-            for j, s in enumerate(idx):
-                if kept[j]:
-                    norms[s] = new_norms[j]
-                else:
-                    active[s] = False
-            if rows:
-                targets = [idx[j] for j in rows]
-                M = M.copy() if M is start else M
-                M[targets], M_inv[targets] = M_new[rows], M_inv_new[rows]
-                F[targets], three_halves[targets] = F_new[rows], three_halves_new[rows]
-    best = np.array(best_norm)
+        best_M, iterations, best = iterate(eq39, M, threshold, max_iterations)
     projected = se3.make_transform(se3.project_to_so3(best_M[:, :3, :3]), best_M[:, :3, 3])
-    return StackMeans(
-        projected,
-        np.array(iterations, dtype=np.int64),
-        best <= np.array(threshold),
-        best / scale,
-        start=start,
-    )
+    return StackMeans(projected, iterations, best <= threshold, best / scale, start=M)
+
+
+def _newton_lists(
+    eq39: _Eq39, start: np.ndarray, threshold_array: np.ndarray, max_iterations: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The Newton iteration of :func:`second_order_mean_stack` from ``start`` with the
+    bookkeeping in Python lists; returns the best iterates, iteration counts and the
+    best ||F||."""
+    S = start.shape[0]
+    threshold = threshold_array.tolist()
+    everything = slice(None)
+    M = start
+    F, M_inv, three_halves, squares = eq39.residual(M, everything)
+    norms = [math.sqrt(v) for v in squares.tolist()]
+    best_norm = list(norms)
+    best_M = M.copy()
+    iterations = [0] * S
+    active = [True] * S
+    for iteration in range(1, max_iterations + 1):
+        # A set that has converged stops; it keeps the count of its last iteration.
+        idx = []
+        for s in range(S):
+            if active[s]:
+                if norms[s] <= threshold[s]:
+                    active[s] = False
+                else:
+                    idx.append(s)
+                    iterations[s] = iteration
+        if not idx:
+            break
+        all_sets = len(idx) == S  # the common case: no index arrays
+        sel = everything if all_sets else np.array(idx)
+        M_new = eq39.step(M, M_inv, three_halves, F, sel)
+        det = [abs(d) for d in se3.stack_det(M_new).tolist()]  # NaN if not finite
+        F_new, M_inv_new, three_halves_new, squares = eq39.residual(M_new, sel)
+        new_norms = [math.sqrt(v) for v in squares.tolist()]
+        # A new iterate that is not invertible or not finite (then neither is ||F||)
+        # stops the set; otherwise it is the set's state.
+        kept = [
+            d >= _SINGULAR_DET and math.isfinite(r) for d, r in zip(det, new_norms, strict=True)
+        ]
+        better = [k and r < best_norm[s] for k, r, s in zip(kept, new_norms, idx, strict=True)]
+        if False not in better:
+            best_M[sel] = M_new
+            for s, r in zip(idx, new_norms, strict=True):
+                best_norm[s] = r
+        elif True in better:
+            rows = [j for j in range(len(idx)) if better[j]]
+            best_M[[idx[j] for j in rows]] = M_new[rows]
+            for j in rows:
+                best_norm[idx[j]] = new_norms[j]
+        if all_sets and False not in kept:  # every set: take the new arrays
+            M, M_inv, three_halves, F, norms = M_new, M_inv_new, three_halves_new, F_new, new_norms
+            continue
+        rows = [j for j in range(len(idx)) if kept[j]]
+        for j, s in enumerate(idx):
+            if kept[j]:
+                norms[s] = new_norms[j]
+            else:
+                active[s] = False
+        if rows:
+            targets = [idx[j] for j in rows]
+            M = M.copy() if M is start else M
+            M[targets], M_inv[targets] = M_new[rows], M_inv_new[rows]
+            F[targets], three_halves[targets] = F_new[rows], three_halves_new[rows]
+    return best_M, np.array(iterations, dtype=np.int64), np.array(best_norm)
+
+
+def _newton_masks(
+    eq39: _Eq39, start: np.ndarray, threshold: np.ndarray, max_iterations: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_newton_lists` with the bookkeeping in numpy arrays (many sets)."""
+    S = start.shape[0]
+    everything = slice(None)
+    M = start.copy()
+    F, M_inv, three_halves, squares = eq39.residual(M, everything)
+    norms = np.sqrt(squares)
+    best_norm = norms.copy()
+    best_M = M.copy()
+    iterations = np.zeros(S, dtype=np.int64)
+    active = np.ones(S, dtype=bool)
+    for iteration in range(1, max_iterations + 1):
+        active &= ~(norms <= threshold)
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        iterations[idx] = iteration
+        sel: slice | np.ndarray = everything if idx.size == S else idx
+        M_new = eq39.step(M, M_inv, three_halves, F, sel)
+        F_new, M_inv_new, three_halves_new, squares = eq39.residual(M_new, sel)
+        new_norms = np.sqrt(squares)
+        kept = (np.abs(se3.stack_det(M_new)) >= _SINGULAR_DET) & np.isfinite(new_norms)
+        better = kept & (new_norms < best_norm[idx])
+        chosen = idx[better]
+        best_norm[chosen] = new_norms[better]
+        best_M[chosen] = M_new[better]
+        active[idx[~kept]] = False
+        if kept.all() and idx.size == S:
+            M, M_inv, three_halves, F, norms = M_new, M_inv_new, three_halves_new, F_new, new_norms
+            continue
+        rows = idx[kept]
+        M[rows], M_inv[rows] = M_new[kept], M_inv_new[kept]
+        F[rows], three_halves[rows], norms[rows] = (
+            F_new[kept],
+            three_halves_new[kept],
+            new_norms[kept],
+        )
+    return best_M, iterations, best_norm
 
 
 def second_order_mean(
