@@ -2,8 +2,8 @@
 
 * ``second_order_mean_stack`` (Eq. 39 by Newton, Eqs. 40-43) against the previous
   implementation, bit for bit (means, iteration counts, converged / fallback decisions,
-  residuals), and against Newton written out with :func:`means.second_order_residual` and
-  :func:`means.second_order_jacobian` where it converges.
+  residuals), and against Newton written out with :func:`secondorder.second_order_residual` and
+  :func:`secondorder.second_order_jacobian` where it converges.
 * ``handeye.all_pairs`` (one matrix product per stream) against ``inverse(P)[j] @ P[i]``.
 * ``paired.pose_pair_fit`` (the robot-world motion fit from the poses) against
   ``motion_fit`` on the all-pairs motions.
@@ -14,12 +14,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from axxb_cli.core import handeye, means, paired, se3, simulate
+from axxb_cli.core import handeye, means, paired, se3, secondorder, simulate
 from axxb_cli.core.solvers import solve
 
 
 def _reference_stack(
-    poses: np.ndarray, tolerance: float = means.SECOND_ORDER_TOLERANCE, max_iterations: int = 30
+    poses: np.ndarray,
+    tolerance: float = secondorder.SECOND_ORDER_TOLERANCE,
+    max_iterations: int = 30,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The previous ``second_order_mean_stack`` (numpy masks for the bookkeeping), kept
     as the reference: (mean, iterations, converged, residual)."""
@@ -28,7 +30,7 @@ def _reference_stack(
     M = se3.make_transform(se3.project_to_so3(mean_matrix[:, :3, :3]), mean_matrix[:, :3, 3])
     scale = np.maximum(1.0, np.sqrt(se3.einsum("sij,sij->s", mean_matrix, mean_matrix)))
     threshold = tolerance * scale
-    K5 = (means.second_order_sums(poses) / (2.0 * n)).reshape(S, 4, 4, 4, 4)
+    K5 = (secondorder.second_order_sums(poses) / (2.0 * n)).reshape(S, 4, 4, 4, 4)
     Q = K5.transpose(0, 1, 4, 2, 3).reshape(S, 16, 16)
     K_top = np.ascontiguousarray(K5[:, :3, :3].transpose(0, 1, 4, 2, 3)).reshape(S, 36, 4)
     twice_mean = 2.0 * mean_matrix
@@ -52,7 +54,7 @@ def _reference_stack(
         iterations[idx] = iteration
         M_act = M[idx]
         J = (K_top[idx] @ M_inv[idx].swapaxes(1, 2)).reshape(-1, 144)
-        J -= (1.5 * M_act[:, :3, :3]).reshape(-1, 9) @ means._KRON_I4_MAP
+        J -= (1.5 * M_act[:, :3, :3]).reshape(-1, 9) @ secondorder._KRON_I4_MAP
         minus_omega = se3.stack_solve(J.reshape(-1, 12, 12), F[idx][:, :3, :].reshape(-1, 12, 1))
         M_new = M_act - M_act[:, :, :3] @ minus_omega.reshape(-1, 3, 4)
         usable = np.isfinite(M_new).all(axis=(1, 2))
@@ -92,10 +94,10 @@ def test_second_order_mean_stack_equals_the_reference_bit_for_bit(seed: int) -> 
     mean, iterations, converged, residual = _reference_stack(sets)
     assert 0 < int((~converged).sum()) < len(sets)
     # all 120 sets at once (numpy bookkeeping), and in stacks of 2 and 16 (Python lists)
-    for size in (len(sets), 2, means.LIST_BOOKKEEPING_MAX):
+    for size in (len(sets), 2, secondorder.LIST_BOOKKEEPING_MAX):
         for lo in range(0, len(sets), size):
             part = slice(lo, lo + size)
-            fast = means.second_order_mean_stack(sets[part])
+            fast = secondorder.second_order_mean_stack(sets[part])
             np.testing.assert_array_equal(fast.mean, mean[part])
             np.testing.assert_array_equal(fast.iterations, iterations[part])
             np.testing.assert_array_equal(fast.converged, converged[part])
@@ -104,26 +106,26 @@ def test_second_order_mean_stack_equals_the_reference_bit_for_bit(seed: int) -> 
 
 def test_second_order_mean_stack_solves_eq39() -> None:
     """Where converged, the unprojected iterate solves Eq. (39) (the straightforward
-    residual, :func:`means.second_order_residual`) and J is its Jacobian's restriction."""
+    residual, :func:`secondorder.second_order_residual`) and J is its Jacobian's restriction."""
     sets = _sets(10, seed=9)
-    stacked = means.second_order_mean_stack(np.stack(sets))
+    stacked = secondorder.second_order_mean_stack(np.stack(sets))
     assert stacked.converged.sum() >= 5
     for s, A in enumerate(sets):
         if not stacked.converged[s]:
             continue
-        one = means.second_order_mean(A)
+        one = secondorder.second_order_mean(A)
         assert one.iterations == stacked.iterations[s]
         np.testing.assert_array_equal(one.mean, stacked.mean[s])
         # Newton from M^1 written out with the 16 x 16 column-major Jacobian
         M = means.first_order_mean(A)
         unknowns = [d + 4 * c for c in range(4) for d in range(3)]
         for _ in range(int(stacked.iterations[s])):
-            F = means.second_order_residual(M, A)
-            J = means.second_order_jacobian(M, A)[np.ix_(unknowns, unknowns)]
+            F = secondorder.second_order_residual(M, A)
+            J = secondorder.second_order_jacobian(M, A)[np.ix_(unknowns, unknowns)]
             Omega = np.zeros(16)
             Omega[unknowns] = np.linalg.solve(J, -F.reshape(16, order="F")[unknowns])
             M = M @ (np.eye(4) + Omega.reshape(4, 4, order="F"))
-        assert np.linalg.norm(means.second_order_residual(M, A)) < 1e-11
+        assert np.linalg.norm(secondorder.second_order_residual(M, A)) < 1e-11
         projected = se3.make_transform(se3.project_to_so3(M[:3, :3]), M[:3, 3])
         np.testing.assert_allclose(stacked.mean[s], projected, atol=1e-10)
 
@@ -131,10 +133,10 @@ def test_second_order_mean_stack_solves_eq39() -> None:
 def test_second_order_mean_stack_sets_do_not_depend_on_each_other() -> None:
     """A set gives the same bits alone and in a stack where the others stop earlier."""
     sets = np.stack(_sets(6, seed=7))
-    together = means.second_order_mean_stack(sets)
+    together = secondorder.second_order_mean_stack(sets)
     assert len(set(together.iterations.tolist())) > 1  # sets stop at different iterations
     for s in range(sets.shape[0]):
-        alone = means.second_order_mean_stack(sets[s : s + 1])
+        alone = secondorder.second_order_mean_stack(sets[s : s + 1])
         assert np.array_equal(alone.mean[0], together.mean[s])
         assert alone.iterations[0] == together.iterations[s]
         assert alone.residual[0] == together.residual[s]
@@ -143,14 +145,14 @@ def test_second_order_mean_stack_sets_do_not_depend_on_each_other() -> None:
 
 def test_second_order_mean_stack_start_and_initial() -> None:
     sets = np.stack(_sets(1, seed=5))
-    result = means.second_order_mean_stack(sets)
+    result = secondorder.second_order_mean_stack(sets)
     np.testing.assert_array_equal(result.start, means.first_order_mean(sets))
-    again = means.second_order_mean_stack(sets, initial=result.start)
+    again = secondorder.second_order_mean_stack(sets, initial=result.start)
     np.testing.assert_array_equal(again.mean, result.mean)
     bad = result.start.copy()
     bad[:, 3, 0] = 1e-9
     with pytest.raises(ValueError, match="bottom row"):
-        means.second_order_mean_stack(sets, initial=bad)
+        secondorder.second_order_mean_stack(sets, initial=bad)
 
 
 def test_batch2_fallback_uses_the_first_order_mean() -> None:

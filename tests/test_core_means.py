@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from axxb_cli.core import means, se3, simulate
+from axxb_cli.core import means, se3, secondorder, simulate
 
 
 def _data(generator: str = "eq45", seed: int = 0, n: int = 50, sigma: float = 0.9):
@@ -47,7 +47,7 @@ def test_first_order_mean_closed_form() -> None:
 def test_second_order_jacobian_matches_finite_differences() -> None:
     _, A, _ = _data("eq45", seed=1)
     M = means.first_order_mean(A) @ se3.exp(np.array([0.05, -0.02, 0.03, 0.1, 0.0, -0.1]))
-    J = means.second_order_jacobian(M, A)
+    J = secondorder.second_order_jacobian(M, A)
     h = 1e-6
     J_fd = np.zeros((16, 16))
     for k in range(16):
@@ -55,7 +55,9 @@ def test_second_order_jacobian_matches_finite_differences() -> None:
         step[k] = h
         plus = M @ (np.eye(4) + step.reshape(4, 4, order="F"))
         minus = M @ (np.eye(4) - step.reshape(4, 4, order="F"))
-        diff = means.second_order_residual(plus, A) - means.second_order_residual(minus, A)
+        diff = secondorder.second_order_residual(plus, A) - secondorder.second_order_residual(
+            minus, A
+        )
         J_fd[:, k] = diff.reshape(16, order="F") / (2 * h)
     assert np.abs(J - J_fd).max() < 1e-7
     # The formula as printed in Eq. (43a), with M instead of M^-1, is measurably wrong.
@@ -66,7 +68,7 @@ def test_second_order_jacobian_matches_finite_differences() -> None:
 
 def test_second_order_mean_solves_eq39_when_converged() -> None:
     _, A, _ = _data("eq44", seed=2)
-    result = means.second_order_mean(A)
+    result = secondorder.second_order_mean(A)
     assert result.converged
     assert result.iterations <= 10
     # The projected mean is rigid; the unprojected root satisfied Eq. (39) to tolerance.
@@ -78,7 +80,7 @@ def test_second_order_mean_reports_failure() -> None:
     failures = 0
     for seed in range(30):
         _, A, _ = _data("eq45", seed=100 + seed)
-        result = means.second_order_mean(A)
+        result = secondorder.second_order_mean(A)
         if not result.converged:
             failures += 1
             assert result.residual > 1e-12

@@ -22,9 +22,9 @@ from axxb_cli.core.means import (
     covariance_from_twists,
     first_order_mean,
     relative_twists,
-    second_order_mean_stack,
 )
 from axxb_cli.core.result import Result
+from axxb_cli.core.secondorder import second_order_mean_stack
 from axxb_cli.errors import DegenerateMotionError
 
 _EYE4 = np.eye(4)

@@ -33,8 +33,9 @@ from scipy.optimize import minimize
 from axxb_cli.core import se3
 from axxb_cli.core.keyequations import RESIDUAL_WARN_RAD
 from axxb_cli.core.likelihood import WINDOW_FITS, translation_likelihood
-from axxb_cli.core.means import batch_mean, covariance, first_order_mean, second_order_mean
+from axxb_cli.core.means import batch_mean, covariance, first_order_mean
 from axxb_cli.core.result import Result
+from axxb_cli.core.secondorder import second_order_mean
 from axxb_cli.errors import UsageError
 
 #: Number of time windows: of ``fit="halves"`` (the two halves), and of ``fit="windows"``
